@@ -1,0 +1,3 @@
+//! Bytes in, bytes out: point-cloud readers and mesh/report writers.
+pub mod read;
+pub mod write;
