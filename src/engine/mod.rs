@@ -2,6 +2,7 @@
 pub mod conformality;
 pub mod dome;
 pub mod fan;
+pub mod measures;
 pub mod normalize;
 pub mod scmap;
 pub mod sphere_index;

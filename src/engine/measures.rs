@@ -1,0 +1,523 @@
+//! Quality measures of a trained map (SPEC §5).
+//!
+//! - [`paper_measures`]: the paper's `Q_total`, `K_total`, `E_total` (normalized units, final α, σ);
+//! - [`distortion`]: per-triangle quasi-conformal distortion `s1/s2` of the linear map from the
+//!   network triangle to the mesh triangle, and the log area ratio;
+//! - [`angles`]: mesh angles, their histogram in 5° bins, angle distortion against the dome;
+//! - [`fit`]: point-to-surface distances both ways (through an `rstar` R*-tree);
+//! - [`topology`]: V, E, F, Euler characteristic, closedness, self-intersections, folds.
+//!
+//! All inputs are plain slices, so the measures apply to any closed triangle mesh with a
+//! vertex-to-sphere correspondence, not only to this engine's output.
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+use rayon::prelude::*;
+use rstar::{PointDistance, RTree, RTreeObject, AABB};
+use serde::Serialize;
+
+use super::conformality::step_measures;
+use super::dome::Dome;
+use super::fan::{self, closest_point_on_triangle};
+use super::winner::WinnerIndex;
+
+/// Mean, median, 95th percentile and maximum of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Summary {
+    pub mean: f64,
+    pub p50: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+impl Summary {
+    /// Summary of finite values (non-finite ones are dropped); zeros for an empty sample.
+    pub fn of(values: &[f64]) -> Summary {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return Summary::default();
+        }
+        v.sort_by(f64::total_cmp);
+        let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+        Summary { mean: v.iter().sum::<f64>() / v.len() as f64, p50: rank(0.5), p95: rank(0.95), max: v[v.len() - 1] }
+    }
+}
+
+/// The paper's totals (means over all points and both relative synapses).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[allow(non_snake_case)]
+pub struct PaperMeasures {
+    pub Q_total: f64,
+    pub K_total: f64,
+    pub E_total: f64,
+    /// α and σ the measures were evaluated with (the final ones of training).
+    pub alpha: f64,
+    pub sigma: f64,
+    /// Share of points whose projection fell inside none of the winner's fan triangles.
+    pub outside_fan_share: f64,
+    pub units: &'static str,
+}
+
+/// `Q_total`, `K_total`, `E_total` for normalized points and weights.
+pub fn paper_measures(dome: &Dome, weights: &[DVec3], points: &[DVec3], alpha: f64, sigma: f64) -> PaperMeasures {
+    let index = WinnerIndex::new(weights);
+    let (q, k, e, outside) = points
+        .par_iter()
+        .map(|&x| {
+            let c = index.winner(weights, x);
+            let ch = fan::choose(dome, weights, c, x);
+            let wc = weights[c];
+            let xr = x - wc;
+            let m1 = step_measures(xr, weights[ch.tri[1] as usize] - wc, alpha, sigma);
+            let m2 = step_measures(xr, weights[ch.tri[2] as usize] - wc, alpha, sigma);
+            (m1.q + m2.q, m1.k + m2.k, m1.e + m2.e, (!ch.inside) as u64)
+        })
+        .reduce(|| (0.0, 0.0, 0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
+    let n = (2 * points.len()).max(1) as f64;
+    PaperMeasures {
+        Q_total: q / n,
+        K_total: k / n,
+        E_total: e / n,
+        alpha,
+        sigma,
+        outside_fan_share: outside as f64 / points.len().max(1) as f64,
+        units: "normalized (centroid at 0, farthest point at radius 1)",
+    }
+}
+
+/// Coordinates of a triangle in its own plane: `[[|e1|, e2·u], [0, e2·v]]` as columns
+/// `(e1, e2)`, with `u = e1/|e1|`, `v = n × u`.
+fn planar_frame(a: DVec3, b: DVec3, c: DVec3) -> Option<[[f64; 2]; 2]> {
+    let (e1, e2) = (b - a, c - a);
+    let l1 = e1.length();
+    let n = e1.cross(e2);
+    if !(l1 > 0.0) || !(n.length() > 0.0) {
+        return None;
+    }
+    let u = e1 / l1;
+    let v = n.normalize().cross(u);
+    Some([[l1, 0.0], [e2.dot(u), e2.dot(v)]])
+}
+
+/// Singular values `(s1 ≥ s2)` of the linear map taking triangle `src` onto triangle `dst`
+/// (each in its own plane), or `None` for a degenerate triangle.
+pub fn triangle_singular_values(src: [DVec3; 3], dst: [DVec3; 3]) -> Option<(f64, f64)> {
+    let s = planar_frame(src[0], src[1], src[2])?;
+    let d = planar_frame(dst[0], dst[1], dst[2])?;
+    // Columns: s = [s_e1, s_e2], J s_e = d_e  ⇒  J = D S⁻¹.
+    let (sa, sb, sc, sd) = (s[0][0], s[1][0], s[0][1], s[1][1]); // S = [[sa, sb], [sc, sd]]
+    let det_s = sa * sd - sb * sc;
+    let inv = [[sd / det_s, -sb / det_s], [-sc / det_s, sa / det_s]];
+    let (da, db, dc, dd) = (d[0][0], d[1][0], d[0][1], d[1][1]);
+    let j00 = da * inv[0][0] + db * inv[1][0];
+    let j01 = da * inv[0][1] + db * inv[1][1];
+    let j10 = dc * inv[0][0] + dd * inv[1][0];
+    let j11 = dc * inv[0][1] + dd * inv[1][1];
+    let frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11;
+    let det = (j00 * j11 - j01 * j10).abs();
+    let disc = (frob * frob - 4.0 * det * det).max(0.0).sqrt();
+    let s1 = ((frob + disc) / 2.0).sqrt();
+    let s2 = det / s1;
+    (s1.is_finite() && s2 > 0.0).then_some((s1, s2))
+}
+
+/// Ceiling for the distortion of degenerate triangles, so that reports stay finite JSON.
+pub const DEGENERATE_QC: f64 = 1e9;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Distortion {
+    /// `s1/s2` per triangle (1 = conformal).
+    pub quasi_conformal: Summary,
+    /// `ln((A_mesh/ΣA_mesh) / (A_net/ΣA_net))` per triangle: area distortion relative to the
+    /// mean, independent of the mesh's scale.
+    pub log_area_ratio: Summary,
+    pub degenerate_triangles: usize,
+    /// Mean `s1/s2` of the triangles around each vertex.
+    #[serde(skip)]
+    pub per_vertex_qc: Vec<f64>,
+}
+
+/// Distortion of the map from the network triangles (`sphere`) to the mesh (`positions`).
+pub fn distortion(sphere: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Distortion {
+    let area = |p: &[DVec3], t: &[u32; 3]| {
+        let [a, b, c] = t.map(|i| p[i as usize]);
+        0.5 * (b - a).cross(c - a).length()
+    };
+    let total_mesh: f64 = triangles.iter().map(|t| area(positions, t)).sum();
+    let total_net: f64 = triangles.iter().map(|t| area(sphere, t)).sum();
+    let mut qc = Vec::with_capacity(triangles.len());
+    let mut lar = Vec::with_capacity(triangles.len());
+    let mut degenerate = 0;
+    for t in triangles {
+        let src = t.map(|i| sphere[i as usize]);
+        let dst = t.map(|i| positions[i as usize]);
+        match triangle_singular_values(src, dst) {
+            Some((s1, s2)) => qc.push((s1 / s2).min(DEGENERATE_QC)),
+            None => {
+                degenerate += 1;
+                qc.push(DEGENERATE_QC);
+            }
+        }
+        let ratio = (area(positions, t) / total_mesh) / (area(sphere, t) / total_net);
+        if ratio > 0.0 && ratio.is_finite() {
+            lar.push(ratio.ln());
+        }
+    }
+    let mut sum = vec![0.0; positions.len()];
+    let mut count = vec![0u32; positions.len()];
+    for (t, &q) in triangles.iter().zip(&qc) {
+        for &i in t {
+            sum[i as usize] += q;
+            count[i as usize] += 1;
+        }
+    }
+    let per_vertex_qc = sum.iter().zip(&count).map(|(s, &c)| if c > 0 { s / c as f64 } else { 1.0 }).collect();
+    Distortion { quasi_conformal: Summary::of(&qc), log_area_ratio: Summary::of(&lar), degenerate_triangles: degenerate, per_vertex_qc }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Angles {
+    /// Counts of mesh angles in 5° bins: `[0, 5)`, `[5, 10)`, … `[175, 180]`.
+    pub histogram_5deg: Vec<u64>,
+    pub below_30_share: f64,
+    pub min_deg: f64,
+    pub mean_abs_dev_from_60_deg: f64,
+    /// `|θ_mesh − θ_network|` per corner, degrees.
+    pub angle_distortion_deg: Summary,
+    pub units: &'static str,
+}
+
+/// The three interior angles (radians) of a triangle; zeros when degenerate.
+pub fn triangle_angles(a: DVec3, b: DVec3, c: DVec3) -> [f64; 3] {
+    let corner = |p: DVec3, q: DVec3, r: DVec3| {
+        let (u, v) = (q - p, r - p);
+        v.cross(u).length().atan2(u.dot(v))
+    };
+    [corner(a, b, c), corner(b, c, a), corner(c, a, b)]
+}
+
+pub fn angles(sphere: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Angles {
+    let mut hist = vec![0u64; 36];
+    let (mut below, mut min, mut dev, mut n) = (0usize, f64::INFINITY, 0.0, 0usize);
+    let mut distortion = Vec::with_capacity(triangles.len() * 3);
+    for t in triangles {
+        let [a, b, c] = t.map(|i| positions[i as usize]);
+        let [na, nb, nc] = t.map(|i| sphere[i as usize]);
+        let mesh = triangle_angles(a, b, c).map(f64::to_degrees);
+        let net = triangle_angles(na, nb, nc).map(f64::to_degrees);
+        for k in 0..3 {
+            let th = mesh[k];
+            hist[((th / 5.0) as usize).min(35)] += 1;
+            below += (th < 30.0) as usize;
+            min = min.min(th);
+            dev += (th - 60.0).abs();
+            distortion.push((th - net[k]).abs());
+            n += 1;
+        }
+    }
+    Angles {
+        histogram_5deg: hist,
+        below_30_share: below as f64 / n.max(1) as f64,
+        min_deg: if min.is_finite() { min } else { 0.0 },
+        mean_abs_dev_from_60_deg: dev / n.max(1) as f64,
+        angle_distortion_deg: Summary::of(&distortion),
+        units: "degrees",
+    }
+}
+
+/// A mesh triangle in the R*-tree used for point-to-surface distances.
+struct TreeTri {
+    v: [DVec3; 3],
+    index: u32,
+}
+
+impl RTreeObject for TreeTri {
+    type Envelope = AABB<[f64; 3]>;
+    fn envelope(&self) -> Self::Envelope {
+        let lo = self.v[0].min(self.v[1]).min(self.v[2]);
+        let hi = self.v[0].max(self.v[1]).max(self.v[2]);
+        AABB::from_corners(lo.to_array(), hi.to_array())
+    }
+}
+
+impl PointDistance for TreeTri {
+    fn distance_2(&self, p: &[f64; 3]) -> f64 {
+        let p = DVec3::from_array(*p);
+        (closest_point_on_triangle(self.v[0], self.v[1], self.v[2], p) - p).length_squared()
+    }
+}
+
+fn triangle_tree(positions: &[DVec3], triangles: &[[u32; 3]]) -> RTree<TreeTri> {
+    RTree::bulk_load(
+        triangles
+            .iter()
+            .enumerate()
+            .map(|(i, t)| TreeTri { v: t.map(|k| positions[k as usize]), index: i as u32 })
+            .collect(),
+    )
+}
+
+/// Distances from every point to a mesh surface (point-to-triangle).
+pub fn point_to_mesh_distances(points: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+    let tree = triangle_tree(positions, triangles);
+    points
+        .par_iter()
+        .map(|p| tree.nearest_neighbor(&p.to_array()).map(|t| t.distance_2(&p.to_array()).sqrt()).unwrap_or(f64::INFINITY))
+        .collect()
+}
+
+/// Distances from every query to its nearest point of `cloud`.
+pub fn nearest_point_distances(queries: &[DVec3], cloud: &[DVec3]) -> Vec<f64> {
+    let tree = RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect());
+    queries
+        .par_iter()
+        .map(|q| tree.nearest_neighbor(&q.to_array()).map(|n| (DVec3::from_array(*n) - *q).length()).unwrap_or(f64::INFINITY))
+        .collect()
+}
+
+/// One direction of the fit, in the cloud's units and relative to its bounding-box diagonal.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FitSide {
+    pub mean: f64,
+    pub rms: f64,
+    pub p95: f64,
+    pub max: f64,
+    pub mean_rel: f64,
+    pub rms_rel: f64,
+    pub p95_rel: f64,
+    pub max_rel: f64,
+}
+
+impl FitSide {
+    fn of(d: &[f64], diag: f64) -> FitSide {
+        let s = Summary::of(d);
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
+        FitSide { mean: s.mean, rms, p95: s.p95, max: s.max, mean_rel: s.mean / diag, rms_rel: rms / diag, p95_rel: s.p95 / diag, max_rel: s.max / diag }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Fit {
+    /// Every input point to the mesh surface.
+    pub cloud_to_mesh: FitSide,
+    /// Every mesh vertex to its nearest input point.
+    pub mesh_to_cloud: FitSide,
+    /// `(cloud_to_mesh.mean + mesh_to_cloud.mean) / 2`, relative to the diagonal.
+    pub two_sided_mean_rel: f64,
+    pub bbox_diagonal: f64,
+    pub units: &'static str,
+}
+
+/// Length of the diagonal of the axis-aligned bounding box.
+pub fn bbox_diagonal(points: &[DVec3]) -> f64 {
+    let (lo, hi) = points.iter().fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(l, h), &p| (l.min(p), h.max(p)));
+    (hi - lo).length()
+}
+
+/// Fit of a mesh to a cloud, all in the cloud's original units.
+pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit {
+    let diag = bbox_diagonal(cloud).max(f64::MIN_POSITIVE);
+    let c2m = FitSide::of(&point_to_mesh_distances(cloud, positions, triangles), diag);
+    let m2c = FitSide::of(&nearest_point_distances(positions, cloud), diag);
+    Fit {
+        cloud_to_mesh: c2m,
+        mesh_to_cloud: m2c,
+        two_sided_mean_rel: 0.5 * (c2m.mean_rel + m2c.mean_rel),
+        bbox_diagonal: diag,
+        units: "the cloud's units; *_rel divided by the bounding-box diagonal",
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Topology {
+    pub vertices: usize,
+    pub edges: usize,
+    pub faces: usize,
+    pub euler_characteristic: i64,
+    /// Every edge in exactly two triangles.
+    pub closed: bool,
+    /// `(2 − χ) / 2` for a closed connected mesh.
+    pub genus: Option<i64>,
+    /// Pairs of triangles without a shared vertex that intersect.
+    pub self_intersecting_pairs: usize,
+    /// Edges whose two triangles' normals have `dot < −0.5`.
+    pub folded_edges: usize,
+}
+
+/// Does segment `p → q` cross triangle `(a, b, c)`? (Möller–Trumbore restricted to the segment.)
+fn segment_hits_triangle(p: DVec3, q: DVec3, a: DVec3, b: DVec3, c: DVec3) -> bool {
+    let dir = q - p;
+    let (e1, e2) = (b - a, c - a);
+    let h = dir.cross(e2);
+    let det = e1.dot(h);
+    if det.abs() < 1e-300 {
+        return false;
+    }
+    let inv = 1.0 / det;
+    let s = p - a;
+    let u = s.dot(h) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return false;
+    }
+    let qv = s.cross(e1);
+    let v = dir.dot(qv) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return false;
+    }
+    let t = e2.dot(qv) * inv;
+    (0.0..=1.0).contains(&t)
+}
+
+/// Do two triangles intersect? Non-coplanar pairs intersect exactly when an edge of one
+/// crosses the other; coplanar overlaps (measure zero for trained meshes) are not reported.
+pub fn triangles_intersect(t: [DVec3; 3], u: [DVec3; 3]) -> bool {
+    (0..3).any(|k| segment_hits_triangle(t[k], t[(k + 1) % 3], u[0], u[1], u[2]))
+        || (0..3).any(|k| segment_hits_triangle(u[k], u[(k + 1) % 3], t[0], t[1], t[2]))
+}
+
+pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
+    let mut edges: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+    for (ti, t) in triangles.iter().enumerate() {
+        for e in 0..3 {
+            let (a, b) = (t[e], t[(e + 1) % 3]);
+            edges.entry((a.min(b), a.max(b))).or_default().push(ti as u32);
+        }
+    }
+    let closed = edges.values().all(|v| v.len() == 2);
+    let chi = positions.len() as i64 - edges.len() as i64 + triangles.len() as i64;
+    let normal = |t: &[u32; 3]| {
+        let [a, b, c] = t.map(|i| positions[i as usize]);
+        (b - a).cross(c - a).normalize_or_zero()
+    };
+    let folded_edges = edges
+        .values()
+        .filter(|v| v.len() == 2 && normal(&triangles[v[0] as usize]).dot(normal(&triangles[v[1] as usize])) < -0.5)
+        .count();
+    let tree = triangle_tree(positions, triangles);
+    let self_intersecting_pairs = tree
+        .iter()
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map(|tri| {
+            let ta = &triangles[tri.index as usize];
+            tree.locate_in_envelope_intersecting(&tri.envelope())
+                .filter(|other| other.index > tri.index)
+                .filter(|other| !triangles[other.index as usize].iter().any(|i| ta.contains(i)))
+                .filter(|other| triangles_intersect(tri.v, other.v))
+                .count()
+        })
+        .sum();
+    Topology {
+        vertices: positions.len(),
+        edges: edges.len(),
+        faces: triangles.len(),
+        euler_characteristic: chi,
+        closed,
+        genus: (closed && chi % 2 == 0).then_some((2 - chi) / 2),
+        self_intersecting_pairs,
+        folded_edges,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_uses_nearest_rank_percentiles() {
+        let v: Vec<f64> = (1..=100).map(|x| x as f64).collect();
+        let s = Summary::of(&v);
+        assert_eq!((s.mean, s.p50, s.p95, s.max), (50.5, 50.0, 95.0, 100.0));
+    }
+
+    #[test]
+    fn similar_triangles_have_unit_quasi_conformal_distortion() {
+        let src = [DVec3::ZERO, DVec3::X, DVec3::new(0.3, 0.7, 0.0)];
+        // Rotate, scale by 2.5 and translate.
+        let rot = glam::DQuat::from_axis_angle(DVec3::new(1.0, 2.0, 3.0).normalize(), 0.7);
+        let dst = src.map(|p| rot * p * 2.5 + DVec3::new(4.0, -1.0, 2.0));
+        let (s1, s2) = triangle_singular_values(src, dst).unwrap();
+        assert!((s1 - 2.5).abs() < 1e-12 && (s2 - 2.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn stretching_a_triangle_gives_the_stretch_as_distortion() {
+        // Stretch by 3 along x: singular values 3 and 1, worked out by hand.
+        let src = [DVec3::ZERO, DVec3::X, DVec3::Y];
+        let dst = [DVec3::ZERO, DVec3::new(3.0, 0.0, 0.0), DVec3::Y];
+        let (s1, s2) = triangle_singular_values(src, dst).unwrap();
+        assert!((s1 - 3.0).abs() < 1e-12 && (s2 - 1.0).abs() < 1e-12);
+        // A shear (x += y): J = [[1, 1], [0, 1]], s1,2 = (√5 ± 1)/2.
+        let dst = [DVec3::ZERO, DVec3::X, DVec3::new(1.0, 1.0, 0.0)];
+        let (s1, s2) = triangle_singular_values(src, dst).unwrap();
+        assert!((s1 - (5f64.sqrt() + 1.0) / 2.0).abs() < 1e-12);
+        assert!((s2 - (5f64.sqrt() - 1.0) / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_dome_against_itself_is_undistorted_closed_genus_zero() {
+        let d = Dome::new(4);
+        let dist = distortion(&d.positions, &d.positions, &d.triangles);
+        assert!((dist.quasi_conformal.max - 1.0).abs() < 1e-9);
+        assert!(dist.log_area_ratio.max.abs() < 1e-9);
+        let topo = topology(&d.positions, &d.triangles);
+        assert!(topo.closed);
+        assert_eq!(topo.euler_characteristic, 2);
+        assert_eq!(topo.genus, Some(0));
+        assert_eq!(topo.self_intersecting_pairs, 0);
+        assert_eq!(topo.folded_edges, 0);
+        let ang = angles(&d.positions, &d.positions, &d.triangles);
+        assert_eq!(ang.histogram_5deg.iter().sum::<u64>(), 3 * d.triangles.len() as u64);
+        assert!(ang.angle_distortion_deg.max < 1e-9);
+    }
+
+    #[test]
+    fn a_pushed_through_vertex_is_reported_as_self_intersection_and_fold() {
+        let d = Dome::new(3);
+        let mut w = d.positions.clone();
+        // Push a vertex straight through the sphere to the far side.
+        w[20] = -w[20] * 0.9;
+        let topo = topology(&w, &d.triangles);
+        assert!(topo.self_intersecting_pairs > 0);
+        assert!(topo.folded_edges > 0 || topo.self_intersecting_pairs > 0);
+        // A vertex dragged sideways past its neighbour: the fan triangles behind it flip over.
+        let mut w = d.positions.clone();
+        let c = 30;
+        let j = d.ring[c][0] as usize;
+        w[c] = w[c] + (w[j] - w[c]) * 2.5;
+        assert!(topology(&w, &d.triangles).folded_edges > 0);
+    }
+
+    #[test]
+    fn fit_distances_to_a_sphere_mesh_match_the_analytic_gap() {
+        // Points on a sphere of radius 2; mesh a fine dome of radius 2: distances are below
+        // the sagitta of the dome's triangles and the vertex side is exactly zero.
+        let d = Dome::new(8);
+        let mesh: Vec<DVec3> = d.positions.iter().map(|p| *p * 2.0).collect();
+        let fine = Dome::new(20);
+        let cloud: Vec<DVec3> = fine.positions.iter().map(|p| *p * 2.0).collect();
+        let f = fit(&cloud, &mesh, &d.triangles);
+        let edge = 2.0 * d.mean_edge_angle();
+        assert!(f.cloud_to_mesh.max <= edge * edge / 2.0, "{:?}", f.cloud_to_mesh);
+        assert!(f.cloud_to_mesh.mean > 0.0);
+        // A cloud point strictly above a triangle's centre at known height.
+        let t = d.triangles[0].map(|i| mesh[i as usize]);
+        let centre = (t[0] + t[1] + t[2]) / 3.0;
+        let n = (t[1] - t[0]).cross(t[2] - t[0]).normalize();
+        let dist = point_to_mesh_distances(&[centre + n * 1e-3], &mesh, &d.triangles);
+        assert!((dist[0] - 1e-3).abs() < 1e-12);
+        // Vertices of the mesh that are also in the cloud have zero distance.
+        let m2c = nearest_point_distances(&mesh[..12], &cloud);
+        assert!(m2c.iter().all(|&x| x < 1e-12));
+    }
+
+    #[test]
+    fn paper_measures_on_an_untrained_sphere_are_at_least_one() {
+        let d = Dome::new(4);
+        let pts: Vec<DVec3> = Dome::new(7).positions.iter().map(|p| *p * 0.95).collect();
+        let m = paper_measures(&d, &d.positions, &pts, 0.001, 0.1);
+        assert!(m.Q_total >= 1.0 && m.K_total >= 1.0 && m.E_total >= 0.0);
+        assert!(m.outside_fan_share >= 0.0 && m.outside_fan_share <= 1.0);
+    }
+}
