@@ -258,12 +258,25 @@ fn triangle_tree(positions: &[DVec3], triangles: &[[u32; 3]]) -> RTree<TreeTri> 
     )
 }
 
-/// Distances from every point to a mesh surface (point-to-triangle).
-pub fn point_to_mesh_distances(points: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+/// For every point, the nearest triangle of the mesh and the closest point on it
+/// (`(u32::MAX, point)` for an empty mesh).
+pub fn closest_on_mesh(points: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<(u32, DVec3)> {
     let tree = triangle_tree(positions, triangles);
     points
         .par_iter()
-        .map(|p| tree.nearest_neighbor(&p.to_array()).map(|t| t.distance_2(&p.to_array()).sqrt()).unwrap_or(f64::INFINITY))
+        .map(|p| match tree.nearest_neighbor(&p.to_array()) {
+            Some(t) => (t.index, closest_point_on_triangle(t.v[0], t.v[1], t.v[2], *p)),
+            None => (u32::MAX, *p),
+        })
+        .collect()
+}
+
+/// Distances from every point to a mesh surface (point-to-triangle).
+pub fn point_to_mesh_distances(points: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+    closest_on_mesh(points, positions, triangles)
+        .iter()
+        .zip(points)
+        .map(|((t, q), p)| if *t == u32::MAX { f64::INFINITY } else { (*q - *p).length() })
         .collect()
 }
 
@@ -476,8 +489,8 @@ mod tests {
     fn a_pushed_through_vertex_is_reported_as_self_intersection_and_fold() {
         let d = Dome::new(3);
         let mut w = d.positions.clone();
-        // Push a vertex straight through the sphere to the far side.
-        w[20] = -w[20] * 0.9;
+        // Pull a vertex straight through the sphere and out of the far side.
+        w[20] = -w[20] * 1.5;
         let topo = topology(&w, &d.triangles);
         assert!(topo.self_intersecting_pairs > 0);
         assert!(topo.folded_edges > 0 || topo.self_intersecting_pairs > 0);

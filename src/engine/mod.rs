@@ -1,10 +1,25 @@
-//! The numerical engine: plain synchronous Rust, no tokio, HTTP or database.
+//! The numerical engine: plain synchronous Rust (glam, rayon), no tokio, HTTP or database.
+//!
+//! [`reconstruct::reconstruct`] is the entry point; the other modules are its steps, each
+//! usable and tested on its own:
+//! - [`dome`]: the geodesic network space (SPEC §1);
+//! - [`normalize`]: centroid/scale normalization (§2);
+//! - [`winner`], [`sphere_index`]: exact nearest-weight search and neighbourhood range queries;
+//! - [`fan`]: the winner's fan triangle for an input (§3.4);
+//! - [`scmap`]: the Schwarz–Christoffel triangle map (§4);
+//! - [`train`]: the online CSSM / SSOM (§3);
+//! - [`refine`]: the final fitting stage of the default schedule;
+//! - [`conformality`], [`measures`]: the paper's and the geometric measures (§5).
 pub mod conformality;
 pub mod dome;
 pub mod fan;
 pub mod measures;
 pub mod normalize;
+pub mod reconstruct;
+pub mod refine;
 pub mod scmap;
 pub mod sphere_index;
 pub mod train;
 pub mod winner;
+
+pub use reconstruct::{reconstruct, Event, Params, Preset, Reconstruction, Start};

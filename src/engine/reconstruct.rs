@@ -1,0 +1,230 @@
+//! The engine's one entry point: cloud + parameters → mesh, sphere map and measures.
+//!
+//! The data path is a straight line: normalize the cloud (SPEC §2) → build the dome (§1) →
+//! online training (§3) → optional fitting stage ([`super::refine`]) → measures (§5) → map the
+//! weights back to the cloud's coordinates. Progress, snapshots and epoch-boundary checkpoints
+//! reach the caller through one callback; a cancel flag stops the run between steps.
+
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+use super::dome::{self, Dome};
+use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
+use super::normalize::Normalization;
+use super::refine::{self, RefineParams};
+use super::train::{self, Checkpoint, Mapping, Method, Progress, TrainError, TrainParams};
+
+/// Everything a reconstruction job asks for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    pub frequency: u32,
+    pub train: TrainParams,
+    pub refine: RefineParams,
+}
+
+/// Named parameter sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The paper's Venus run exactly: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage.
+    Paper,
+    /// The project's default (see README "Default schedule").
+    Default,
+}
+
+impl Params {
+    pub fn preset(p: Preset) -> Params {
+        let paper_train = TrainParams {
+            method: Method::Cssm,
+            mapping: Mapping::Conformal,
+            epochs: 80,
+            alpha: (0.01, 0.001),
+            sigma: (0.3, 0.1),
+            seed: 0,
+            cutoff: 1e-6,
+            snapshot_every: 0,
+        };
+        match p {
+            Preset::Paper => Params { frequency: 16, train: paper_train, refine: RefineParams::OFF },
+            Preset::Default => Params {
+                frequency: 16,
+                train: paper_train,
+                refine: RefineParams { iterations: 12, step: 1.0, smoothing: 0.5 },
+            },
+        }
+    }
+}
+
+impl Default for Params {
+    fn default() -> Params {
+        Params::preset(Preset::Default)
+    }
+}
+
+/// Where the weights start.
+#[derive(Debug, Clone)]
+pub enum Start {
+    /// `w_i(0) = n_i`.
+    Sphere,
+    /// Another run's weights in *original* coordinates (morphing, SPEC §3.6).
+    Weights(Vec<DVec3>),
+    /// A checkpoint of this same job (normalized, as training emitted it).
+    Resume(Checkpoint),
+}
+
+/// What the engine reports while it runs.
+pub enum Event<'a> {
+    Stage(Stage),
+    /// `mean_winner_distance` in the cloud's units.
+    Progress(Progress),
+    /// Snapshot mesh vertices in the cloud's original coordinates.
+    Snapshot { epoch: u32, weights: Vec<DVec3> },
+    Checkpoint(&'a Checkpoint),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    Training,
+    Refining,
+    Measuring,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Measures {
+    pub paper: PaperMeasures,
+    pub distortion: Distortion,
+    pub angles: Angles,
+    pub fit: Fit,
+    pub topology: Topology,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Default)]
+pub struct Timing {
+    pub train_s: f64,
+    pub refine_s: f64,
+    pub measures_s: f64,
+    pub total_s: f64,
+    pub steps: u64,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct Reconstruction {
+    pub dome: Dome,
+    pub normalization: Normalization,
+    /// Mesh vertices in the cloud's original coordinates (vertex `i` ↔ sphere point `n_i`).
+    pub vertices: Vec<DVec3>,
+    /// The same in normalized coordinates (what morphing and checkpoints carry).
+    pub weights_normalized: Vec<DVec3>,
+    pub log_m: Vec<f64>,
+    pub measures: Measures,
+    pub timing: Timing,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ReconstructError {
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error("frequency {0} is outside 1..=128")]
+    Frequency(u32),
+    #[error("invalid parameter {field}: {message}")]
+    Invalid { field: &'static str, message: String },
+}
+
+/// Checks parameter ranges; the service and the CLI call this before queueing work.
+pub fn validate(params: &Params) -> Result<(), ReconstructError> {
+    let bad = |field, message: &str| Err(ReconstructError::Invalid { field, message: message.to_string() });
+    if !(1..=dome::MAX_FREQUENCY).contains(&params.frequency) {
+        return Err(ReconstructError::Frequency(params.frequency));
+    }
+    let t = &params.train;
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    if !(positive(t.alpha.0) && positive(t.alpha.1) && t.alpha.0 < 1.0 && t.alpha.1 < 1.0) {
+        return bad("alpha", "both end points must be in (0, 1)");
+    }
+    if !(positive(t.sigma.0) && positive(t.sigma.1) && t.sigma.0 <= 10.0 && t.sigma.1 <= 10.0) {
+        return bad("sigma", "both end points must be in (0, 10] radians");
+    }
+    if !(t.cutoff.is_finite() && (0.0..1.0).contains(&t.cutoff)) {
+        return bad("cutoff", "must be in [0, 1)");
+    }
+    let r = &params.refine;
+    if !(r.step.is_finite() && (0.0..=1.0).contains(&r.step) && r.smoothing.is_finite() && (0.0..=1.0).contains(&r.smoothing)) {
+        return bad("refine", "step and smoothing must be in [0, 1]");
+    }
+    if r.iterations > 1000 {
+        return bad("refine.iterations", "at most 1000");
+    }
+    Ok(())
+}
+
+/// Runs the whole engine on a cloud in its original coordinates.
+pub fn reconstruct(
+    cloud: &[DVec3],
+    params: &Params,
+    start: Start,
+    cancel: &AtomicBool,
+    progress_interval: Duration,
+    on_event: &mut dyn FnMut(Event),
+) -> Result<Reconstruction, ReconstructError> {
+    validate(params)?;
+    let began = Instant::now();
+    let normalization = Normalization::of(cloud);
+    let points = normalization.normalize_all(cloud);
+    let dome = Dome::new(params.frequency);
+    let v = dome.vertex_count();
+    let start = match start {
+        Start::Sphere => Checkpoint { epoch: 0, weights: dome.positions.clone(), log_m: vec![0.0; v] },
+        Start::Weights(w) => Checkpoint { epoch: 0, weights: normalization.normalize_all(&w), log_m: vec![0.0; v] },
+        Start::Resume(ck) => ck,
+    };
+
+    on_event(Event::Stage(Stage::Training));
+    let scale = normalization.scale;
+    let trained = train::train(&dome, &points, &params.train, start, cancel, progress_interval, &mut |ev| match ev {
+        train::Event::Progress(mut p) => {
+            p.mean_winner_distance *= scale;
+            on_event(Event::Progress(p));
+        }
+        train::Event::Snapshot { epoch, weights } => {
+            on_event(Event::Snapshot { epoch, weights: normalization.denormalize_all(weights) })
+        }
+        train::Event::EpochEnd(ck) => on_event(Event::Checkpoint(ck)),
+    })?;
+    let train_s = began.elapsed().as_secs_f64();
+
+    let mut weights = trained.weights;
+    let t_refine = Instant::now();
+    if params.refine.iterations > 0 {
+        on_event(Event::Stage(Stage::Refining));
+        if !refine::refine(&dome, &points, &mut weights, &params.refine, cancel, |_| {}) {
+            return Err(TrainError::Cancelled.into());
+        }
+    }
+    let refine_s = t_refine.elapsed().as_secs_f64();
+
+    on_event(Event::Stage(Stage::Measuring));
+    let t_measure = Instant::now();
+    let vertices = normalization.denormalize_all(&weights);
+    let measures = Measures {
+        paper: measures::paper_measures(&dome, &weights, &points, trained.final_alpha, trained.final_sigma),
+        distortion: measures::distortion(&dome.positions, &vertices, &dome.triangles),
+        angles: measures::angles(&dome.positions, &vertices, &dome.triangles),
+        fit: measures::fit(cloud, &vertices, &dome.triangles),
+        topology: measures::topology(&vertices, &dome.triangles),
+    };
+    let measures_s = t_measure.elapsed().as_secs_f64();
+    Ok(Reconstruction {
+        dome,
+        normalization,
+        vertices,
+        weights_normalized: weights,
+        log_m: trained.log_m,
+        measures,
+        timing: Timing { train_s, refine_s, measures_s, total_s: began.elapsed().as_secs_f64(), steps: trained.steps },
+    })
+}

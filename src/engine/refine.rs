@@ -1,0 +1,127 @@
+//! The final fitting stage: pulls the trained mesh onto the sampled surface while keeping its
+//! triangles regular. Not in the paper; SPEC §3.1 allows a better default than the paper's
+//! schedule, and the paper's final σ (0.1 rad, wider than the dome's spacing) leaves the mesh
+//! smoothed away from the data. The `paper` preset turns this stage off.
+//!
+//! Each iteration, in normalized coordinates:
+//! 1. *Data term.* Every input point `p` finds its closest point `q` on the mesh, in triangle
+//!    `t` with barycentric weights `b`. Vertex `v` moves by the `b`-weighted mean residual
+//!    `Σ b_v (p − q) / Σ b_v`: if every point near `v` is off by the same `r`, all vertices
+//!    move by `r` and the surface lands on the points in one step (the plain Jacobi step
+//!    `Σ b r / Σ b²` would overshoot by about 2× and oscillate). Only the component along the
+//!    vertex normal is applied, so the data term never slides vertices along the surface.
+//! 2. *Regularity term.* Each vertex moves a fraction `smoothing` of the way to its ring's
+//!    centroid within its tangent plane (tangential Laplacian smoothing), which evens out edge
+//!    lengths and angles without shrinking the surface. Vertices that no point chose (a hole
+//!    in the scan) take the full Laplacian step instead, so holes close smoothly.
+//!
+//! The vertex-to-sphere correspondence (neuron `i` ↔ `n_i`) is unchanged: the stage moves
+//! weights, never reconnects them.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+use super::dome::Dome;
+use super::fan::project_barycentric;
+use super::measures::closest_on_mesh;
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RefineParams {
+    /// Number of iterations (0 = stage off).
+    pub iterations: u32,
+    /// Fraction of the data-term displacement applied per iteration (0..=1).
+    pub step: f64,
+    /// Fraction of the tangential step to the ring centroid per iteration (0..=1).
+    pub smoothing: f64,
+}
+
+impl RefineParams {
+    pub const OFF: RefineParams = RefineParams { iterations: 0, step: 1.0, smoothing: 0.5 };
+}
+
+/// Area-weighted unit vertex normals (zero-area neighbourhoods fall back to the radial direction).
+pub fn vertex_normals(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<DVec3> {
+    let mut n = vec![DVec3::ZERO; positions.len()];
+    for t in triangles {
+        let [a, b, c] = t.map(|i| positions[i as usize]);
+        let area_n = (b - a).cross(c - a);
+        for &i in t {
+            n[i as usize] += area_n;
+        }
+    }
+    n.iter().zip(positions).map(|(v, p)| v.try_normalize().or(p.try_normalize()).unwrap_or(DVec3::Z)).collect()
+}
+
+/// Runs the stage on normalized weights in place. Returns `false` if cancelled.
+pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &RefineParams, cancel: &AtomicBool, mut on_iteration: impl FnMut(u32)) -> bool {
+    let tris = &dome.triangles;
+    for it in 0..params.iterations {
+        if cancel.load(Ordering::Relaxed) {
+            return false;
+        }
+        let normals = vertex_normals(weights, tris);
+        let mut num = vec![DVec3::ZERO; weights.len()];
+        let mut den = vec![0.0f64; weights.len()];
+        for ((t, q), p) in closest_on_mesh(points, weights, tris).into_iter().zip(points) {
+            if t == u32::MAX {
+                continue;
+            }
+            let tri = tris[t as usize];
+            let [a, b, c] = tri.map(|i| weights[i as usize]);
+            let bary = project_barycentric(a, b, c, q).map(|(l, _)| l.map(|x| x.clamp(0.0, 1.0))).unwrap_or([1.0 / 3.0; 3]);
+            for k in 0..3 {
+                let v = tri[k] as usize;
+                num[v] += (*p - q) * bary[k];
+                den[v] += bary[k];
+            }
+        }
+        let old = weights.to_vec();
+        for v in 0..weights.len() {
+            let ring = &dome.ring[v];
+            let centroid = ring.iter().map(|&j| old[j as usize]).sum::<DVec3>() / ring.len() as f64;
+            let to_centroid = centroid - old[v];
+            let nv = normals[v];
+            if den[v] > 1e-12 {
+                let data = (num[v] / den[v]).dot(nv) * nv * params.step;
+                let tangential = (to_centroid - to_centroid.dot(nv) * nv) * params.smoothing;
+                weights[v] = old[v] + data + tangential;
+            } else {
+                weights[v] = old[v] + to_centroid * params.smoothing;
+            }
+        }
+        on_iteration(it + 1);
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refinement_moves_a_too_small_sphere_onto_the_sampled_sphere() {
+        let dome = Dome::new(6);
+        let points: Vec<DVec3> = Dome::new(30).positions;
+        let mut w: Vec<DVec3> = dome.positions.iter().map(|p| *p * 0.9).collect();
+        let params = RefineParams { iterations: 10, step: 1.0, smoothing: 0.5 };
+        assert!(refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {}));
+        let worst = w.iter().map(|p| (p.length() - 1.0).abs()).fold(0.0, f64::max);
+        // Flat triangles through a unit sphere: vertices settle slightly outside, by less than
+        // the triangles' sagitta (edge ≈ 0.19 ⇒ sagitta ≈ edge²/8 ≈ 0.0045).
+        assert!(worst < 0.006, "worst radial error {worst}");
+    }
+
+    #[test]
+    fn vertices_without_data_are_smoothed_not_left_behind() {
+        let dome = Dome::new(5);
+        // Only the upper hemisphere is sampled.
+        let points: Vec<DVec3> = Dome::new(25).positions.into_iter().filter(|p| p.z > 0.2).collect();
+        let mut w = dome.positions.clone();
+        let params = RefineParams { iterations: 5, step: 1.0, smoothing: 0.5 };
+        refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {});
+        assert!(w.iter().all(|p| p.is_finite()));
+        assert!(w.iter().all(|p| p.length() < 1.1));
+    }
+}
