@@ -1,2 +1,15 @@
+//! `cssm`: the conformal spherical self-organizing map (CSSM) of Liou & Kuo and its baseline,
+//! the spherical SOM, turning a point cloud of a genus-zero object into a closed, regular
+//! triangle mesh plus a conformal map from the sphere onto it.
+//!
+//! The crate's major pieces, in the order data flows through them:
+//! - [`io::read`]: bytes → cloud (PLY, OBJ, XYZ/CSV, glTF/GLB), with typed, located errors;
+//! - [`engine`]: cloud → mesh + sphere map + measures; plain synchronous code, no I/O;
+//! - [`io::write`]: mesh → `.glb` / `.ply` / `.obj` bytes;
+//! - [`report`]: measures → report JSON and SVG figure;
+//! - [`cli`], [`bench`]: the `cssm` command line over all of the above.
+pub mod bench;
+pub mod cli;
 pub mod engine;
 pub mod io;
+pub mod report;

@@ -1,0 +1,159 @@
+//! The run report: JSON (SPEC §6: top-level `params`, `paper`, `distortion`, `angles`, `fit`,
+//! `topology`, `timing`) and an SVG figure (angle histogram, distortion, fit).
+//!
+//! The report is built from a finished [`Reconstruction`] only; it computes nothing new.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::engine::{Params, Reconstruction};
+use crate::io::write::ExportMesh;
+
+/// What the input was, for the report's `input` object.
+#[derive(Debug, Clone, Serialize)]
+pub struct InputInfo {
+    pub name: String,
+    pub format: String,
+    pub points: usize,
+    pub bbox_min: [f64; 3],
+    pub bbox_max: [f64; 3],
+}
+
+/// The report as JSON.
+pub fn report_json(params: &Params, input: &InputInfo, rec: &Reconstruction) -> Value {
+    let m = &rec.measures;
+    json!({
+        "params": params,
+        "paper": m.paper,
+        "distortion": m.distortion,
+        "angles": m.angles,
+        "fit": m.fit,
+        "topology": m.topology,
+        "timing": rec.timing,
+        "input": input,
+        "normalization": rec.normalization,
+        "generator": crate::io::write::GENERATOR,
+    })
+}
+
+/// The short summary that goes into a mesh's `extras`.
+pub fn mesh_extras(params: &Params, rec: &Reconstruction) -> Value {
+    let m = &rec.measures;
+    json!({
+        "params": params,
+        "summary": {
+            "Q_total": m.paper.Q_total,
+            "K_total": m.paper.K_total,
+            "E_total": m.paper.E_total,
+            "quasi_conformal_mean": m.distortion.quasi_conformal.mean,
+            "angles_below_30_share": m.angles.below_30_share,
+            "mean_abs_dev_from_60_deg": m.angles.mean_abs_dev_from_60_deg,
+            "fit_two_sided_mean_rel": m.fit.two_sided_mean_rel,
+            "closed": m.topology.closed,
+            "genus": m.topology.genus,
+            "self_intersecting_pairs": m.topology.self_intersecting_pairs,
+        },
+    })
+}
+
+/// The export view of a reconstruction (original coordinates, sphere map, per-vertex values).
+pub fn export_mesh<'a>(rec: &'a Reconstruction, extras: Value) -> ExportMesh<'a> {
+    ExportMesh {
+        positions: &rec.vertices,
+        triangles: &rec.dome.triangles,
+        sphere: &rec.dome.positions,
+        log_m: &rec.log_m,
+        qc: &rec.measures.distortion.per_vertex_qc,
+        extras,
+    }
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// An SVG figure: the mesh-angle histogram (the paper's Fig. 12) with the 60° ideal marked,
+/// and panels with the distortion and fit summaries.
+pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
+    let m = &rec.measures;
+    let (w, h) = (900.0, 420.0);
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">
+<rect width="100%" height="100%" fill="white"/>
+<text x="20" y="24" font-size="16" font-weight="bold">{}</text>
+"#,
+        esc(title)
+    );
+    // Histogram panel.
+    let (x0, y0, pw, ph) = (50.0, 50.0, 520.0, 300.0);
+    let hist = &m.angles.histogram_5deg;
+    let total: u64 = hist.iter().sum::<u64>().max(1);
+    let peak = hist.iter().copied().max().unwrap_or(1).max(1) as f64 / total as f64;
+    let bw = pw / hist.len() as f64;
+    let _ = writeln!(s, r#"<text x="{x0}" y="{}" font-weight="bold">Mesh angles (5° bins), share of all corners</text>"#, y0 - 8.0);
+    let _ = writeln!(s, r##"<rect x="{x0}" y="{y0}" width="{pw}" height="{ph}" fill="none" stroke="#888"/>"##);
+    for (i, &c) in hist.iter().enumerate() {
+        let frac = c as f64 / total as f64;
+        let bh = ph * frac / peak;
+        let fill = if i < 6 { "#d62728" } else { "#1f77b4" };
+        let _ = writeln!(
+            s,
+            r#"<rect x="{:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="{fill}"><title>{}–{}°: {:.4}</title></rect>"#,
+            x0 + i as f64 * bw + 0.5,
+            y0 + ph - bh,
+            (bw - 1.0).max(0.5),
+            bh,
+            i * 5,
+            i * 5 + 5,
+            frac
+        );
+    }
+    for deg in (0..=180).step_by(30) {
+        let x = x0 + pw * deg as f64 / 180.0;
+        let _ = writeln!(s, r#"<text x="{x:.1}" y="{}" text-anchor="middle">{deg}°</text>"#, y0 + ph + 16.0);
+    }
+    let x60 = x0 + pw / 3.0;
+    let _ = writeln!(s, r##"<line x1="{x60:.1}" y1="{y0}" x2="{x60:.1}" y2="{}" stroke="#2ca02c" stroke-dasharray="4 3"/>"##, y0 + ph);
+    let _ = writeln!(s, r#"<text x="{}" y="{}" text-anchor="end">peak share {:.3}</text>"#, x0 + pw - 6.0, y0 + 16.0, peak);
+    // Summary panels.
+    let d = &m.distortion.quasi_conformal;
+    let a = &m.angles;
+    let f = &m.fit;
+    let t = &m.topology;
+    // (text, bold); an empty text is a small gap.
+    let lines: Vec<(String, bool)> = vec![
+        ("Paper measures (normalized units)".into(), true),
+        (format!("Q_total {:.6}  K_total {:.6}", m.paper.Q_total, m.paper.K_total), false),
+        (format!("E_total {:.6e}", m.paper.E_total), false),
+        (String::new(), false),
+        ("Quasi-conformal distortion s1/s2".into(), true),
+        (format!("mean {:.3}  p50 {:.3}  p95 {:.3}  max {:.3}", d.mean, d.p50, d.p95, d.max), false),
+        (format!("angles < 30°: {:.2}%   min {:.1}°", 100.0 * a.below_30_share, a.min_deg), false),
+        (format!("mean |θ − 60°|: {:.2}°", a.mean_abs_dev_from_60_deg), false),
+        (String::new(), false),
+        ("Fit (relative to bbox diagonal)".into(), true),
+        (format!("cloud→mesh mean {:.4}%  max {:.3}%", 100.0 * f.cloud_to_mesh.mean_rel, 100.0 * f.cloud_to_mesh.max_rel), false),
+        (format!("mesh→cloud mean {:.4}%  max {:.3}%", 100.0 * f.mesh_to_cloud.mean_rel, 100.0 * f.mesh_to_cloud.max_rel), false),
+        (format!("two-sided mean {:.4}%", 100.0 * f.two_sided_mean_rel), false),
+        (String::new(), false),
+        ("Topology".into(), true),
+        (format!("V {}  F {}  χ {}  closed {}", t.vertices, t.faces, t.euler_characteristic, t.closed), false),
+        (format!("self-intersecting pairs {}  folded edges {}", t.self_intersecting_pairs, t.folded_edges), false),
+    ];
+    let (tx, mut ty) = (600.0, 60.0);
+    for (text, bold) in lines {
+        if text.is_empty() {
+            ty += 8.0;
+            continue;
+        }
+        let weight = if bold { r#" font-weight="bold""# } else { "" };
+        let _ = writeln!(s, r#"<text x="{tx}" y="{ty}"{weight}>{}</text>"#, esc(&text));
+        ty += 18.0;
+    }
+    s.push_str("</svg>\n");
+    s
+}
