@@ -316,7 +316,10 @@ pub struct Fit {
     pub cloud_to_mesh: FitSide,
     /// Every mesh vertex to its nearest input point.
     pub mesh_to_cloud: FitSide,
-    /// `(cloud_to_mesh.mean + mesh_to_cloud.mean) / 2`, relative to the diagonal.
+    /// The average symmetric surface distance: the mean over both sets of distances pooled,
+    /// `(Σ cloud→mesh + Σ mesh→cloud) / (P + V)`, relative to the diagonal. The mesh→cloud
+    /// side alone is floored by the cloud's sampling (a vertex between samples is about half
+    /// the sample spacing from the nearest one), which is why both sides are reported too.
     pub two_sided_mean_rel: f64,
     pub bbox_diagonal: f64,
     pub units: &'static str,
@@ -331,12 +334,13 @@ pub fn bbox_diagonal(points: &[DVec3]) -> f64 {
 /// Fit of a mesh to a cloud, all in the cloud's original units.
 pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit {
     let diag = bbox_diagonal(cloud).max(f64::MIN_POSITIVE);
-    let c2m = FitSide::of(&point_to_mesh_distances(cloud, positions, triangles), diag);
-    let m2c = FitSide::of(&nearest_point_distances(positions, cloud), diag);
+    let c2m_d = point_to_mesh_distances(cloud, positions, triangles);
+    let m2c_d = nearest_point_distances(positions, cloud);
+    let pooled = (c2m_d.iter().sum::<f64>() + m2c_d.iter().sum::<f64>()) / (c2m_d.len() + m2c_d.len()).max(1) as f64;
     Fit {
-        cloud_to_mesh: c2m,
-        mesh_to_cloud: m2c,
-        two_sided_mean_rel: 0.5 * (c2m.mean_rel + m2c.mean_rel),
+        cloud_to_mesh: FitSide::of(&c2m_d, diag),
+        mesh_to_cloud: FitSide::of(&m2c_d, diag),
+        two_sided_mean_rel: pooled / diag,
         bbox_diagonal: diag,
         units: "the cloud's units; *_rel divided by the bounding-box diagonal",
     }
