@@ -1,4 +1,4 @@
-//! `cssm`: the conformal spherical self-organizing map (CSSM) of Liou & Kuo and its baseline,
+//! `cssm`: the conformal spherical self-organizing map (CSSM) and its baseline,
 //! the spherical SOM, turning a point cloud of a genus-zero object into a closed, regular
 //! triangle mesh plus a conformal map from the sphere onto it.
 //!
@@ -8,8 +8,13 @@
 //! - [`io::write`]: mesh → `.glb` / `.ply` / `.obj` bytes;
 //! - [`report`]: measures → report JSON and SVG figure;
 //! - [`cli`], [`bench`]: the `cssm` command line over all of the above.
+// `!(x > 0.0)` is deliberate throughout: it is true for NaN, which is exactly what the
+// degenerate-input guards want.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bench;
 pub mod cli;
 pub mod engine;
+pub mod gltf_validator;
 pub mod io;
 pub mod report;

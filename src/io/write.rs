@@ -1001,50 +1001,12 @@ pub fn write_obj(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
 mod tests {
     use super::*;
     use std::path::{Path, PathBuf};
-    use std::process::Command;
 
     /// Runs the Khronos glTF Validator (`node tools/gltf-validator/validate.mjs FILE`) and returns
     /// its one-line JSON summary. Panics, never skips, when node or the npm module is missing.
     /// `CSSM_GLTF_VALIDATOR` may point at another copy of validate.mjs.
     fn validate_with_khronos(path: &Path) -> Value {
-        let script: PathBuf = std::env::var_os("CSSM_GLTF_VALIDATOR")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| {
-                Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/gltf-validator/validate.mjs")
-            });
-        let hint =
-            "install the Khronos glTF Validator with `npm ci --prefix tools/gltf-validator` \
-                    (needs node >= 16 on PATH)";
-        assert!(script.exists(), "{} is missing; {hint}", script.display());
-        let out = Command::new("node")
-            .arg(&script)
-            .arg(path)
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .output()
-            .unwrap_or_else(|e| panic!("cannot run `node` ({e}); {hint}"));
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        match out.status.code() {
-            Some(0) | Some(1) => {}
-            _ => panic!(
-                "glTF validator failed to run on {} (status {:?}): {stderr}{stdout}\n{hint}",
-                path.display(),
-                out.status
-            ),
-        }
-        let line = stdout.lines().next().unwrap_or_else(|| {
-            panic!(
-                "glTF validator printed nothing for {}: {stderr}",
-                path.display()
-            )
-        });
-        let report: Value = serde_json::from_str(line)
-            .unwrap_or_else(|e| panic!("unreadable validator output ({e}): {line}"));
-        assert!(
-            report.get("numErrors").is_some_and(Value::is_u64),
-            "unexpected validator output: {line}"
-        );
-        report
+        crate::gltf_validator::validate(path).unwrap_or_else(|e| panic!("{e}"))
     }
 
     fn assert_valid(path: &Path) -> Value {
