@@ -258,3 +258,18 @@ fn bench_prints_json_figures() {
     assert_eq!(v["compare"]["method"], "ssom");
     assert_eq!(v["points"], 50_000);
 }
+
+#[test]
+fn same_seed_and_input_give_byte_identical_meshes_and_another_seed_does_not() {
+    let dir = tmp();
+    let cloud = dir.path().join("e.ply");
+    write_ellipsoid(&cloud, 4000, 5);
+    let run = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        ok(&["reconstruct", s(&cloud), "-o", s(&out), "--frequency", "6", "--epochs", "3", "--seed", seed, "--quiet"]);
+        std::fs::read(out).unwrap()
+    };
+    let (a, b, c) = (run("a.glb", "7"), run("b.glb", "7"), run("c.glb", "8"));
+    assert!(a == b, "same seed, different bytes");
+    assert!(a != c, "different seeds, same bytes");
+}

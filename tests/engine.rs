@@ -1,0 +1,119 @@
+//! The engine's public API used the way the CLI and the service use it.
+
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use cssm::engine::dome::Dome;
+use cssm::engine::train::{self, Checkpoint, Mapping, Method, TrainParams};
+use cssm::engine::{reconstruct, Params, Preset, Start};
+use glam::DVec3;
+
+#[test]
+fn paper_preset_is_the_papers_venus_run() {
+    let p = Params::preset(Preset::Paper);
+    assert_eq!(p.frequency, 16);
+    assert_eq!(p.train.epochs, 80);
+    assert_eq!(p.train.alpha, (0.01, 0.001));
+    assert_eq!(p.train.sigma, (0.3, 0.1));
+    assert_eq!(p.train.method, Method::Cssm);
+    assert_eq!(p.train.mapping, Mapping::Conformal);
+    assert_eq!(p.refine.iterations, 0);
+}
+
+#[test]
+fn one_training_step_adds_ln_k_to_exactly_the_two_relative_synapses() {
+    // One point, one epoch: one step at t = 0 with α = α0, σ = σ0.
+    let dome = Dome::new(2);
+    let c = 20usize;
+    let (j, k) = (dome.ring[c][1] as usize, dome.ring[c][2] as usize);
+    let n = &dome.positions;
+    // Slightly above a point inside the fan triangle (c, j, k), nearest to n_c.
+    let x = (n[c] * 0.6 + n[j] * 0.25 + n[k] * 0.15) * 1.02;
+    let (alpha, sigma) = (0.3, 0.4);
+    let params = TrainParams { method: Method::Cssm, mapping: Mapping::Conformal, epochs: 1, alpha: (alpha, alpha), sigma: (sigma, sigma), seed: 0, cutoff: 0.0, snapshot_every: 0 };
+    let start = Checkpoint { epoch: 0, weights: n.clone(), log_m: vec![0.0; n.len()] };
+    let out = train::train(&dome, &[x], &params, start, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap();
+
+    // ln K by hand from the paper's eqs. 17 and 20 with n = 2.
+    let ln_k = |v: DVec3| {
+        let d = ((x - n[c]) - v).length_squared();
+        let h = (-d / (2.0 * sigma * sigma)).exp();
+        let l1 = 1.0 - alpha * h;
+        let l2 = -2.0 * alpha * (-h / (2.0 * sigma * sigma)) * d + l1;
+        ((l2 * l2 + l1 * l1) / (2.0 * l2 * l1)).ln()
+    };
+    for (i, &m) in out.log_m.iter().enumerate() {
+        let want = if i == j {
+            ln_k(n[j] - n[c])
+        } else if i == k {
+            ln_k(n[k] - n[c])
+        } else {
+            0.0
+        };
+        assert!((m - want).abs() < 1e-12, "log M[{i}] = {m}, want {want}");
+    }
+    assert!(out.log_m[j] > 0.0 && out.log_m[k] > 0.0);
+    // The update moved the winner towards x by α·h(d(r, n_c)).
+    assert!((out.weights[c] - x).length() < (n[c] - x).length());
+}
+
+#[test]
+fn cssm_and_ssom_differ_only_in_the_reference_vector() {
+    // With σ tiny, only the neuron nearest to r moves. For the SSOM r = n_c always; for the CSSM
+    // r lies inside the fan triangle, so r ≠ n_c and the update of n_c is weaker.
+    let dome = Dome::new(3);
+    let n = &dome.positions;
+    let c = 40usize;
+    let (j, k) = (dome.ring[c][0] as usize, dome.ring[c][1] as usize);
+    let x = (n[c] * 0.5 + n[j] * 0.3 + n[k] * 0.2) * 1.01;
+    let run = |method| {
+        let p = TrainParams { method, mapping: Mapping::Conformal, epochs: 1, alpha: (0.5, 0.5), sigma: (0.05, 0.05), seed: 0, cutoff: 0.0, snapshot_every: 0 };
+        let start = Checkpoint { epoch: 0, weights: n.clone(), log_m: vec![0.0; n.len()] };
+        train::train(&dome, &[x], &p, start, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap().weights
+    };
+    let (cssm, ssom) = (run(Method::Cssm), run(Method::Ssom));
+    // SSOM: h(n_c, n_c) = 1, so w_c moves exactly halfway to x.
+    assert!((ssom[c] - (n[c] + (x - n[c]) * 0.5)).length() < 1e-15);
+    let moved = |w: &[DVec3]| (w[c] - n[c]).length();
+    assert!(moved(&cssm) < moved(&ssom));
+    assert!(moved(&cssm) > 0.0);
+}
+
+#[test]
+fn reconstruct_reports_in_original_coordinates_and_is_deterministic() {
+    // A sphere of radius 50 around (100, 0, 0) sampled by a fine dome.
+    let cloud: Vec<DVec3> = Dome::new(25).positions.iter().map(|p| *p * 50.0 + DVec3::new(100.0, 0.0, 0.0)).collect();
+    let mut params = Params::preset(Preset::Default);
+    params.frequency = 6;
+    params.train.epochs = 4;
+    let run = || reconstruct(&cloud, &params, Start::Sphere, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap();
+    let (a, b) = (run(), run());
+    assert_eq!(a.vertices, b.vertices);
+    assert_eq!(a.log_m, b.log_m);
+    let worst = a.vertices.iter().map(|v| ((*v - DVec3::new(100.0, 0.0, 0.0)).length() - 50.0).abs()).fold(0.0, f64::max);
+    assert!(worst < 1.0, "vertices up to {worst} off the sphere of radius 50");
+    assert!(a.measures.topology.closed);
+    assert_eq!(a.measures.topology.genus, Some(0));
+    assert_eq!(a.measures.topology.self_intersecting_pairs, 0);
+    assert!(a.measures.fit.two_sided_mean_rel < 0.01);
+}
+
+#[test]
+fn invalid_parameters_are_rejected_before_any_work() {
+    let cloud: Vec<DVec3> = Dome::new(3).positions;
+    let cases: Vec<(Box<dyn Fn(&mut Params)>, &str)> = vec![
+        (Box::new(|p| p.frequency = 0), "frequency"),
+        (Box::new(|p| p.frequency = 129), "frequency"),
+        (Box::new(|p| p.train.alpha = (0.0, 0.1)), "alpha"),
+        (Box::new(|p| p.train.alpha = (f64::NAN, 0.1)), "alpha"),
+        (Box::new(|p| p.train.sigma = (0.3, -1.0)), "sigma"),
+        (Box::new(|p| p.train.cutoff = 1.5), "cutoff"),
+        (Box::new(|p| p.refine.step = 2.0), "refine"),
+    ];
+    for (mutate, field) in cases {
+        let mut p = Params::preset(Preset::Default);
+        mutate(&mut p);
+        let err = reconstruct(&cloud, &p, Start::Sphere, &AtomicBool::new(false), Duration::from_secs(1), &mut |_| {}).unwrap_err();
+        assert!(err.to_string().contains(field), "{err} should name {field}");
+    }
+}
