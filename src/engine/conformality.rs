@@ -85,7 +85,7 @@ mod tests {
 
     #[test]
     fn paper_identities_hold_q_and_k_at_least_one_e_nonnegative() {
-        for &(d, a, s) in &[(0.01, 0.01, 0.3), (1.0, 0.001, 0.1), (4.0, 0.9, 0.05), (1e-8, 0.01, 0.01)] {
+        for &(d, a, s) in &[(0.01f64, 0.01, 0.3), (1.0, 0.001, 0.1), (4.0, 0.9, 0.05), (1e-8, 0.01, 0.01)] {
             let x_rel = DVec3::new(d.sqrt(), 0.0, 0.0);
             let m = step_measures(x_rel, DVec3::ZERO, a, s);
             assert!(m.q >= 1.0 && m.k >= 1.0 && m.e >= 0.0);

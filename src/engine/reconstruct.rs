@@ -52,7 +52,7 @@ impl Params {
             Preset::Default => Params {
                 frequency: 16,
                 train: paper_train,
-                refine: RefineParams { iterations: 12, step: 1.0, smoothing: 0.5 },
+                refine: RefineParams::DEFAULT,
             },
         }
     }
@@ -153,7 +153,8 @@ pub fn validate(params: &Params) -> Result<(), ReconstructError> {
         return bad("cutoff", "must be in [0, 1)");
     }
     let r = &params.refine;
-    if !(r.step.is_finite() && (0.0..=1.0).contains(&r.step) && r.smoothing.is_finite() && (0.0..=1.0).contains(&r.smoothing)) {
+    let unit = |x: f64| x.is_finite() && (0.0..=1.0).contains(&x);
+    if !(unit(r.step) && unit(r.smoothing.0) && unit(r.smoothing.1)) {
         return bad("refine", "step and smoothing must be in [0, 1]");
     }
     if r.iterations > 1000 {

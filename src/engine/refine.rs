@@ -5,15 +5,19 @@
 //!
 //! Each iteration, in normalized coordinates:
 //! 1. *Data term.* Every input point `p` finds its closest point `q` on the mesh, in triangle
-//!    `t` with barycentric weights `b`. Vertex `v` moves by the `b`-weighted mean residual
-//!    `Σ b_v (p − q) / Σ b_v`: if every point near `v` is off by the same `r`, all vertices
+//!    `t` with barycentric weights `b`. Vertex `v` moves by the weighted mean residual
+//!    `Σ b_v² (p − q) / Σ b_v²`: if every point near `v` is off by the same `r`, all vertices
 //!    move by `r` and the surface lands on the points in one step (the plain Jacobi step
-//!    `Σ b r / Σ b²` would overshoot by about 2× and oscillate). Only the component along the
-//!    vertex normal is applied, so the data term never slides vertices along the surface.
-//! 2. *Regularity term.* Each vertex moves a fraction `smoothing` of the way to its ring's
-//!    centroid within its tangent plane (tangential Laplacian smoothing), which evens out edge
-//!    lengths and angles without shrinking the surface. Vertices that no point chose (a hole
-//!    in the scan) take the full Laplacian step instead, so holes close smoothly.
+//!    `Σ b r / Σ b²` would overshoot by about 2× and oscillate), and the squared weights let
+//!    the points nearest a vertex decide its move. The whole residual is applied, not only its
+//!    normal part: sliding along the surface lets vertices gather where the surface bends,
+//!    which lowers the fit error by about a tenth at f = 16 on Igea.
+//! 2. *Regularity term.* Each vertex moves a fraction of the way to its ring's centroid within
+//!    its tangent plane (tangential Laplacian smoothing), which evens out edge lengths and
+//!    angles without shrinking the surface. The fraction falls linearly from `smoothing.0`
+//!    at the first iteration to `smoothing.1` at the last: regular first, then close to the
+//!    data. Vertices that no point chose (a hole in the scan) take the full Laplacian step
+//!    instead, so holes close smoothly.
 //!
 //! The vertex-to-sphere correspondence (neuron `i` ↔ `n_i`) is unchanged: the stage moves
 //! weights, never reconnects them.
@@ -33,12 +37,15 @@ pub struct RefineParams {
     pub iterations: u32,
     /// Fraction of the data-term displacement applied per iteration (0..=1).
     pub step: f64,
-    /// Fraction of the tangential step to the ring centroid per iteration (0..=1).
-    pub smoothing: f64,
+    /// Fraction of the tangential step to the ring centroid, at the first and the last
+    /// iteration (0..=1 each).
+    pub smoothing: (f64, f64),
 }
 
 impl RefineParams {
-    pub const OFF: RefineParams = RefineParams { iterations: 0, step: 1.0, smoothing: 0.5 };
+    pub const OFF: RefineParams = RefineParams { iterations: 0, step: 1.0, smoothing: (0.3, 0.02) };
+    /// The default schedule's stage (measured on Igea at f = 16; see the README).
+    pub const DEFAULT: RefineParams = RefineParams { iterations: 30, step: 1.0, smoothing: (0.3, 0.02) };
 }
 
 /// Area-weighted unit vertex normals (zero-area neighbourhoods fall back to the radial direction).
@@ -61,6 +68,8 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
         if cancel.load(Ordering::Relaxed) {
             return false;
         }
+        let frac = if params.iterations > 1 { it as f64 / (params.iterations - 1) as f64 } else { 1.0 };
+        let smoothing = params.smoothing.0 + (params.smoothing.1 - params.smoothing.0) * frac;
         let normals = vertex_normals(weights, tris);
         let mut num = vec![DVec3::ZERO; weights.len()];
         let mut den = vec![0.0f64; weights.len()];
@@ -73,8 +82,9 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
             let bary = project_barycentric(a, b, c, q).map(|(l, _)| l.map(|x| x.clamp(0.0, 1.0))).unwrap_or([1.0 / 3.0; 3]);
             for k in 0..3 {
                 let v = tri[k] as usize;
-                num[v] += (*p - q) * bary[k];
-                den[v] += bary[k];
+                let weight = bary[k] * bary[k];
+                num[v] += (*p - q) * weight;
+                den[v] += weight;
             }
         }
         let old = weights.to_vec();
@@ -84,11 +94,11 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
             let to_centroid = centroid - old[v];
             let nv = normals[v];
             if den[v] > 1e-12 {
-                let data = (num[v] / den[v]).dot(nv) * nv * params.step;
-                let tangential = (to_centroid - to_centroid.dot(nv) * nv) * params.smoothing;
+                let data = num[v] / den[v] * params.step;
+                let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing;
                 weights[v] = old[v] + data + tangential;
             } else {
-                weights[v] = old[v] + to_centroid * params.smoothing;
+                weights[v] = old[v] + to_centroid * smoothing.max(0.5);
             }
         }
         on_iteration(it + 1);
@@ -105,7 +115,7 @@ mod tests {
         let dome = Dome::new(6);
         let points: Vec<DVec3> = Dome::new(30).positions;
         let mut w: Vec<DVec3> = dome.positions.iter().map(|p| *p * 0.9).collect();
-        let params = RefineParams { iterations: 10, step: 1.0, smoothing: 0.5 };
+        let params = RefineParams { iterations: 10, step: 1.0, smoothing: (0.5, 0.5) };
         assert!(refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {}));
         let worst = w.iter().map(|p| (p.length() - 1.0).abs()).fold(0.0, f64::max);
         // Flat triangles through a unit sphere: vertices settle slightly outside, by less than
@@ -119,7 +129,7 @@ mod tests {
         // Only the upper hemisphere is sampled.
         let points: Vec<DVec3> = Dome::new(25).positions.into_iter().filter(|p| p.z > 0.2).collect();
         let mut w = dome.positions.clone();
-        let params = RefineParams { iterations: 5, step: 1.0, smoothing: 0.5 };
+        let params = RefineParams { iterations: 5, step: 1.0, smoothing: (0.5, 0.5) };
         refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {});
         assert!(w.iter().all(|p| p.is_finite()));
         assert!(w.iter().all(|p| p.length() < 1.1));
