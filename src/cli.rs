@@ -50,7 +50,7 @@ pub enum MappingArg {
 pub enum PresetArg {
     /// The paper's Venus run: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage.
     Paper,
-    /// The project's default: the paper's schedule followed by the fitting stage.
+    /// The project's default: the paper's schedule with σ ending at 0.03, then the fitting stage.
     Default,
 }
 

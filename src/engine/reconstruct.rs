@@ -49,9 +49,11 @@ impl Params {
         };
         match p {
             Preset::Paper => Params { frequency: 16, train: paper_train, refine: RefineParams::OFF },
+            // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
+            // as in the paper's hole, noise and mixed-cloud runs), then the fitting stage.
             Preset::Default => Params {
                 frequency: 16,
-                train: paper_train,
+                train: TrainParams { sigma: (0.3, 0.03), ..paper_train },
                 refine: RefineParams::DEFAULT,
             },
         }

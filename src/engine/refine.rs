@@ -43,9 +43,9 @@ pub struct RefineParams {
 }
 
 impl RefineParams {
-    pub const OFF: RefineParams = RefineParams { iterations: 0, step: 1.0, smoothing: (0.3, 0.02) };
+    pub const OFF: RefineParams = RefineParams { iterations: 0, ..RefineParams::DEFAULT };
     /// The default schedule's stage (measured on Igea at f = 16; see the README).
-    pub const DEFAULT: RefineParams = RefineParams { iterations: 30, step: 1.0, smoothing: (0.3, 0.02) };
+    pub const DEFAULT: RefineParams = RefineParams { iterations: 30, step: 1.0, smoothing: (0.2, 0.0) };
 }
 
 /// Area-weighted unit vertex normals (zero-area neighbourhoods fall back to the radial direction).
@@ -94,16 +94,54 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
             let to_centroid = centroid - old[v];
             let nv = normals[v];
             if den[v] > 1e-12 {
-                let data = num[v] / den[v] * params.step;
+                // No vertex moves more than a third of its mean ring edge per iteration:
+                // a longer step can carry it across a neighbour and fold the fan.
+                let reach = ring.iter().map(|&j| (old[j as usize] - old[v]).length()).sum::<f64>() / ring.len() as f64 / 3.0;
+                let data = (num[v] / den[v] * params.step).clamp_length_max(reach);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing;
                 weights[v] = old[v] + data + tangential;
             } else {
                 weights[v] = old[v] + to_centroid * smoothing.max(0.5);
             }
         }
+        relieve_creases(dome, weights);
         on_iteration(it + 1);
     }
     true
+}
+
+/// Smooths the four vertices around every edge whose two triangles' normals point more than
+/// 90° apart. The data can pull a mesh into a V-groove sharper than its resolution can hold
+/// (a lip line, a nostril); left alone, such a groove ends as a folded edge.
+fn relieve_creases(dome: &Dome, weights: &mut [DVec3]) {
+    let tris = &dome.triangles;
+    let normals: Vec<DVec3> = tris
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| weights[i as usize]);
+            (b - a).cross(c - a).normalize_or_zero()
+        })
+        .collect();
+    let mut sharp = vec![false; weights.len()];
+    for (v, fan) in dome.fans.iter().enumerate() {
+        for k in 0..fan.len() {
+            let (t0, t1) = (fan[k] as usize, fan[(k + 1) % fan.len()] as usize);
+            if normals[t0].dot(normals[t1]) < 0.0 {
+                sharp[v] = true;
+                for &i in tris[t0].iter().chain(&tris[t1]) {
+                    sharp[i as usize] = true;
+                }
+            }
+        }
+    }
+    let old = weights.to_vec();
+    for (v, w) in weights.iter_mut().enumerate() {
+        if sharp[v] {
+            let ring = &dome.ring[v];
+            let centroid = ring.iter().map(|&j| old[j as usize]).sum::<DVec3>() / ring.len() as f64;
+            *w = old[v] + (centroid - old[v]) * 0.5;
+        }
+    }
 }
 
 #[cfg(test)]
