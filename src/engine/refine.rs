@@ -28,7 +28,9 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::dome::Dome;
-use super::fan::project_barycentric;
+use rayon::prelude::*;
+
+use super::fan::{closest_point_on_triangle, project_barycentric};
 use super::measures::closest_on_mesh;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -64,6 +66,7 @@ pub fn vertex_normals(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<DVec3>
 /// Runs the stage on normalized weights in place. Returns `false` if cancelled.
 pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &RefineParams, cancel: &AtomicBool, mut on_iteration: impl FnMut(u32)) -> bool {
     let tris = &dome.triangles;
+    let mut last: Vec<u32> = Vec::new();
     for it in 0..params.iterations {
         if cancel.load(Ordering::Relaxed) {
             return false;
@@ -73,7 +76,9 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
         let normals = vertex_normals(weights, tris);
         let mut num = vec![DVec3::ZERO; weights.len()];
         let mut den = vec![0.0f64; weights.len()];
-        for ((t, q), p) in closest_on_mesh(points, weights, tris).into_iter().zip(points) {
+        let nearest = if it == 0 { closest_on_mesh(points, weights, tris) } else { walk_to_closest(dome, points, weights, &last) };
+        last = nearest.iter().map(|&(t, _)| t).collect();
+        for (&(t, q), p) in nearest.iter().zip(points) {
             if t == u32::MAX {
                 continue;
             }
@@ -108,6 +113,46 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
         on_iteration(it + 1);
     }
     true
+}
+
+/// Closest point on the mesh for every point, found by walking from the triangle that was
+/// closest at the previous iteration: move to the closest triangle among those sharing a
+/// vertex with the current one until none is closer. The mesh moves little between
+/// iterations, so this is the exact answer almost always and costs ~20 point-triangle tests
+/// instead of a tree search; it is a heuristic used only by this stage (the reported fit is
+/// always measured exactly, by [`closest_on_mesh`]).
+fn walk_to_closest(dome: &Dome, points: &[DVec3], weights: &[DVec3], start: &[u32]) -> Vec<(u32, DVec3)> {
+    let tris = &dome.triangles;
+    points
+        .par_iter()
+        .zip(start)
+        .map(|(&p, &t0)| {
+            if t0 == u32::MAX {
+                return (t0, p);
+            }
+            let closest = |t: u32| {
+                let [a, b, c] = tris[t as usize].map(|i| weights[i as usize]);
+                let q = closest_point_on_triangle(a, b, c, p);
+                ((q - p).length_squared(), q)
+            };
+            let (mut best_t, (mut best_d, mut best_q)) = (t0, closest(t0));
+            for _ in 0..64 {
+                let current = best_t;
+                for &v in &tris[current as usize] {
+                    for &t in &dome.fans[v as usize] {
+                        let (d, q) = closest(t);
+                        if d < best_d || (d == best_d && t < best_t) {
+                            (best_t, best_d, best_q) = (t, d, q);
+                        }
+                    }
+                }
+                if best_t == current {
+                    break;
+                }
+            }
+            (best_t, best_q)
+        })
+        .collect()
 }
 
 /// Smooths the four vertices around every edge whose two triangles' normals point more than
