@@ -8,13 +8,14 @@
 //! - [`fan`]: the winner's fan triangle for an input (§3.4);
 //! - [`scmap`]: the Schwarz–Christoffel triangle map (§4);
 //! - [`train`]: the online CSSM / SSOM (§3);
-//! - [`refine`]: the final fitting stage of the default schedule;
+//! - [`refine`]: the final fitting stage of the default schedule ([`normals`]: vertex normals);
 //! - [`conformality`], [`measures`]: the paper's and the geometric measures (§5).
 pub mod conformality;
 pub mod dome;
 pub mod fan;
 pub mod measures;
 pub mod normalize;
+pub mod normals;
 pub mod reconstruct;
 pub mod refine;
 pub mod scmap;

@@ -31,6 +31,7 @@ use super::dome::Dome;
 use rayon::prelude::*;
 
 use super::fan::{closest_point_on_triangle, project_barycentric};
+use super::normals::vertex_normals;
 use super::measures::closest_on_mesh;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -48,19 +49,6 @@ impl RefineParams {
     pub const OFF: RefineParams = RefineParams { iterations: 0, ..RefineParams::DEFAULT };
     /// The default schedule's stage (measured on Igea at f = 16; see the README).
     pub const DEFAULT: RefineParams = RefineParams { iterations: 30, step: 1.0, smoothing: (0.2, 0.0) };
-}
-
-/// Area-weighted unit vertex normals (zero-area neighbourhoods fall back to the radial direction).
-pub fn vertex_normals(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<DVec3> {
-    let mut n = vec![DVec3::ZERO; positions.len()];
-    for t in triangles {
-        let [a, b, c] = t.map(|i| positions[i as usize]);
-        let area_n = (b - a).cross(c - a);
-        for &i in t {
-            n[i as usize] += area_n;
-        }
-    }
-    n.iter().zip(positions).map(|(v, p)| v.try_normalize().or(p.try_normalize()).unwrap_or(DVec3::Z)).collect()
 }
 
 /// Runs the stage on normalized weights in place. Returns `false` if cancelled.
