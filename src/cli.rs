@@ -22,12 +22,15 @@ use crate::report;
 #[derive(Parser, Debug)]
 #[command(name = "cssm", version, about = "Conformal spherical self-organizing map: point cloud → closed regular mesh + conformal sphere map")]
 pub struct Cli {
+    /// What to do; without one, `serve` with its defaults (and `CSSM_*` variables).
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
 }
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Run the HTTP service (the default when no command is given).
+    Serve(crate::service::ServeArgs),
     /// Reconstruct a closed mesh from a point cloud (PLY, OBJ, XYZ/CSV, glTF/GLB).
     Reconstruct(ReconstructArgs),
     /// Run the benchmark on a real cloud and print its figures.

@@ -7,6 +7,7 @@
 //! - [`engine`]: cloud → mesh + sphere map + measures; plain synchronous code, no I/O;
 //! - [`io::write`]: mesh → `.glb` / `.ply` / `.obj` bytes;
 //! - [`report`]: measures → report JSON and SVG figure;
+//! - [`service`]: the HTTP service (axum, sqlx/SQLite, rayon workers, SSE) over the engine;
 //! - [`cli`], [`bench`]: the `cssm` command line over all of the above.
 // `!(x > 0.0)` is deliberate throughout: it is true for NaN, which is exactly what the
 // degenerate-input guards want.
@@ -18,3 +19,4 @@ pub mod engine;
 pub mod gltf_validator;
 pub mod io;
 pub mod report;
+pub mod service;

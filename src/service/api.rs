@@ -1,0 +1,584 @@
+//! The HTTP handlers of `/v1` (contract: `openapi.yaml`).
+
+use std::convert::Infallible;
+use std::time::Duration;
+
+use axum::body::{Body, Bytes};
+use axum::extract::{Multipart, Path, Query, Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use futures_util::StreamExt;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use tokio::io::{AsyncReadExt, AsyncSeekExt};
+use tokio_stream::wrappers::ReceiverStream;
+
+use super::db::{now, JobRow};
+use super::problem::{ApiResult, Problem};
+use super::upload::{parse_format, store_cloud, CloudView};
+use super::AppState;
+use crate::engine::dome;
+use crate::engine::reconstruct::{validate, Params, Preset};
+use crate::engine::refine::RefineParams;
+use crate::engine::train::{Mapping, Method};
+
+// ---------------------------------------------------------------- clouds
+
+#[derive(Deserialize)]
+pub struct FormatQuery {
+    format: Option<String>,
+}
+
+fn is_multipart(headers: &HeaderMap) -> bool {
+    content_type(headers).starts_with("multipart/form-data")
+}
+
+fn content_type(headers: &HeaderMap) -> String {
+    headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_ascii_lowercase()
+}
+
+async fn multipart(req: Request, state: &AppState) -> ApiResult<Multipart> {
+    use axum::extract::FromRequest;
+    Multipart::from_request(req, state).await.map_err(|e| Problem::bad_request(format!("malformed multipart request: {e}")))
+}
+
+fn created(location: String, status: StatusCode, body: Value) -> Response {
+    let mut resp = (status, Json(body)).into_response();
+    if let Ok(v) = HeaderValue::from_str(&location) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    resp
+}
+
+/// `POST /v1/clouds`: the body is the file, or a multipart form with a `file` field.
+pub async fn upload_cloud(State(state): State<AppState>, Query(q): Query<FormatQuery>, req: Request) -> ApiResult<Response> {
+    let format = parse_format(q.format.as_deref())?;
+    let headers = req.headers().clone();
+    let (row, new) = if is_multipart(&headers) {
+        let mut mp = multipart(req, &state).await?;
+        let mut found = None;
+        while let Some(field) = mp.next_field().await.map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))? {
+            if field.name() == Some("file") {
+                found = Some(store_cloud(&state, field, format).await?);
+                break;
+            }
+        }
+        found.ok_or_else(|| Problem::invalid("file", "the multipart form has no `file` field"))?
+    } else {
+        let ct = content_type(&headers);
+        // curl's --data-binary labels the body application/x-www-form-urlencoded unless told
+        // otherwise; the bytes are the file either way, so accept that too.
+        if !(ct.is_empty() || ct.starts_with("application/octet-stream") || ct.starts_with("application/x-www-form-urlencoded")) {
+            return Err(Problem::unsupported_media(format!("send the file as application/octet-stream or multipart/form-data, not {ct:?}")));
+        }
+        store_cloud(&state, req.into_body().into_data_stream(), format).await?
+    };
+    let status = if new { StatusCode::CREATED } else { StatusCode::OK };
+    Ok(created(format!("/v1/clouds/{}", row.id), status, json!(CloudView::from(&row))))
+}
+
+pub async fn get_cloud(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    let row = state.jobs.db.cloud(&id).await?.ok_or_else(|| Problem::not_found("cloud", &id))?;
+    Ok(Json(json!(CloudView::from(&row))))
+}
+
+pub async fn delete_cloud(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<StatusCode> {
+    let row = state.jobs.db.cloud(&id).await?.ok_or_else(|| Problem::not_found("cloud", &id))?;
+    match state.jobs.db.delete_cloud(&id).await? {
+        None => Err(Problem::not_found("cloud", &id)),
+        Some(false) => Err(Problem::conflict("cloud-in-use", "a queued or running job uses this cloud")),
+        Some(true) => {
+            let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
+            Ok(StatusCode::NO_CONTENT)
+        }
+    }
+}
+
+// ---------------------------------------------------------------- jobs
+
+/// The body of `POST /v1/jobs` (unknown fields are an error).
+#[derive(Debug, Deserialize, serde::Serialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct JobRequest {
+    pub cloud_id: Option<String>,
+    pub method: Option<Method>,
+    pub frequency: Option<u32>,
+    pub target_vertices: Option<usize>,
+    pub epochs: Option<u32>,
+    pub alpha: Option<[f64; 2]>,
+    pub sigma: Option<[f64; 2]>,
+    pub mapping: Option<Mapping>,
+    pub seed: Option<u64>,
+    pub preset: Option<Preset>,
+    pub init_job_id: Option<String>,
+    pub snapshot_every: Option<u32>,
+    pub cutoff: Option<f64>,
+    pub refine_iterations: Option<u32>,
+}
+
+fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
+    serde_json::from_slice(bytes).map_err(|e| match e.classify() {
+        serde_json::error::Category::Data => Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", format!("invalid job parameters: {e}")),
+        _ => Problem::bad_request(format!("the body is not valid JSON: {e}")),
+    })
+}
+
+/// Resolves a request into engine parameters, enforcing the service's limits.
+fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
+    let mut p = Params::preset(r.preset.unwrap_or(Preset::Default));
+    if r.frequency.is_some() && r.target_vertices.is_some() {
+        return Err(Problem::invalid("frequency", "give frequency or target_vertices, not both"));
+    }
+    if let Some(f) = r.frequency {
+        p.frequency = f;
+    }
+    if let Some(n) = r.target_vertices {
+        p.frequency = dome::frequency_for_vertices(n).ok_or_else(|| Problem::invalid("target_vertices", format!("{n} vertices exceed the largest dome")))?;
+    }
+    let cfg = &state.config;
+    if p.frequency > cfg.max_frequency {
+        return Err(Problem::invalid("frequency", format!("frequency {} exceeds the limit of {}", p.frequency, cfg.max_frequency)).with_limit("max_frequency"));
+    }
+    if let Some(m) = r.method {
+        p.train.method = m;
+    }
+    if let Some(m) = r.mapping {
+        p.train.mapping = m;
+    }
+    if let Some(e) = r.epochs {
+        p.train.epochs = e;
+    }
+    if p.train.epochs > cfg.max_epochs {
+        return Err(Problem::invalid("epochs", format!("{} epochs exceed the limit of {}", p.train.epochs, cfg.max_epochs)).with_limit("max_epochs"));
+    }
+    if p.train.epochs == 0 {
+        return Err(Problem::invalid("epochs", "at least 1 epoch"));
+    }
+    if let Some([a, b]) = r.alpha {
+        p.train.alpha = (a, b);
+    }
+    if let Some([a, b]) = r.sigma {
+        p.train.sigma = (a, b);
+    }
+    if let Some(s) = r.seed {
+        p.train.seed = s;
+    }
+    if let Some(c) = r.cutoff {
+        p.train.cutoff = c;
+    }
+    if let Some(k) = r.snapshot_every {
+        p.train.snapshot_every = k;
+    }
+    if let Some(i) = r.refine_iterations {
+        p.refine = RefineParams { iterations: i, ..RefineParams::DEFAULT };
+    }
+    validate(&p).map_err(|e| match e {
+        crate::engine::reconstruct::ReconstructError::Invalid { field, message } => Problem::invalid(field, format!("{field}: {message}")),
+        crate::engine::reconstruct::ReconstructError::Frequency(f) => Problem::invalid("frequency", format!("frequency {f} is outside 1..=128")),
+        other => Problem::invalid("params", other.to_string()),
+    })?;
+    Ok(p)
+}
+
+/// The job resource as the API shows it.
+async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
+    let parse = |s: &Option<String>| s.as_deref().and_then(|t| serde_json::from_str::<Value>(t).ok()).unwrap_or(Value::Null);
+    let mut artifacts = serde_json::Map::new();
+    for a in state.jobs.db.artifacts(&j.id).await? {
+        artifacts.insert(a.name.clone(), json!({"url": format!("/v1/jobs/{}/{}", j.id, a.name), "bytes": a.bytes, "sha256": a.sha256, "content_type": a.content_type}));
+    }
+    Ok(json!({
+        "id": j.id,
+        "state": j.state,
+        "cloud_id": j.cloud_id,
+        "init_job_id": j.init_job_id,
+        "params": parse(&Some(j.params.clone())),
+        "request": parse(&Some(j.request.clone())),
+        "progress": parse(&j.progress),
+        "error": parse(&j.error),
+        "result": parse(&j.result),
+        "cancel_requested": j.cancel_requested != 0,
+        "attempts": j.attempts,
+        "resumed_from_epoch": j.resumed_from_epoch,
+        "timings": {"created_at": j.created_at, "started_at": j.started_at, "finished_at": j.finished_at},
+        "artifacts": artifacts,
+        "links": {
+            "self": format!("/v1/jobs/{}", j.id),
+            "events": format!("/v1/jobs/{}/events", j.id),
+            "cancel": format!("/v1/jobs/{}/cancel", j.id),
+        },
+    }))
+}
+
+async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Response> {
+    if state.is_shutting_down() {
+        return Err(Problem::unavailable("the server is shutting down"));
+    }
+    let cloud_id = req.cloud_id.clone().ok_or_else(|| Problem::invalid("cloud_id", "cloud_id is required"))?;
+    let params = resolve(state, &req)?;
+    if state.jobs.db.cloud(&cloud_id).await?.is_none() {
+        return Err(Problem::invalid("cloud_id", format!("no cloud with id {cloud_id:?}")));
+    }
+    if let Some(init) = &req.init_job_id {
+        let j = state.jobs.db.job(init).await?.ok_or_else(|| Problem::invalid("init_job_id", format!("no job with id {init:?}")))?;
+        if j.state != "succeeded" {
+            return Err(Problem::conflict("init-job-not-finished", format!("job {init} is {}, not succeeded", j.state)));
+        }
+        let jp: Params = serde_json::from_str(&j.params).map_err(Problem::internal)?;
+        if jp.frequency != params.frequency {
+            return Err(Problem::invalid("init_job_id", format!("job {init} has frequency {}, this job asks for {}", jp.frequency, params.frequency)));
+        }
+    }
+    let row = JobRow {
+        id: uuid::Uuid::now_v7().to_string(),
+        seq: 0,
+        cloud_id,
+        init_job_id: req.init_job_id.clone(),
+        request: serde_json::to_string(&req).map_err(Problem::internal)?,
+        params: serde_json::to_string(&params).map_err(Problem::internal)?,
+        state: "queued".into(),
+        cancel_requested: 0,
+        progress: None,
+        error: None,
+        result: None,
+        attempts: 0,
+        resumed_from_epoch: None,
+        created_at: now(),
+        started_at: None,
+        finished_at: None,
+        version: 0,
+    };
+    if !state.jobs.db.insert_job(&row, state.config.queue_capacity, &json!({"state": "queued"}).to_string()).await? {
+        return Err(Problem::queue_full(5));
+    }
+    state.jobs.poke();
+    let stored = state.jobs.db.job(&row.id).await?.ok_or_else(|| Problem::internal("job vanished"))?;
+    Ok(created(format!("/v1/jobs/{}", row.id), StatusCode::ACCEPTED, job_view(state, &stored).await?))
+}
+
+/// `POST /v1/jobs`: JSON parameters, or multipart with a `file` and a `params` part.
+pub async fn create_job(State(state): State<AppState>, req: Request) -> ApiResult<Response> {
+    let headers = req.headers().clone();
+    if is_multipart(&headers) {
+        let mut mp = multipart(req, &state).await?;
+        let (mut cloud, mut params) = (None, None);
+        while let Some(field) = mp.next_field().await.map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))? {
+            match field.name() {
+                Some("file") => cloud = Some(store_cloud(&state, field, None).await?.0),
+                Some("params") => {
+                    let bytes = field.bytes().await.map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?;
+                    params = Some(parse_job_request(&bytes)?);
+                }
+                Some(other) => return Err(Problem::invalid(other, format!("unknown form field {other:?}; expected `file` and `params`"))),
+                None => return Err(Problem::bad_request("a form field has no name")),
+            }
+        }
+        let cloud = cloud.ok_or_else(|| Problem::invalid("file", "the multipart form has no `file` field"))?;
+        let mut r = params.unwrap_or_default();
+        if r.cloud_id.is_some() {
+            return Err(Problem::invalid("cloud_id", "give either a file or a cloud_id, not both"));
+        }
+        r.cloud_id = Some(cloud.id);
+        return create_job_from(&state, r).await;
+    }
+    let ct = content_type(&headers);
+    if !ct.starts_with("application/json") {
+        return Err(Problem::unsupported_media(format!("send the job as application/json or multipart/form-data, not {ct:?}")));
+    }
+    let bytes = axum::body::to_bytes(req.into_body(), 1 << 20).await.map_err(|_| Problem::too_large("json_body", "the JSON body exceeds 1 MiB"))?;
+    create_job_from(&state, parse_job_request(&bytes)?).await
+}
+
+fn job_etag(j: &JobRow) -> String {
+    format!("\"{}-{}\"", j.id, j.version)
+}
+
+fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
+    headers
+        .get(header::IF_NONE_MATCH)
+        .and_then(|v| v.to_str().ok())
+        .map(|v| v.split(',').any(|t| { let t = t.trim(); t == "*" || t == etag || t.strip_prefix("W/") == Some(etag) }))
+        .unwrap_or(false)
+}
+
+pub async fn get_job(State(state): State<AppState>, Path(id): Path<String>, headers: HeaderMap) -> ApiResult<Response> {
+    let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+    let etag = job_etag(&j);
+    let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
+    if etag_matches(&headers, &etag) {
+        let mut resp = StatusCode::NOT_MODIFIED.into_response();
+        resp.headers_mut().insert(header::ETAG, tag);
+        return Ok(resp);
+    }
+    let mut resp = Json(job_view(&state, &j).await?).into_response();
+    resp.headers_mut().insert(header::ETAG, tag);
+    resp.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    Ok(resp)
+}
+
+#[derive(Deserialize)]
+pub struct ListQuery {
+    state: Option<String>,
+    limit: Option<String>,
+    cursor: Option<String>,
+}
+
+pub async fn list_jobs(State(state): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<Json<Value>> {
+    if let Some(s) = &q.state {
+        if !matches!(s.as_str(), "queued" | "running" | "succeeded" | "failed" | "cancelled") {
+            return Err(Problem::invalid("state", format!("unknown state {s:?}")));
+        }
+    }
+    let limit: i64 = match &q.limit {
+        None => 20,
+        Some(l) => l.parse().ok().filter(|n| (1..=100).contains(n)).ok_or_else(|| Problem::invalid("limit", "limit must be an integer in 1..=100"))?,
+    };
+    let before: Option<i64> = match &q.cursor {
+        None => None,
+        Some(c) => Some(c.parse().ok().filter(|n: &i64| *n > 0).ok_or_else(|| Problem::invalid("cursor", "not a cursor this server issued"))?),
+    };
+    let rows = state.jobs.db.list_jobs(q.state.as_deref(), before, limit + 1).await?;
+    let more = rows.len() as i64 > limit;
+    let mut items = Vec::new();
+    for j in rows.iter().take(limit as usize) {
+        items.push(job_view(&state, j).await?);
+    }
+    let next = if more { rows.get(limit as usize - 1).map(|j| j.seq.to_string()) } else { None };
+    Ok(Json(json!({"items": items, "next_cursor": next})))
+}
+
+pub async fn cancel_job(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+    let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+    if j.is_finished() {
+        return Err(Problem::conflict("job-finished", format!("job {id} is already {}", j.state)));
+    }
+    match state.jobs.cancel(&j).await? {
+        None => Err(Problem::conflict("job-finished", format!("job {id} has already finished"))),
+        Some(_) => {
+            let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+            Ok((StatusCode::ACCEPTED, Json(job_view(&state, &j).await?)).into_response())
+        }
+    }
+}
+
+pub async fn delete_job(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<StatusCode> {
+    let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+    if !j.is_finished() {
+        return Err(Problem::conflict("job-not-finished", format!("job {id} is {}; cancel it first", j.state)));
+    }
+    if state.jobs.db.delete_job(&id).await? {
+        let _ = tokio::fs::remove_dir_all(state.jobs.store.job_dir(&id)).await;
+    }
+    Ok(StatusCode::NO_CONTENT)
+}
+
+// ---------------------------------------------------------------- events
+
+/// `GET /v1/jobs/{id}/events`: everything after `Last-Event-ID`, then live events, ending
+/// after the terminal `state` event.
+pub async fn job_events(State(state): State<AppState>, Path(id): Path<String>, headers: HeaderMap) -> ApiResult<Response> {
+    state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+    let last: i64 = match headers.get("last-event-id").and_then(|v| v.to_str().ok()) {
+        None => 0,
+        Some(v) => v.trim().parse().map_err(|_| Problem::bad_request("Last-Event-ID must be an event id this server sent"))?,
+    };
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<SseEvent, Infallible>>(64);
+    let jobs = state.jobs.clone();
+    let mut shutdown = state.shutdown.clone();
+    tokio::spawn(async move {
+        let mut live = jobs.hub.subscribe(&id);
+        let mut sent = last;
+        let to_sse = |seq: i64, kind: &str, data: &str| SseEvent::default().id(seq.to_string()).event(kind).data(data);
+        // Backlog from the database, then live; on lag, back to the database.
+        let mut from_db = true;
+        loop {
+            if from_db {
+                let rows = match jobs.db.events_after(&id, sent).await {
+                    Ok(r) => r,
+                    Err(_) => return,
+                };
+                for r in rows {
+                    let terminal = super::hub::JobEvent { seq: r.seq, kind: r.kind.clone(), data: r.data.clone() }.is_terminal();
+                    if tx.send(Ok(to_sse(r.seq, &r.kind, &r.data))).await.is_err() {
+                        return;
+                    }
+                    sent = r.seq;
+                    if terminal {
+                        return;
+                    }
+                }
+                from_db = false;
+            }
+            tokio::select! {
+                ev = live.recv() => match ev {
+                    Ok(ev) => {
+                        if ev.seq <= sent {
+                            continue;
+                        }
+                        if ev.seq > sent + 1 {
+                            from_db = true; // a gap: read it from the database
+                            continue;
+                        }
+                        let terminal = ev.is_terminal();
+                        if tx.send(Ok(to_sse(ev.seq, &ev.kind, &ev.data))).await.is_err() {
+                            return;
+                        }
+                        sent = ev.seq;
+                        if terminal {
+                            return;
+                        }
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => from_db = true,
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => {
+                        // The job finished (its channel closed): the rest is in the database.
+                        from_db = true;
+                        live = jobs.hub.subscribe(&id);
+                    }
+                },
+                _ = shutdown.changed() => return,
+            }
+        }
+    });
+    let sse = Sse::new(ReceiverStream::new(rx)).keep_alive(KeepAlive::new().interval(Duration::from_secs(10)).text("keep-alive"));
+    Ok(sse.into_response())
+}
+
+// ---------------------------------------------------------------- artifacts
+
+/// Parses a single `bytes=a-b` range against a length; `Err` for unsatisfiable.
+fn parse_range(h: &str, len: u64) -> Option<Result<(u64, u64), ()>> {
+    let spec = h.trim().strip_prefix("bytes=")?;
+    if spec.contains(',') {
+        return None; // multiple ranges: serve the whole file
+    }
+    let (a, b) = spec.split_once('-')?;
+    let r = match (a.trim(), b.trim()) {
+        ("", "") => return Some(Err(())),
+        ("", n) => {
+            let n: u64 = n.parse().ok()?;
+            if n == 0 || len == 0 {
+                return Some(Err(()));
+            }
+            (len.saturating_sub(n), len - 1)
+        }
+        (s, "") => {
+            let s: u64 = s.parse().ok()?;
+            if s >= len {
+                return Some(Err(()));
+            }
+            (s, len - 1)
+        }
+        (s, e) => {
+            let (s, e): (u64, u64) = (s.parse().ok()?, e.parse().ok()?);
+            if s > e || s >= len {
+                return Some(Err(()));
+            }
+            (s, e.min(len - 1))
+        }
+    };
+    Some(Ok(r))
+}
+
+pub async fn artifact(State(state): State<AppState>, Path((id, name)): Path<(String, String)>, headers: HeaderMap) -> ApiResult<Response> {
+    serve_artifact(&state, &id, &name, &headers).await
+}
+
+pub async fn snapshot(State(state): State<AppState>, Path((id, file)): Path<(String, String)>, headers: HeaderMap) -> ApiResult<Response> {
+    serve_artifact(&state, &id, &format!("snapshots/{file}"), &headers).await
+}
+
+async fn serve_artifact(state: &AppState, id: &str, name: &str, headers: &HeaderMap) -> ApiResult<Response> {
+    let j = state.jobs.db.job(id).await?.ok_or_else(|| Problem::not_found("job", id))?;
+    let a = match state.jobs.db.artifact(id, name).await? {
+        Some(a) => a,
+        None if !j.is_finished() && !name.starts_with("snapshots/") => {
+            return Err(Problem::conflict("job-not-finished", format!("job {id} is {}; {name} exists once it has succeeded", j.state)))
+        }
+        None => return Err(Problem::not_found("artifact", &format!("{id}/{name}"))),
+    };
+    let etag = format!("\"{}\"", a.sha256);
+    let mut base = HeaderMap::new();
+    base.insert(header::ETAG, HeaderValue::from_str(&etag).map_err(Problem::internal)?);
+    base.insert(header::ACCEPT_RANGES, HeaderValue::from_static("bytes"));
+    base.insert(header::CONTENT_TYPE, HeaderValue::from_str(&a.content_type).map_err(Problem::internal)?);
+    if etag_matches(headers, &etag) {
+        return Ok((StatusCode::NOT_MODIFIED, base).into_response());
+    }
+    let len = a.bytes as u64;
+    let range = headers.get(header::RANGE).and_then(|v| v.to_str().ok()).and_then(|h| parse_range(h, len));
+    let mut file = tokio::fs::File::open(&a.path).await?;
+    match range {
+        Some(Err(())) => {
+            let mut resp = Problem::new(StatusCode::RANGE_NOT_SATISFIABLE, "range-not-satisfiable", format!("the artifact has {len} bytes")).into_response();
+            resp.headers_mut().insert(header::CONTENT_RANGE, HeaderValue::from_str(&format!("bytes */{len}")).map_err(Problem::internal)?);
+            Ok(resp)
+        }
+        Some(Ok((s, e))) => {
+            file.seek(std::io::SeekFrom::Start(s)).await?;
+            let mut buf = vec![0u8; (e - s + 1) as usize];
+            file.read_exact(&mut buf).await?;
+            base.insert(header::CONTENT_RANGE, HeaderValue::from_str(&format!("bytes {s}-{e}/{len}")).map_err(Problem::internal)?);
+            Ok((StatusCode::PARTIAL_CONTENT, base, Bytes::from(buf)).into_response())
+        }
+        None => {
+            let body = Body::from_stream(tokio_util_stream(file));
+            Ok((StatusCode::OK, base, body).into_response())
+        }
+    }
+}
+
+/// A file as a stream of chunks.
+fn tokio_util_stream(file: tokio::fs::File) -> impl futures_util::Stream<Item = std::io::Result<Bytes>> {
+    futures_util::stream::unfold(file, |mut f| async move {
+        let mut buf = vec![0u8; 64 * 1024];
+        match f.read(&mut buf).await {
+            Ok(0) => None,
+            Ok(n) => {
+                buf.truncate(n);
+                Some((Ok(Bytes::from(buf)), f))
+            }
+            Err(e) => Some((Err(e), f)),
+        }
+    })
+    .boxed()
+}
+
+// ---------------------------------------------------------------- health and metrics
+
+pub async fn healthz() -> Json<Value> {
+    Json(json!({"status": "ok"}))
+}
+
+pub async fn readyz(State(state): State<AppState>) -> Response {
+    let db = state.jobs.db.ping().await;
+    let workers = state.jobs.is_alive();
+    let body = Json(json!({"database": db, "workers": workers, "shutting_down": state.is_shutting_down()}));
+    let ok = db && workers && !state.is_shutting_down();
+    (if ok { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE }, body).into_response()
+}
+
+pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
+    use std::fmt::Write as _;
+    use std::sync::atomic::Ordering;
+    let counts = state.jobs.db.counts_by_state().await?;
+    let mut s = String::new();
+    let _ = writeln!(s, "# HELP cssm_jobs Jobs by state.\n# TYPE cssm_jobs gauge");
+    for st in ["queued", "running", "succeeded", "failed", "cancelled"] {
+        let n = counts.iter().find(|(k, _)| k == st).map(|(_, n)| *n).unwrap_or(0);
+        let _ = writeln!(s, "cssm_jobs{{state=\"{st}\"}} {n}");
+    }
+    let queued = counts.iter().find(|(k, _)| k == "queued").map(|(_, n)| *n).unwrap_or(0);
+    let _ = writeln!(s, "# HELP cssm_queue_depth Jobs waiting for a worker.\n# TYPE cssm_queue_depth gauge\ncssm_queue_depth {queued}");
+    let c = &state.jobs.counters;
+    let _ = writeln!(s, "# HELP cssm_points_processed_total Points presented to the network (points × epochs) by finished jobs.\n# TYPE cssm_points_processed_total counter\ncssm_points_processed_total {}", c.points_processed.load(Ordering::Relaxed));
+    let _ = writeln!(s, "# HELP cssm_job_duration_seconds Wall time of finished jobs since this process started.\n# TYPE cssm_job_duration_seconds histogram");
+    for (i, ub) in super::jobs::DURATION_BUCKETS.iter().enumerate() {
+        let le = if ub.is_infinite() { "+Inf".to_string() } else { ub.to_string() };
+        let _ = writeln!(s, "cssm_job_duration_seconds_bucket{{le=\"{le}\"}} {}", c.duration_buckets[i].load(Ordering::Relaxed));
+    }
+    let _ = writeln!(s, "cssm_job_duration_seconds_sum {}", c.duration_ms_sum.load(Ordering::Relaxed) as f64 / 1000.0);
+    let _ = writeln!(s, "cssm_job_duration_seconds_count {}", c.jobs_finished.load(Ordering::Relaxed));
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s).into_response())
+}

@@ -1,0 +1,483 @@
+//! The job runner: a dispatcher on tokio that claims queued jobs from the database, the engine
+//! running them on a rayon pool (never on a tokio thread), and a sink on tokio that turns what
+//! the engine reports into database rows and live events.
+//!
+//! ```text
+//! POST /v1/jobs ─▶ jobs row (queued) ─▶ dispatcher ─claim─▶ rayon worker: engine::reconstruct
+//!                                                              │ progress, snapshots, checkpoints,
+//!                                                              ▼ artifacts (atomic files)
+//!                          database + Hub ◀── sink (tokio) ◀── Msg channel
+//! ```
+//!
+//! Durability: every epoch the worker writes `checkpoint.bin` atomically. A job found
+//! `running` at start-up (a crash) or interrupted by a shutdown goes back to `queued` and
+//! resumes from its checkpoint, which the training makes bit-identical to an uninterrupted run.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use glam::DVec3;
+use serde_json::{json, Value};
+use tokio::sync::{mpsc, Notify};
+
+use super::db::{ArtifactRow, Db, JobRow};
+use super::hub::{Hub, JobEvent};
+use super::store::Store;
+use crate::engine::reconstruct::{Event, Params, ReconstructError, Start};
+use crate::engine::train::{Checkpoint, TrainError};
+use crate::io::{read, write};
+use crate::report;
+
+/// What a worker tells the sink.
+enum Msg {
+    Progress(Value),
+    Stage(&'static str),
+    Resumed(u32),
+    Snapshot { epoch: u32, artifact: ArtifactRow },
+    Succeeded { artifacts: Vec<ArtifactRow>, summary: Value },
+    Failed(Value),
+    Cancelled,
+    /// Stopped by a server shutdown: back to the queue, resumes from the checkpoint.
+    Interrupted,
+}
+
+/// Per-running-job controls.
+struct Control {
+    cancel: AtomicBool,
+}
+
+/// Counters for `/metrics`.
+#[derive(Default)]
+pub struct Counters {
+    pub points_processed: AtomicU64,
+    pub jobs_finished: AtomicU64,
+    /// Sum of durations of finished jobs, in milliseconds, and a histogram of them.
+    pub duration_ms_sum: AtomicU64,
+    pub duration_buckets: [AtomicU64; DURATION_BUCKETS.len()],
+}
+
+/// Upper bounds (seconds) of the job-duration histogram buckets.
+pub const DURATION_BUCKETS: [f64; 8] = [1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 900.0, f64::INFINITY];
+
+pub struct Jobs {
+    pub db: Db,
+    pub store: Store,
+    pub hub: Arc<Hub>,
+    pub counters: Counters,
+    pool: rayon::ThreadPool,
+    workers: usize,
+    progress_interval: Duration,
+    notify: Notify,
+    running: Mutex<HashMap<String, Arc<Control>>>,
+    shutting_down: AtomicBool,
+    dispatcher_alive: AtomicBool,
+    tx: mpsc::UnboundedSender<(String, Msg)>,
+}
+
+impl Jobs {
+    /// Starts the dispatcher and the sink; re-queues jobs a crash left running.
+    pub async fn start(db: Db, store: Store, workers: usize, progress_interval: Duration) -> anyhow::Result<Arc<Jobs>> {
+        let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).max(workers);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("cssm-worker-{i}")).build()?;
+        let (tx, rx) = mpsc::unbounded_channel();
+        let jobs = Arc::new(Jobs {
+            db,
+            store,
+            hub: Arc::new(Hub::default()),
+            counters: Counters::default(),
+            pool,
+            workers: workers.max(1),
+            progress_interval,
+            notify: Notify::new(),
+            running: Mutex::new(HashMap::new()),
+            shutting_down: AtomicBool::new(false),
+            dispatcher_alive: AtomicBool::new(false),
+            tx,
+        });
+        for id in jobs.db.requeue_interrupted().await? {
+            tracing::warn!(job = %id, "job was running when the server stopped; re-queued to resume from its checkpoint");
+            jobs.emit(&id, "state", json!({"state": "queued", "reason": "server restarted; the job resumes from its last checkpoint"})).await;
+        }
+        tokio::spawn(Jobs::sink(jobs.clone(), rx));
+        tokio::spawn(Jobs::dispatch(jobs.clone()));
+        Ok(jobs)
+    }
+
+    pub fn is_alive(&self) -> bool {
+        self.dispatcher_alive.load(Ordering::Relaxed)
+    }
+
+    pub fn running_count(&self) -> usize {
+        self.running.lock().expect("running lock").len()
+    }
+
+    /// Wakes the dispatcher (a job was queued).
+    pub fn poke(&self) {
+        self.notify.notify_one();
+    }
+
+    /// Stores an event, then wakes the clients following the job.
+    pub async fn emit(&self, job_id: &str, kind: &str, data: Value) {
+        let data = data.to_string();
+        match self.db.append_event(job_id, kind, &data).await {
+            Ok(seq) => self.hub.publish(job_id, JobEvent { seq, kind: kind.to_string(), data }),
+            Err(e) => tracing::error!(job = %job_id, error = %e, "cannot store event"),
+        }
+    }
+
+    /// Cancels a job: a queued one at once, a running one at its next check (≤ 1024 steps).
+    /// Returns the state the job is in afterwards, or `None` if it was already finished.
+    pub async fn cancel(&self, job: &JobRow) -> Result<Option<&'static str>, sqlx::Error> {
+        if self.db.transition(&job.id, &["queued"], "cancelled", None, None).await? {
+            self.emit(&job.id, "state", json!({"state": "cancelled"})).await;
+            return Ok(Some("cancelled"));
+        }
+        if job.state == "running" || self.running.lock().expect("running lock").contains_key(&job.id) {
+            self.db.request_cancel(&job.id).await?;
+            if let Some(c) = self.running.lock().expect("running lock").get(&job.id) {
+                c.cancel.store(true, Ordering::Relaxed);
+            }
+            return Ok(Some("running"));
+        }
+        Ok(None)
+    }
+
+    /// Graceful shutdown: no new jobs start, running ones stop at their next check and go
+    /// back to the queue (their checkpoints make the restart resume). Waits up to `grace`.
+    pub async fn shutdown(&self, grace: Duration) {
+        self.shutting_down.store(true, Ordering::SeqCst);
+        for c in self.running.lock().expect("running lock").values() {
+            c.cancel.store(true, Ordering::SeqCst);
+        }
+        self.notify.notify_one();
+        let deadline = Instant::now() + grace;
+        while self.running_count() > 0 && Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    async fn dispatch(self: Arc<Jobs>) {
+        self.dispatcher_alive.store(true, Ordering::Relaxed);
+        loop {
+            if self.shutting_down.load(Ordering::SeqCst) {
+                break;
+            }
+            while self.running_count() < self.workers && !self.shutting_down.load(Ordering::SeqCst) {
+                match self.db.claim_next().await {
+                    Ok(Some(job)) => self.launch(job).await,
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::error!(error = %e, "cannot claim a job");
+                        break;
+                    }
+                }
+            }
+            // Woken by a new job or a finished one; the timeout is only a safety net.
+            let _ = tokio::time::timeout(Duration::from_secs(2), self.notify.notified()).await;
+        }
+        self.dispatcher_alive.store(false, Ordering::Relaxed);
+    }
+
+    async fn launch(self: &Arc<Jobs>, job: JobRow) {
+        let control = Arc::new(Control { cancel: AtomicBool::new(job.cancel_requested != 0) });
+        self.running.lock().expect("running lock").insert(job.id.clone(), control.clone());
+        self.emit(&job.id, "state", json!({"state": "running", "attempt": job.attempts})).await;
+        tracing::info!(job = %job.id, attempt = job.attempts, "job started");
+        let cloud_sha = self.db.cloud(&job.cloud_id).await.ok().flatten().map(|c| c.sha256);
+        let me = self.clone();
+        self.pool.spawn(move || {
+            let tx = me.tx.clone();
+            let id = job.id.clone();
+            let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud_sha, &control, &tx))) {
+                Ok(m) => m,
+                Err(_) => Msg::Failed(json!({"type": "https://cssm.dev/problems/internal", "title": "Internal error", "detail": "the engine panicked; this is a bug"})),
+            };
+            let _ = tx.send((id, msg));
+        });
+    }
+
+    /// The body of a job, on a rayon thread.
+    fn run(&self, job: &JobRow, cloud_sha: Option<String>, control: &Control, tx: &mpsc::UnboundedSender<(String, Msg)>) -> Msg {
+        let send = |m: Msg| {
+            let _ = tx.send((job.id.clone(), m));
+        };
+        let fail = |kind: &str, detail: String| Msg::Failed(json!({"type": format!("https://cssm.dev/problems/{kind}"), "title": "Job failed", "detail": detail}));
+        let params: Params = match serde_json::from_str(&job.params) {
+            Ok(p) => p,
+            Err(e) => return fail("internal", format!("stored parameters unreadable: {e}")),
+        };
+        let dir = self.store.job_dir(&job.id);
+        if let Err(e) = std::fs::create_dir_all(&dir) {
+            return fail("storage", format!("cannot create the job folder: {e}"));
+        }
+        let cloud_path = match cloud_sha {
+            Some(sha) => self.store.cloud_path(&sha),
+            None => return fail("cloud-missing", format!("cloud {} no longer exists", job.cloud_id)),
+        };
+        let points = match std::fs::read(&cloud_path).map_err(|e| e.to_string()).and_then(|b| read::read_cloud(&b, None).map_err(|e| e.to_string())) {
+            Ok((c, _)) => c.points,
+            Err(e) => return fail("unreadable-cloud", e),
+        };
+        let checkpoint_path = dir.join("checkpoint.bin");
+        let start = match read_checkpoint(&checkpoint_path, params.frequency) {
+            Some(ck) => {
+                send(Msg::Resumed(ck.epoch));
+                Start::Resume(ck)
+            }
+            None => match &job.init_job_id {
+                Some(init) => match read_weights(&self.store.job_dir(init).join("weights.bin")) {
+                    Some(w) => Start::Weights(w),
+                    None => return fail("init-missing", format!("the weights of job {init} are gone")),
+                },
+                None => Start::Sphere,
+            },
+        };
+
+        let began = Instant::now();
+        let mut snapshot_err = None;
+        let result = crate::engine::reconstruct(&points, &params, start, &control.cancel, self.progress_interval, &mut |ev| match ev {
+            Event::Progress(p) => {
+                let eta = if p.fraction > 0.0 { p.elapsed_s / p.fraction * (1.0 - p.fraction) } else { f64::NAN };
+                send(Msg::Progress(json!({
+                    "stage": "training", "epoch": p.epoch, "epochs": p.epochs, "fraction": p.fraction,
+                    "alpha": p.alpha, "sigma": p.sigma, "mean_winner_distance": p.mean_winner_distance,
+                    "elapsed_s": began.elapsed().as_secs_f64(), "eta_s": if eta.is_finite() { json!(eta) } else { Value::Null },
+                })))
+            }
+            Event::Stage(s) => send(Msg::Stage(match s {
+                crate::engine::reconstruct::Stage::Training => "training",
+                crate::engine::reconstruct::Stage::Refining => "refining",
+                crate::engine::reconstruct::Stage::Measuring => "measuring",
+            })),
+            Event::Snapshot { epoch, weights } => {
+                let dome = crate::engine::dome::Dome::new(params.frequency);
+                let mesh = write::ExportMesh { positions: &weights, triangles: &dome.triangles, sphere: &dome.positions, log_m: &[], qc: &[], extras: json!({"epoch": epoch}) };
+                match write::glb_bytes(&mesh).map_err(|e| e.to_string()).and_then(|b| self.put(&dir, &format!("snapshots/{epoch}.glb"), "model/gltf-binary", &b).map_err(|e| e.to_string())) {
+                    Ok(artifact) => send(Msg::Snapshot { epoch, artifact }),
+                    Err(e) => snapshot_err = Some(e),
+                }
+            }
+            Event::Checkpoint(ck) => {
+                if let Err(e) = self.store.write_atomic(&checkpoint_path, &encode_checkpoint(ck)) {
+                    tracing::warn!(job = %job.id, error = %e, "cannot write checkpoint");
+                }
+            }
+        });
+        match result {
+            Ok(rec) => {
+                self.counters.points_processed.fetch_add(points.len() as u64 * params.train.epochs as u64, Ordering::Relaxed);
+                match self.write_artifacts(&dir, &params, job, &rec) {
+                    Ok(artifacts) => {
+                        let _ = std::fs::remove_file(&checkpoint_path);
+                        let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
+                        summary["timing"] = json!(rec.timing);
+                        if let Some(e) = snapshot_err {
+                            summary["snapshot_error"] = json!(e);
+                        }
+                        Msg::Succeeded { artifacts, summary }
+                    }
+                    Err(e) => fail("storage", format!("cannot write the results: {e}")),
+                }
+            }
+            Err(ReconstructError::Train(TrainError::Cancelled)) if self.shutting_down.load(Ordering::SeqCst) => Msg::Interrupted,
+            Err(ReconstructError::Train(TrainError::Cancelled)) => Msg::Cancelled,
+            Err(e) => fail("invalid-job", e.to_string()),
+        }
+    }
+
+    fn put(&self, dir: &Path, name: &str, content_type: &str, bytes: &[u8]) -> std::io::Result<ArtifactRow> {
+        let path = dir.join(name);
+        let sha256 = self.store.write_atomic(&path, bytes)?;
+        Ok(ArtifactRow { name: name.to_string(), path: path.display().to_string(), sha256, bytes: bytes.len() as i64, content_type: content_type.to_string() })
+    }
+
+    fn write_artifacts(&self, dir: &Path, params: &Params, job: &JobRow, rec: &crate::engine::Reconstruction) -> anyhow::Result<Vec<ArtifactRow>> {
+        let extras = report::mesh_extras(params, rec);
+        let mesh = report::export_mesh(rec, extras);
+        let mut glb = Vec::new();
+        write::write_glb(&mesh, &mut glb)?;
+        let mut ply = Vec::new();
+        write::write_ply(&mesh, &mut ply)?;
+        let mut obj = Vec::new();
+        write::write_obj(&mesh, &mut obj)?;
+        let input = report::InputInfo { name: job.cloud_id.clone(), format: "cloud".into(), points: 0, bbox_min: [0.0; 3], bbox_max: [0.0; 3] };
+        let report_json = serde_json::to_vec_pretty(&report::report_json(params, &input, rec))?;
+        let svg = report::report_svg(&format!("job {} — {:?}, f = {}", job.id, params.train.method, params.frequency), rec);
+        self.store.write_atomic(&dir.join("weights.bin"), &encode_points(&rec.vertices))?;
+        Ok(vec![
+            self.put(dir, "mesh.glb", "model/gltf-binary", &glb)?,
+            self.put(dir, "mesh.ply", "application/x-ply", &ply)?,
+            self.put(dir, "mesh.obj", "model/obj", &obj)?,
+            self.put(dir, "report.json", "application/json", &report_json)?,
+            self.put(dir, "report.svg", "image/svg+xml", svg.as_bytes())?,
+        ])
+    }
+
+    /// Turns worker messages into database rows and events, in order.
+    async fn sink(self: Arc<Jobs>, mut rx: mpsc::UnboundedReceiver<(String, Msg)>) {
+        let mut last_progress: HashMap<String, Value> = HashMap::new();
+        while let Some((id, msg)) = rx.recv().await {
+            match msg {
+                Msg::Progress(p) => {
+                    let _ = self.db.set_progress(&id, &p.to_string()).await;
+                    self.emit(&id, "progress", p.clone()).await;
+                    last_progress.insert(id, p);
+                }
+                Msg::Stage(s) => {
+                    let mut p = last_progress.get(&id).cloned().unwrap_or_else(|| json!({}));
+                    p["stage"] = json!(s);
+                    let _ = self.db.set_progress(&id, &p.to_string()).await;
+                    self.emit(&id, "progress", p.clone()).await;
+                    last_progress.insert(id, p);
+                }
+                Msg::Resumed(epoch) => {
+                    let _ = self.db.set_resumed(&id, epoch as i64).await;
+                    self.emit(&id, "resumed", json!({"epoch": epoch})).await;
+                }
+                Msg::Snapshot { epoch, artifact } => {
+                    if self.db.insert_artifact(&id, &artifact).await.is_ok() {
+                        self.emit(&id, "snapshot", json!({"epoch": epoch, "url": format!("/v1/jobs/{id}/snapshots/{epoch}.glb")})).await;
+                    }
+                }
+                Msg::Succeeded { artifacts, summary } => {
+                    let mut ok = true;
+                    for a in &artifacts {
+                        ok &= self.db.insert_artifact(&id, a).await.is_ok();
+                    }
+                    let (state, err) = if ok { ("succeeded", None) } else { ("failed", Some(json!({"type": "https://cssm.dev/problems/storage", "title": "Job failed", "detail": "cannot record the artifacts"}).to_string())) };
+                    self.finish(&id, state, err.as_deref(), Some(&summary.to_string())).await;
+                    last_progress.remove(&id);
+                }
+                Msg::Failed(problem) => {
+                    self.finish(&id, "failed", Some(&problem.to_string()), None).await;
+                    last_progress.remove(&id);
+                }
+                Msg::Cancelled => {
+                    self.finish(&id, "cancelled", None, None).await;
+                    last_progress.remove(&id);
+                }
+                Msg::Interrupted => {
+                    let _ = self.db.transition(&id, &["running"], "queued", None, None).await;
+                    self.emit(&id, "state", json!({"state": "queued", "reason": "server shutting down; the job resumes from its last checkpoint"})).await;
+                    self.release(&id);
+                }
+            }
+        }
+    }
+
+    async fn finish(&self, id: &str, state: &str, error: Option<&str>, result: Option<&str>) {
+        match self.db.transition(id, &["running"], state, error, result).await {
+            Ok(true) => {
+                let mut data = json!({"state": state});
+                if let Some(r) = result {
+                    data["result"] = serde_json::from_str(r).unwrap_or(Value::Null);
+                }
+                if let Some(e) = error {
+                    data["error"] = serde_json::from_str(e).unwrap_or(Value::Null);
+                }
+                self.emit(id, "state", data).await;
+                if let Ok(Some(job)) = self.db.job(id).await {
+                    self.record_duration(&job);
+                }
+                tracing::info!(job = %id, state, "job finished");
+            }
+            Ok(false) => tracing::warn!(job = %id, state, "job was no longer running"),
+            Err(e) => tracing::error!(job = %id, error = %e, "cannot record the end of a job"),
+        }
+        self.release(id);
+    }
+
+    fn release(&self, id: &str) {
+        self.running.lock().expect("running lock").remove(id);
+        self.notify.notify_one();
+    }
+
+    fn record_duration(&self, job: &JobRow) {
+        let parse = |s: &Option<String>| s.as_deref().and_then(|t| time::OffsetDateTime::parse(t, &time::format_description::well_known::Rfc3339).ok());
+        if let (Some(a), Some(b)) = (parse(&job.started_at), parse(&job.finished_at)) {
+            let secs = (b - a).as_seconds_f64().max(0.0);
+            self.counters.jobs_finished.fetch_add(1, Ordering::Relaxed);
+            self.counters.duration_ms_sum.fetch_add((secs * 1000.0) as u64, Ordering::Relaxed);
+            for (i, &ub) in DURATION_BUCKETS.iter().enumerate() {
+                if secs <= ub {
+                    self.counters.duration_buckets[i].fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+}
+
+// ---- binary blobs of points and checkpoints (little-endian f64) ----
+
+const CHECKPOINT_MAGIC: &[u8; 8] = b"CSSMCK01";
+
+pub fn encode_points(points: &[DVec3]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(8 + points.len() * 24);
+    out.extend_from_slice(&(points.len() as u64).to_le_bytes());
+    for p in points {
+        for c in p.to_array() {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    out
+}
+
+pub fn decode_points(bytes: &[u8]) -> Option<(Vec<DVec3>, &[u8])> {
+    let n = u64::from_le_bytes(bytes.get(..8)?.try_into().ok()?) as usize;
+    let body = bytes.get(8..8 + n.checked_mul(24)?)?;
+    let pts = body
+        .chunks_exact(24)
+        .map(|c| {
+            let f = |i: usize| f64::from_le_bytes(c[i..i + 8].try_into().expect("8 bytes"));
+            DVec3::new(f(0), f(8), f(16))
+        })
+        .collect();
+    Some((pts, &bytes[8 + n * 24..]))
+}
+
+fn read_weights(path: &Path) -> Option<Vec<DVec3>> {
+    decode_points(&std::fs::read(path).ok()?).map(|(p, _)| p)
+}
+
+pub fn encode_checkpoint(ck: &Checkpoint) -> Vec<u8> {
+    let mut out = CHECKPOINT_MAGIC.to_vec();
+    out.extend_from_slice(&ck.epoch.to_le_bytes());
+    out.extend_from_slice(&encode_points(&ck.weights));
+    for m in &ck.log_m {
+        out.extend_from_slice(&m.to_le_bytes());
+    }
+    out
+}
+
+pub fn decode_checkpoint(bytes: &[u8]) -> Option<Checkpoint> {
+    let rest = bytes.strip_prefix(CHECKPOINT_MAGIC)?;
+    let epoch = u32::from_le_bytes(rest.get(..4)?.try_into().ok()?);
+    let (weights, rest) = decode_points(&rest[4..])?;
+    if rest.len() != weights.len() * 8 {
+        return None;
+    }
+    let log_m = rest.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect();
+    Some(Checkpoint { epoch, weights, log_m })
+}
+
+fn read_checkpoint(path: &Path, frequency: u32) -> Option<Checkpoint> {
+    let ck = decode_checkpoint(&std::fs::read(path).ok()?)?;
+    (ck.weights.len() == crate::engine::dome::vertex_count(frequency)).then_some(ck)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoints_round_trip_bit_exactly_and_reject_damage() {
+        let ck = Checkpoint { epoch: 7, weights: vec![DVec3::new(1.0, -2.5, f64::MIN_POSITIVE), DVec3::new(0.1, 0.2, 0.3)], log_m: vec![1e-9, 3.5] };
+        let bytes = encode_checkpoint(&ck);
+        assert_eq!(decode_checkpoint(&bytes), Some(ck));
+        assert_eq!(decode_checkpoint(&bytes[..bytes.len() - 1]), None);
+        assert_eq!(decode_checkpoint(b"nonsense"), None);
+    }
+}

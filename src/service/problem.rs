@@ -1,0 +1,121 @@
+//! Every error the API returns, as RFC 9457 problem details (`application/problem+json`).
+//!
+//! This is the one place where typed errors of the other modules become HTTP answers; each
+//! kind has a stable `type` URI (`https://cssm.dev/problems/<kind>`) that clients may match on.
+
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+
+use crate::io::read::ReadError;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Problem {
+    #[serde(rename = "type")]
+    pub kind: String,
+    pub title: String,
+    pub status: u16,
+    pub detail: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limit: Option<String>,
+    #[serde(skip)]
+    pub retry_after_s: Option<u64>,
+}
+
+pub type ApiResult<T> = Result<T, Problem>;
+
+impl Problem {
+    pub fn new(status: StatusCode, kind: &str, detail: impl Into<String>) -> Problem {
+        Problem {
+            kind: format!("https://cssm.dev/problems/{kind}"),
+            title: status.canonical_reason().unwrap_or("Error").to_string(),
+            status: status.as_u16(),
+            detail: detail.into(),
+            field: None,
+            limit: None,
+            retry_after_s: None,
+        }
+    }
+
+    pub fn with_field(mut self, field: impl Into<String>) -> Problem {
+        self.field = Some(field.into());
+        self
+    }
+
+    pub fn with_limit(mut self, limit: impl Into<String>) -> Problem {
+        self.limit = Some(limit.into());
+        self
+    }
+
+    pub fn bad_request(detail: impl Into<String>) -> Problem {
+        Problem::new(StatusCode::BAD_REQUEST, "malformed-request", detail)
+    }
+
+    pub fn not_found(what: &str, id: &str) -> Problem {
+        Problem::new(StatusCode::NOT_FOUND, "not-found", format!("no {what} with id {id:?}"))
+    }
+
+    pub fn conflict(kind: &str, detail: impl Into<String>) -> Problem {
+        Problem::new(StatusCode::CONFLICT, kind, detail)
+    }
+
+    pub fn invalid(field: &str, detail: impl Into<String>) -> Problem {
+        Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", detail).with_field(field)
+    }
+
+    pub fn too_large(limit: &str, detail: impl Into<String>) -> Problem {
+        Problem::new(StatusCode::PAYLOAD_TOO_LARGE, "too-large", detail).with_limit(limit)
+    }
+
+    pub fn unsupported_media(detail: impl Into<String>) -> Problem {
+        Problem::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported-media-type", detail)
+    }
+
+    pub fn queue_full(retry_after_s: u64) -> Problem {
+        let mut p = Problem::new(StatusCode::TOO_MANY_REQUESTS, "queue-full", "the job queue is full; try again later").with_limit("queue_capacity");
+        p.retry_after_s = Some(retry_after_s);
+        p
+    }
+
+    pub fn unavailable(detail: impl Into<String>) -> Problem {
+        Problem::new(StatusCode::SERVICE_UNAVAILABLE, "unavailable", detail)
+    }
+
+    /// A failure of ours (database, disk), never caused by the request's content.
+    pub fn internal(detail: impl std::fmt::Display) -> Problem {
+        tracing::error!(error = %detail, "internal error");
+        Problem::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the server failed to complete the request; it has been logged")
+    }
+
+    /// An unreadable or invalid cloud: 422 with the reader's own kind and position.
+    pub fn unreadable_cloud(e: &ReadError) -> Problem {
+        Problem::new(StatusCode::UNPROCESSABLE_ENTITY, &format!("unreadable-cloud/{}", e.kind()), e.to_string())
+    }
+}
+
+impl IntoResponse for Problem {
+    fn into_response(self) -> Response {
+        let status = StatusCode::from_u16(self.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+        let body = serde_json::to_vec(&self).unwrap_or_default();
+        let mut resp = (status, body).into_response();
+        resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/problem+json"));
+        if let Some(s) = self.retry_after_s {
+            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        resp
+    }
+}
+
+impl From<sqlx::Error> for Problem {
+    fn from(e: sqlx::Error) -> Problem {
+        Problem::internal(format!("database: {e}"))
+    }
+}
+
+impl From<std::io::Error> for Problem {
+    fn from(e: std::io::Error) -> Problem {
+        Problem::internal(format!("storage: {e}"))
+    }
+}
