@@ -118,10 +118,17 @@ pub struct JobRequest {
     pub refine_iterations: Option<u32>,
 }
 
+/// Parses the job body; a value of the wrong type names its field (via serde_path_to_error).
 fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
-    serde_json::from_slice(bytes).map_err(|e| match e.classify() {
-        serde_json::error::Category::Data => Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", format!("invalid job parameters: {e}")),
-        _ => Problem::bad_request(format!("the body is not valid JSON: {e}")),
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let field = e.path().to_string();
+        let inner = e.into_inner();
+        match inner.classify() {
+            serde_json::error::Category::Data if field == "." => Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", format!("invalid job parameters: {inner}")),
+            serde_json::error::Category::Data => Problem::invalid(&field, format!("{field}: {inner}")),
+            _ => Problem::bad_request(format!("the body is not valid JSON: {inner}")),
+        }
     })
 }
 

@@ -61,7 +61,10 @@ impl Problem {
         Problem::new(StatusCode::CONFLICT, kind, detail)
     }
 
+    /// 422 for a parameter; the detail always names the field.
     pub fn invalid(field: &str, detail: impl Into<String>) -> Problem {
+        let detail = detail.into();
+        let detail = if detail.contains(field) { detail } else { format!("{field}: {detail}") };
         Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", detail).with_field(field)
     }
 

@@ -1,0 +1,404 @@
+//! The service as a user meets it: the real `cssm` binary as a child process on a real
+//! socket, a real HTTP client (reqwest), a real SSE client (eventsource-stream) and the
+//! Khronos glTF Validator on the meshes it serves.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use eventsource_stream::Eventsource;
+use futures_util::StreamExt;
+use reqwest::{header, Client, StatusCode};
+use serde_json::{json, Value};
+
+const IGEA: &str = "../shared/data/igea-50k.ply";
+
+struct Server {
+    child: Child,
+    base: String,
+    data: PathBuf,
+}
+
+impl Server {
+    fn start(data: &Path, extra: &[&str]) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cssm"))
+            .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .arg(data)
+            .args(extra)
+            .env("CSSM_LOG", "info")
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start cssm serve");
+        let stderr = child.stderr.take().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut sent = false;
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if !sent {
+                    if let Some(rest) = line.split("addr=").nth(1) {
+                        if line.contains("listening") {
+                            let _ = tx.send(rest.split_whitespace().next().unwrap_or("").to_string());
+                            sent = true;
+                        }
+                    }
+                }
+                if std::env::var_os("CSSM_TEST_LOGS").is_some() {
+                    eprintln!("server: {line}");
+                }
+            }
+        });
+        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("the server reports its address");
+        Server { child, base: format!("http://{addr}"), data: data.to_path_buf() }
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    fn kill9(&mut self) {
+        self.child.kill().expect("SIGKILL");
+        self.child.wait().unwrap();
+    }
+
+    fn terminate(&mut self) -> std::process::ExitStatus {
+        Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().unwrap();
+        let deadline = Instant::now() + Duration::from_secs(40);
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            assert!(Instant::now() < deadline, "server did not stop after SIGTERM");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn client() -> Client {
+    Client::builder().timeout(Duration::from_secs(120)).build().unwrap()
+}
+
+async fn upload(c: &Client, s: &Server, path: &str) -> (StatusCode, Value) {
+    let bytes = std::fs::read(path).unwrap();
+    let r = c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(bytes).send().await.unwrap();
+    let status = r.status();
+    (status, r.json().await.unwrap())
+}
+
+async fn create_job(c: &Client, s: &Server, body: Value) -> reqwest::Response {
+    c.post(s.url("/v1/jobs")).json(&body).send().await.unwrap()
+}
+
+/// Reads the job's event stream from `last_id` to its end (or `max` events).
+async fn read_events(c: &Client, s: &Server, job: &str, last_id: Option<&str>, max: usize) -> Vec<(String, String, Value)> {
+    let mut req = c.get(s.url(&format!("/v1/jobs/{job}/events")));
+    if let Some(id) = last_id {
+        req = req.header("Last-Event-ID", id);
+    }
+    let resp = req.send().await.unwrap();
+    assert_eq!(resp.status(), StatusCode::OK);
+    assert!(resp.headers()[header::CONTENT_TYPE].to_str().unwrap().starts_with("text/event-stream"));
+    let mut stream = resp.bytes_stream().eventsource();
+    let mut out = Vec::new();
+    while let Some(ev) = tokio::time::timeout(Duration::from_secs(120), stream.next()).await.expect("an event within 120 s") {
+        let ev = ev.expect("well-formed SSE");
+        out.push((ev.id.clone(), ev.event.clone(), serde_json::from_str(&ev.data).unwrap()));
+        if out.len() >= max {
+            break;
+        }
+    }
+    out
+}
+
+async fn wait_state(c: &Client, s: &Server, job: &str, want: &[&str]) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let j: Value = c.get(s.url(&format!("/v1/jobs/{job}"))).send().await.unwrap().json().await.unwrap();
+        if want.contains(&j["state"].as_str().unwrap_or("")) {
+            return j;
+        }
+        assert!(Instant::now() < deadline, "job {job} stuck in {}", j["state"]);
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+fn assert_problem(status: StatusCode, headers: &header::HeaderMap, body: &Value, want: StatusCode) {
+    assert_eq!(status, want, "{body}");
+    assert_eq!(headers[header::CONTENT_TYPE], "application/problem+json", "{body}");
+    for key in ["type", "title", "status", "detail"] {
+        assert!(body.get(key).is_some(), "problem lacks {key}: {body}");
+    }
+    assert_eq!(body["status"], want.as_u16());
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_whole_flow_on_igea_upload_job_events_download() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &[]);
+    let c = client();
+    assert_eq!(c.get(s.url("/healthz")).send().await.unwrap().status(), StatusCode::OK);
+    assert_eq!(c.get(s.url("/readyz")).send().await.unwrap().status(), StatusCode::OK);
+
+    let (st, cloud) = upload(&c, &s, IGEA).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    assert_eq!(cloud["points"], 50_000);
+    assert_eq!(cloud["format"], "ply");
+    let (st2, again) = upload(&c, &s, IGEA).await;
+    assert_eq!(st2, StatusCode::OK);
+    assert_eq!(again["id"], cloud["id"], "the same bytes give the same cloud");
+    let got: Value = c.get(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap()))).send().await.unwrap().json().await.unwrap();
+    assert_eq!(got["sha256"], cloud["sha256"]);
+
+    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 6, "epochs": 3, "snapshot_every": 1, "refine_iterations": 3})).await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let loc = r.headers()[header::LOCATION].to_str().unwrap().to_string();
+    let job: Value = r.json().await.unwrap();
+    let id = job["id"].as_str().unwrap().to_string();
+    assert_eq!(loc, format!("/v1/jobs/{id}"));
+
+    let events = read_events(&c, &s, &id, None, usize::MAX).await;
+    let ids: Vec<i64> = events.iter().map(|e| e.0.parse().unwrap()).collect();
+    assert_eq!(ids, (1..=ids.len() as i64).collect::<Vec<_>>(), "event ids are 1, 2, 3, … without gaps");
+    let states: Vec<&str> = events.iter().filter(|e| e.1 == "state").map(|e| e.2["state"].as_str().unwrap()).collect();
+    assert_eq!(states, ["queued", "running", "succeeded"]);
+    assert!(events.iter().filter(|e| e.1 == "progress").count() >= 3);
+    assert_eq!(events.iter().filter(|e| e.1 == "snapshot").count(), 3);
+    let last = events.last().unwrap();
+    assert_eq!(last.2["result"]["closed"], true);
+
+    // Poll with ETag: unchanged ⇒ 304.
+    let r = c.get(s.url(&loc)).send().await.unwrap();
+    let etag = r.headers()[header::ETAG].to_str().unwrap().to_string();
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["state"], "succeeded");
+    let r = c.get(s.url(&loc)).header(header::IF_NONE_MATCH, &etag).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_MODIFIED);
+
+    // Artifacts.
+    let glb = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).send().await.unwrap();
+    assert_eq!(glb.status(), StatusCode::OK);
+    assert_eq!(glb.headers()[header::CONTENT_TYPE], "model/gltf-binary");
+    let glb_etag = glb.headers()[header::ETAG].to_str().unwrap().to_string();
+    let bytes = glb.bytes().await.unwrap();
+    let path = dir.path().join("downloaded.glb");
+    std::fs::write(&path, &bytes).unwrap();
+    cssm::gltf_validator::assert_valid(&path);
+    let part = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).header(header::RANGE, "bytes=4-11").send().await.unwrap();
+    assert_eq!(part.status(), StatusCode::PARTIAL_CONTENT);
+    assert_eq!(part.headers()[header::CONTENT_RANGE], format!("bytes 4-11/{}", bytes.len()));
+    assert_eq!(&part.bytes().await.unwrap()[..], &bytes[4..12]);
+    let r = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).header(header::IF_NONE_MATCH, &glb_etag).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_MODIFIED);
+    let r = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).header(header::RANGE, "bytes=999999999-").send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::RANGE_NOT_SATISFIABLE);
+    for (name, ct) in [("mesh.ply", "application/x-ply"), ("mesh.obj", "model/obj"), ("report.json", "application/json"), ("report.svg", "image/svg+xml")] {
+        let r = c.get(s.url(&format!("/v1/jobs/{id}/{name}"))).send().await.unwrap();
+        assert_eq!(r.status(), StatusCode::OK, "{name}");
+        assert_eq!(r.headers()[header::CONTENT_TYPE], ct, "{name}");
+    }
+    let report: Value = c.get(s.url(&format!("/v1/jobs/{id}/report.json"))).send().await.unwrap().json().await.unwrap();
+    for key in ["params", "paper", "distortion", "angles", "fit", "topology", "timing"] {
+        assert!(report.get(key).is_some(), "report lacks {key}");
+    }
+    let snap = c.get(s.url(&format!("/v1/jobs/{id}/snapshots/2.glb"))).send().await.unwrap();
+    assert_eq!(snap.status(), StatusCode::OK);
+    let spath = dir.path().join("snap.glb");
+    std::fs::write(&spath, snap.bytes().await.unwrap()).unwrap();
+    cssm::gltf_validator::assert_valid(&spath);
+
+    let metrics = c.get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("cssm_jobs{state=\"succeeded\"} 1"), "{metrics}");
+    assert!(metrics.contains("cssm_queue_depth 0"));
+
+    // The cloud cannot go while... it is free now: delete it, then the job.
+    let r = c.delete(s.url(&format!("/v1/jobs/{id}"))).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::NO_CONTENT);
+    assert_eq!(c.get(s.url(&loc)).send().await.unwrap().status(), StatusCode::NOT_FOUND);
+    let r = c.delete(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap()))).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::NO_CONTENT);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &[]);
+    let c = client();
+    let form = reqwest::multipart::Form::new()
+        .part("file", reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()).file_name("igea-50k.ply"))
+        .text("params", json!({"frequency": 4, "epochs": 4, "refine_iterations": 2}).to_string());
+    let r = c.post(s.url("/v1/jobs")).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+
+    // Read a few events, drop the connection, resume after the last one seen.
+    let first = read_events(&c, &s, &id, None, 3).await;
+    assert_eq!(first.len(), 3);
+    let rest = read_events(&c, &s, &id, Some(&first[2].0), usize::MAX).await;
+    let all: Vec<i64> = first.iter().chain(&rest).map(|e| e.0.parse().unwrap()).collect();
+    assert_eq!(all, (1..=all.len() as i64).collect::<Vec<_>>(), "nothing lost, nothing repeated");
+    assert_eq!(rest.last().unwrap().2["state"], "succeeded");
+
+    // Many clients following one finished job all get the whole stream.
+    let mut tasks = Vec::new();
+    for _ in 0..20 {
+        let (c, url) = (c.clone(), s.url(&format!("/v1/jobs/{id}/events")));
+        tasks.push(tokio::spawn(async move {
+            let body = c.get(url).send().await.unwrap().text().await.unwrap();
+            body.matches("\nid: ").count() + body.starts_with("id: ") as usize
+        }));
+    }
+    for t in tasks {
+        assert_eq!(t.await.unwrap(), all.len());
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn cancel_queue_full_and_pagination() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &["--workers", "1", "--queue-capacity", "2"]);
+    let c = client();
+    let (_, cloud) = upload(&c, &s, IGEA).await;
+    let long = json!({"cloud_id": cloud["id"], "frequency": 16, "epochs": 500});
+    let a = create_job(&c, &s, long.clone()).await.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    wait_state(&c, &s, &a, &["running"]).await;
+    let b = create_job(&c, &s, long.clone()).await.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let d = create_job(&c, &s, long.clone()).await.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    // Two queued: the queue is full.
+    let r = create_job(&c, &s, long.clone()).await;
+    let (st, h) = (r.status(), r.headers().clone());
+    let body: Value = r.json().await.unwrap();
+    assert_problem(st, &h, &body, StatusCode::TOO_MANY_REQUESTS);
+    assert!(h.get(header::RETRY_AFTER).is_some());
+
+    // Newest first, two per page.
+    let p1: Value = c.get(s.url("/v1/jobs?limit=2")).send().await.unwrap().json().await.unwrap();
+    let ids: Vec<&str> = p1["items"].as_array().unwrap().iter().map(|j| j["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, [d.as_str(), b.as_str()]);
+    let cursor = p1["next_cursor"].as_str().unwrap();
+    let p2: Value = c.get(s.url(&format!("/v1/jobs?limit=2&cursor={cursor}"))).send().await.unwrap().json().await.unwrap();
+    assert_eq!(p2["items"][0]["id"], a.as_str());
+    assert!(p2["next_cursor"].is_null());
+    let queued: Value = c.get(s.url("/v1/jobs?state=queued")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(queued["items"].as_array().unwrap().len(), 2);
+
+    // Cancel a queued job (at once) and the running one (at its next check).
+    for id in [&b, &d, &a] {
+        let r = c.post(s.url(&format!("/v1/jobs/{id}/cancel"))).send().await.unwrap();
+        assert_eq!(r.status(), StatusCode::ACCEPTED);
+    }
+    for id in [&a, &b, &d] {
+        assert_eq!(wait_state(&c, &s, id, &["cancelled"]).await["state"], "cancelled");
+    }
+    let r = c.post(s.url(&format!("/v1/jobs/{a}/cancel"))).send().await.unwrap();
+    let (st, h) = (r.status(), r.headers().clone());
+    assert_problem(st, &h, &r.json().await.unwrap(), StatusCode::CONFLICT);
+    let events = read_events(&c, &s, &a, None, usize::MAX).await;
+    assert_eq!(events.last().unwrap().2["state"], "cancelled");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn bad_requests_get_a_4xx_problem_naming_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &["--max-upload-bytes", "700000", "--max-frequency", "32"]);
+    let c = client();
+    let (_, cloud) = upload(&c, &s, IGEA).await;
+    let cid = cloud["id"].as_str().unwrap();
+    let big = vec![b'1'; 800_000];
+    let truncated = std::fs::read("tests/fixtures/read/truncated-vertices.ply").unwrap();
+    let cases: Vec<(reqwest::RequestBuilder, StatusCode, &str)> = vec![
+        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "text/html").body("<p>"), StatusCode::UNSUPPORTED_MEDIA_TYPE, "octet-stream"),
+        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(big), StatusCode::PAYLOAD_TOO_LARGE, "limit"),
+        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(truncated), StatusCode::UNPROCESSABLE_ENTITY, "vertex"),
+        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body("1 2 3\n4 5 6\n"), StatusCode::UNPROCESSABLE_ENTITY, "distinct"),
+        (c.post(s.url("/v1/clouds?format=stl")).header(header::CONTENT_TYPE, "application/octet-stream").body("x"), StatusCode::UNPROCESSABLE_ENTITY, "format"),
+        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(""), StatusCode::UNPROCESSABLE_ENTITY, "empty"),
+        (c.post(s.url("/v1/jobs")).header(header::CONTENT_TYPE, "application/json").body("{not json"), StatusCode::BAD_REQUEST, "JSON"),
+        (c.post(s.url("/v1/jobs")).header(header::CONTENT_TYPE, "text/plain").body("{}"), StatusCode::UNSUPPORTED_MEDIA_TYPE, "application/json"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "colour": "red"})), StatusCode::UNPROCESSABLE_ENTITY, "colour"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "frequency": 40})), StatusCode::UNPROCESSABLE_ENTITY, "limit"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "frequency": 8, "target_vertices": 100})), StatusCode::UNPROCESSABLE_ENTITY, "not both"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "alpha": [2.0, 0.1]})), StatusCode::UNPROCESSABLE_ENTITY, "alpha"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "epochs": -3})), StatusCode::UNPROCESSABLE_ENTITY, "epochs"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": "nope"})), StatusCode::UNPROCESSABLE_ENTITY, "cloud"),
+        (c.post(s.url("/v1/jobs")).json(&json!({})), StatusCode::UNPROCESSABLE_ENTITY, "cloud_id"),
+        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "init_job_id": "nope"})), StatusCode::UNPROCESSABLE_ENTITY, "init_job_id"),
+        (c.get(s.url("/v1/jobs/nope")), StatusCode::NOT_FOUND, "nope"),
+        (c.get(s.url("/v1/clouds/nope")), StatusCode::NOT_FOUND, "nope"),
+        (c.get(s.url("/v1/jobs/nope/events")), StatusCode::NOT_FOUND, "nope"),
+        (c.get(s.url("/v1/jobs/nope/mesh.glb")), StatusCode::NOT_FOUND, "nope"),
+        (c.get(s.url("/v1/jobs?limit=0")), StatusCode::UNPROCESSABLE_ENTITY, "limit"),
+        (c.get(s.url("/v1/jobs?cursor=abc")), StatusCode::UNPROCESSABLE_ENTITY, "cursor"),
+        (c.get(s.url("/v1/jobs?state=done")), StatusCode::UNPROCESSABLE_ENTITY, "state"),
+        (c.get(s.url("/v1/nothing")), StatusCode::NOT_FOUND, "route"),
+        (c.put(s.url("/v1/jobs")), StatusCode::METHOD_NOT_ALLOWED, "PUT"),
+    ];
+    for (req, want, needle) in cases {
+        let r = req.send().await.unwrap();
+        let (st, h) = (r.status(), r.headers().clone());
+        let body: Value = r.json().await.unwrap_or_else(|e| panic!("{want}: body is not JSON: {e}"));
+        assert_problem(st, &h, &body, want);
+        assert!(body["detail"].as_str().unwrap().contains(needle), "{want}: {body} should mention {needle:?}");
+    }
+    // Nothing accepted was lost on the way: the good cloud is still there.
+    assert_eq!(c.get(s.url(&format!("/v1/clouds/{cid}"))).send().await.unwrap().status(), StatusCode::OK);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Server::start(dir.path(), &[]);
+    let c = client();
+    let (_, cloud) = upload(&c, &s, IGEA).await;
+    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 60, "refine_iterations": 2})).await;
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    // Wait until at least two epochs (and so a checkpoint) are done.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let j: Value = c.get(s.url(&format!("/v1/jobs/{id}"))).send().await.unwrap().json().await.unwrap();
+        if j["progress"]["epoch"].as_u64().unwrap_or(0) >= 2 {
+            break;
+        }
+        assert!(Instant::now() < deadline);
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    s.kill9();
+    let s = Server::start(&s.data, &[]);
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert!(j["resumed_from_epoch"].as_u64().unwrap() >= 1, "{j}");
+    assert_eq!(j["attempts"], 2);
+    let events = read_events(&c, &s, &id, None, usize::MAX).await;
+    assert!(events.iter().any(|e| e.1 == "resumed"));
+    let states: Vec<&str> = events.iter().filter(|e| e.1 == "state").map(|e| e.2["state"].as_str().unwrap()).collect();
+    assert_eq!(states, ["queued", "running", "queued", "running", "succeeded"]);
+    let bytes = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).send().await.unwrap().bytes().await.unwrap();
+    let path = dir.path().join("after-crash.glb");
+    std::fs::write(&path, bytes).unwrap();
+    cssm::gltf_validator::assert_valid(&path);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_stops_cleanly_and_the_running_job_resumes_after_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Server::start(dir.path(), &[]);
+    let c = client();
+    let (_, cloud) = upload(&c, &s, IGEA).await;
+    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 40, "refine_iterations": 1})).await;
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    wait_state(&c, &s, &id, &["running"]).await;
+    let status = s.terminate();
+    assert!(status.success(), "exit status {status}");
+    let s = Server::start(&s.data, &[]);
+    let j: Value = c.get(s.url(&format!("/v1/jobs/{id}"))).send().await.unwrap().json().await.unwrap();
+    assert!(matches!(j["state"].as_str().unwrap(), "queued" | "running" | "succeeded"), "{j}");
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+}
