@@ -85,6 +85,8 @@ impl C {
     fn norm_sqr(self) -> f64 {
         self.re * self.re + self.im * self.im
     }
+    /// `|z|` (the slow reference's; the map itself compares squared moduli).
+    #[cfg(test)]
     fn norm(self) -> f64 {
         self.re.hypot(self.im)
     }
@@ -96,20 +98,14 @@ impl C {
         let (s, co) = self.im.sin_cos();
         c(e * co, e * s)
     }
-    /// `e^z - 1`, accurate for small `z`.
-    fn exp_m1(self) -> C {
-        let (s, co) = self.im.sin_cos();
-        let sh = (0.5 * self.im).sin();
-        // e^x cos y - 1 = expm1(x) cos y - 2 sin²(y/2)
-        c(self.re.exp_m1() * co - 2.0 * sh * sh, self.re.exp() * s)
-    }
     /// Principal logarithm (`Im ∈ (-π, π]`, signed zero respected).
     fn ln(self) -> C {
-        c(self.norm().ln(), self.im.atan2(self.re))
+        c(ln_abs(self), self.im.atan2(self.re))
     }
-    /// Principal power `z^p`.
+    /// Principal power `z^p` (the slow reference's, with `ln|z|` through `hypot` as it always was).
+    #[cfg(test)]
     fn powf(self, p: f64) -> C {
-        self.ln().scale(p).exp()
+        c(self.norm().ln(), self.im.atan2(self.re)).scale(p).exp()
     }
     fn recip(self) -> C {
         let d = self.norm_sqr();
@@ -140,7 +136,10 @@ impl Sub for C {
 impl Mul for C {
     type Output = C;
     fn mul(self, o: C) -> C {
-        c(self.re * o.re - self.im * o.im, self.re * o.im + self.im * o.re)
+        c(
+            self.re * o.re - self.im * o.im,
+            self.re * o.im + self.im * o.re,
+        )
     }
 }
 impl Div for C {
@@ -166,59 +165,114 @@ impl Mul<f64> for C {
 // Special functions.
 // ---------------------------------------------------------------------------------------------
 
-/// Γ(x) for x > 0 (Lanczos, g = 7, n = 9; relative error ~1e-15), via Γ(x) = Γ(x+1)/x below 1/2.
-fn gamma(x: f64) -> f64 {
-    const G: f64 = 7.0;
-    const P: [f64; 9] = [
-        0.999_999_999_999_809_93,
-        676.520_368_121_885_1,
-        -1_259.139_216_722_402_8,
-        771.323_428_777_653_13,
-        -176.615_029_162_140_59,
-        12.507_343_278_686_905,
-        -0.138_571_095_265_720_12,
-        9.984_369_578_019_571_6e-6,
-        1.505_632_735_149_311_6e-7,
-    ];
-    if x < 0.5 {
-        return gamma(x + 1.0) / x;
+/// Taylor coefficients `c_1..c_26` of the entire function `1/Γ(x) = Σ c_k x^k` about 0
+/// (computed with 40-digit arithmetic); 26 terms give a relative error below 3e-16 on `(0, 1]`.
+const RGAMMA: [f64; 26] = [
+    1.0,
+    0.577_215_664_901_532_9,
+    -0.655_878_071_520_253_9,
+    -0.042_002_635_034_095_24,
+    0.166_538_611_382_291_48,
+    -0.042_197_734_555_544_33,
+    -0.009_621_971_527_876_973,
+    0.007_218_943_246_663_1,
+    -0.001_165_167_591_859_065_2,
+    -0.000_215_241_674_114_950_98,
+    0.000_128_050_282_388_116_2,
+    -2.013_485_478_078_824e-5,
+    -1.250_493_482_142_670_6e-6,
+    1.133_027_231_981_696e-6,
+    -2.056_338_416_977_607e-7,
+    6.116_095_104_481_416e-9,
+    5.002_007_644_469_223e-9,
+    -1.181_274_570_487_02e-9,
+    1.043_426_711_691_100_5e-10,
+    7.782_263_439_905_071e-12,
+    -3.696_805_618_642_206e-12,
+    5.100_370_287_454_476e-13,
+    -2.058_326_053_566_506_6e-14,
+    -5.348_122_539_423_018e-15,
+    1.226_778_628_238_260_8e-15,
+    -1.181_259_301_697_458_8e-16,
+];
+
+/// `1/Γ(x)` for `0 < x ≤ 2` (polynomial on `(0, 1]`, `1/Γ(x) = 1/((x-1)Γ(x-1))` above). No
+/// transcendental calls: this sits on the per-triangle setup path.
+fn rgamma(x: f64) -> f64 {
+    let (y, k) = if x > 1.0 {
+        (x - 1.0, 1.0 / (x - 1.0))
+    } else {
+        (x, 1.0)
+    };
+    let mut s = 0.0;
+    for c in RGAMMA.iter().rev() {
+        s = s * y + c;
     }
-    let x = x - 1.0;
-    let mut acc = P[0];
-    for (i, p) in P.iter().enumerate().skip(1) {
-        acc += p / (x + i as f64);
-    }
-    let t = x + G + 0.5;
-    (2.0 * PI).sqrt() * t.powf(x + 0.5) * (-t).exp() * acc
+    s * y * k
 }
 
-/// Complete beta function B(a, b) = Γ(a)Γ(b)/Γ(a+b).
+/// Complete beta function `B(a, b) = Γ(a)Γ(b)/Γ(a+b)` for `a, b > 0`, `a + b ≤ 2`.
 fn beta(a: f64, b: f64) -> f64 {
-    gamma(a) * gamma(b) / gamma(a + b)
+    rgamma(a + b) / (rgamma(a) * rgamma(b))
 }
 
-/// `S(p, q; x) = Σ_{n≥0} (p)_n xⁿ / (n! (q+n))` for `|x| < 1` and `0 < p ≤ 1`, `q > 0`
-/// (consecutive terms then shrink by at least `|x|`).
-fn kummer_series(p: f64, q: f64, x: C) -> C {
-    let mut term = C::ONE; // (p)_n xⁿ / n!
-    let mut sum = c(1.0 / q, 0.0);
-    let mut n = 0.0;
-    while n < 400.0 {
-        term = term * x.scale((p + n) / (n + 1.0));
-        n += 1.0;
-        let t = term.scale(1.0 / (q + n));
-        sum = sum + t;
-        if t.norm_sqr() <= 1e-31 * sum.norm_sqr() {
+/// `1/n` for `n < RECIP_LEN` (index 0 unused): keeps divisions out of the series recurrences.
+const RECIP_LEN: usize = 404;
+static RECIP: [f64; RECIP_LEN] = {
+    let mut t = [0.0; RECIP_LEN];
+    let mut i = 1;
+    while i < RECIP_LEN {
+        t[i] = 1.0 / i as f64;
+        i += 1;
+    }
+    t
+};
+
+/// Relative truncation tolerance of the series, squared: terms below `SERIES_TOL2^½ ≈ 3e-14`
+/// of the sum stop them. The map needs 1e-8 of the triangle's size; the conformality test's
+/// finite differences (step 1e-4 of the size) need the evaluation to be smooth to ~1e-11, and
+/// series truncation at a tolerance this far below that stays invisible.
+const SERIES_TOL2: f64 = 1e-27;
+
+/// `S(p, q; x) = Σ_{n≥0} (p)_n xⁿ / (n! (q+n))` and `T(p; x) = Σ_{n≥0} (p)_n xⁿ / n! = (1-x)^(-p)`
+/// for `|x| < 1`, `0 < p ≤ 1`, `q > 0` (consecutive terms then shrink by at least `|x|`).
+/// `T` comes almost free and gives the derivative of the incomplete beta function.
+///
+/// Even and odd terms run as two independent recurrences in `x²` (halving the latency chain).
+#[inline]
+fn kummer_series(p: f64, q: f64, x: C) -> (C, C) {
+    let x2 = x * x;
+    let mut te = C::ONE; // (p)_n xⁿ / n!, n even
+    let mut to = x.scale(p); // n + 1
+    let mut s = c(1.0 / q, 0.0) + to.scale(1.0 / (q + 1.0));
+    let mut t = C::ONE + to;
+    let mut n = 0usize;
+    let mut k1 = (p + 1.0) * RECIP[2]; // (p+n+1)/(n+2)
+    while n + 4 < RECIP_LEN {
+        let nf = n as f64;
+        let k0 = (p + nf) * RECIP[n + 1];
+        let k2 = (p + nf + 2.0) * RECIP[n + 3];
+        te = te * x2.scale(k0 * k1);
+        to = to * x2.scale(k1 * k2);
+        k1 = (p + nf + 3.0) * RECIP[n + 4];
+        let ae = te.scale(1.0 / (q + nf + 2.0));
+        let ao = to.scale(1.0 / (q + nf + 3.0));
+        s = s + ae + ao;
+        t = t + te + to;
+        n += 2;
+        if ao.norm_sqr() <= SERIES_TOL2 * s.norm_sqr() {
             break;
         }
     }
-    sum
+    (s, t)
 }
 
 /// `u₀ = e^{iπ/3}`: the point where all six Kummer variables have modulus 1.
 const U0: C = c(0.5, 0.866_025_403_784_438_6);
 /// Threshold on the Kummer variable above which the Taylor patch about `u₀` is used.
 const RHO: f64 = 0.7;
+/// `ln ρ`.
+const LN_RHO: f64 = -0.356_674_943_938_732_4;
 /// Anchor of the patch constant: `σ₁ = ln(0.6·u₀)`.
 const ANCHOR_SIGMA: C = c(-0.510_825_623_765_990_7, PI / 3.0);
 
@@ -235,6 +289,10 @@ struct ScHalfPlane {
     /// B(a, b): the image of prevertex 1 (before normalization).
     beta: f64,
     inv_beta: f64,
+    /// `ln(a B)`, `ln(b B)`, `ln(c B)`: the vertex power laws of the initial guess.
+    ln_ab: f64,
+    ln_bb: f64,
+    ln_cb: f64,
     /// Normalized image of ∞: `w3 = (sin πb / sin πc) e^{iπa}`.
     w3: C,
     /// `B(a,b)·w3`.
@@ -247,45 +305,63 @@ struct ScHalfPlane {
     f_u0: C,
 }
 
+/// `B`, `dB/dσ` and the log-derivative `(d²B/dσ²)/(dB/dσ) = a + (1-b)·u/(1-u)` at one point:
+/// everything one Halley step needs, from one evaluation.
+#[derive(Clone, Copy, Debug)]
+struct Eval {
+    b: C,
+    d: C,
+    l: C,
+}
+
 impl ScHalfPlane {
     fn new(a: f64, b: f64, c: f64) -> Self {
         let beta = beta(a, b);
-        let w3 = C::cis(PI * a).scale((PI * b).sin() / (PI * c).sin());
+        let (sa, ca) = (PI * a).sin_cos();
+        let (sb, cb) = (PI * b).sin_cos();
+        let w3 = C { re: ca, im: sa }.scale(sb / (PI * c).sin());
         ScHalfPlane {
             a,
             b,
             c,
             beta,
             inv_beta: 1.0 / beta,
+            ln_ab: (a * beta).ln(),
+            ln_bb: (b * beta).ln(),
+            ln_cb: (c * beta).ln(),
             w3,
             v_inf: w3.scale(beta),
-            phase: C::cis(PI * (1.0 - b)),
+            phase: C { re: -cb, im: sb },
             q0: c_real(a - 1.0) - U0.scale(a + b - 2.0),
             q1: 1.0 + c,
             f_u0: C::cis(PI * (a - b) / 3.0),
         }
     }
 
-    /// Taylor series `Σ_{n≥0} c_n h^{n+1}/(n+1)` of `B(u₀+h) - B(u₀)`, `|h| ≲ 0.6`.
-    fn patch_series(&self, h: C) -> C {
+    /// Taylor series of `B(u₀+h) - B(u₀) = Σ_{n≥0} c_n h^{n+1}/(n+1)`, `|h| ≲ 0.6`, and of the
+    /// integrand `f(u₀+h) = Σ c_n hⁿ`.
+    fn patch_series(&self, h: C) -> (C, C) {
         let sqrt3 = 3f64.sqrt();
         let mut c_prev = C::ZERO; // c_{n-1}
         let mut c_cur = self.f_u0; // c_n
         let mut hp = h; // h^{n+1}
         let mut sum = c_cur * hp;
+        let mut f = c_cur;
         let mut small = 0;
-        let mut n = 0.0;
-        while n < 400.0 {
+        let mut n = 0usize;
+        while n + 2 < RECIP_LEN {
+            let nf = n as f64;
             // c_{n+1} = [(q0 + i√3 n) c_n + (q1 + n - 1) c_{n-1}] / (n+1)
-            let next = ((self.q0 + c(0.0, sqrt3 * n)) * c_cur + c_prev.scale(self.q1 + n - 1.0))
-                .scale(1.0 / (n + 1.0));
+            let next = ((self.q0 + c(0.0, sqrt3 * nf)) * c_cur + c_prev.scale(self.q1 + nf - 1.0))
+                .scale(RECIP[n + 1]);
             c_prev = c_cur;
             c_cur = next;
-            n += 1.0;
+            n += 1;
+            f = f + c_cur * hp;
             hp = hp * h;
-            let t = (c_cur * hp).scale(1.0 / (n + 1.0));
+            let t = (c_cur * hp).scale(RECIP[n + 1]);
             sum = sum + t;
-            if t.norm_sqr() <= 1e-31 * sum.norm_sqr() {
+            if t.norm_sqr() <= SERIES_TOL2 * sum.norm_sqr() {
                 small += 1;
                 if small >= 2 {
                     break;
@@ -294,131 +370,189 @@ impl ScHalfPlane {
                 small = 0;
             }
         }
-        sum
+        (sum, f)
     }
 
-    /// `B(u; a, b)` at `u = e^σ` (`0 ≤ Im σ ≤ π`), unnormalized. `anchor` caches `B(u₀)`.
-    fn incomplete_beta(&self, sigma: C, anchor: &mut Option<C>) -> C {
+    /// `B(u; a, b)` (unnormalized) with its σ-derivatives at `u = e^σ` (`0 ≤ Im σ ≤ π`).
+    /// `anchor` caches `B(u₀)`.
+    ///
+    /// Each Kummer form `B = P·S(p, q; x)` (plus a constant) has `dB/dσ = P·T(p; x)·R` with a
+    /// rational `R` in `u`, so the derivative costs no extra power.
+    fn eval(&self, sigma: C, anchor: &mut Option<C>) -> Eval {
         let (a, b, cc) = (self.a, self.b, self.c);
-        let ln_rho = RHO.ln();
-        if sigma.re <= ln_rho {
-            // |u| ≤ ρ; compare with the Pfaff variable u/(u-1).
-            let u = sigma.exp();
-            let one_minus_u = -sigma.exp_m1();
+        let (sn, cs) = sigma.im.sin_cos();
+        if sigma.re <= LN_RHO {
+            // |u| ≤ ρ (so 1 - u has no cancellation); compare with the Pfaff variable u/(u-1).
+            let e = sigma.re.exp();
+            let u = c(e * cs, e * sn);
+            let om = c(1.0 - u.re, -u.im);
+            let l = c_real(a) + (u / om).scale(1.0 - b);
             // |u/(u-1)| = |u|/|1-u| beats |u| iff |1-u| > 1.
-            if one_minus_u.norm() <= 1.0 {
-                return (sigma.scale(a)).exp() * kummer_series(1.0 - b, a, u);
+            if om.norm_sqr() <= 1.0 {
+                let pre = sigma.scale(a).exp();
+                let (s, t) = kummer_series(1.0 - b, a, u);
+                return Eval {
+                    b: pre * s,
+                    d: pre * t,
+                    l,
+                };
             }
-            return (sigma.scale(a)).exp()
-                * one_minus_u.powf(-a)
-                * kummer_series(a + b, a, -u / one_minus_u);
+            let pre = (sigma - om.ln()).scale(a).exp(); // u^a (1-u)^(-a)
+            let (s, t) = kummer_series(a + b, a, -u / om);
+            return Eval {
+                b: pre * s,
+                d: pre * t / om,
+                l,
+            };
         }
-        if sigma.re >= -ln_rho {
+        if sigma.re >= -LN_RHO {
             // |1/u| ≤ ρ; compare with 1/(1-u).
-            let v = (-sigma).exp(); // 1/u
-            let one_minus_v = -(-sigma).exp_m1(); // 1 - 1/u
-            let pre = self.phase * (sigma.scale(-cc)).exp();
+            let e = (-sigma.re).exp();
+            let v = c(e * cs, -(e * sn)); // 1/u
+            let omv = c(1.0 - v.re, -v.im); // 1 - 1/u;  u/(1-u) = -1/(1-1/u)
+            let l = c_real(a) - omv.recip().scale(1.0 - b);
+            let pre0 = self.phase * sigma.scale(-cc).exp();
             // |1/(1-u)| = |1/u|/|1-1/u| beats |1/u| iff |1-1/u| > 1.
-            if one_minus_v.norm() <= 1.0 {
-                return self.v_inf - pre * kummer_series(1.0 - b, cc, v);
+            if omv.norm_sqr() <= 1.0 {
+                let (s, t) = kummer_series(1.0 - b, cc, v);
+                return Eval {
+                    b: self.v_inf - pre0 * s,
+                    d: pre0 * t,
+                    l,
+                };
             }
             // 1/(1-u) = -(1/u)/(1-1/u)
-            return self.v_inf
-                - pre * one_minus_v.powf(-cc) * kummer_series(1.0 - a, cc, -v / one_minus_v);
+            let pre = self.phase * (sigma + omv.ln()).scale(-cc).exp();
+            let (s, t) = kummer_series(1.0 - a, cc, -v / omv);
+            return Eval {
+                b: self.v_inf - pre * s,
+                d: pre * t / omv,
+                l,
+            };
         }
         // Moderate |u|: pick the smallest of the six Kummer variables.
-        let u = sigma.exp();
-        let one_minus_u = -sigma.exp_m1();
-        let r0 = u.norm();
-        let r1 = one_minus_u.norm();
-        let cands = [r0, r0 / r1, r1, r1 / r0, 1.0 / r0, 1.0 / r1];
+        let e = sigma.re.exp();
+        let u = c(e * cs, e * sn);
+        let mut om = c(1.0 - u.re, -u.im);
+        if om.norm_sqr() < 0.25 {
+            // u near 1 (so |Im σ| < 0.53 and cos > 0): 1 - e^σ without cancellation, from
+            // e^x cos y - 1 = expm1(x) cos y - sin²y/(1 + cos y).
+            om = c(sn * sn / (1.0 + cs) - sigma.re.exp_m1() * cs, -u.im);
+        }
+        let l = c_real(a) + (u / om).scale(1.0 - b);
+        let r0 = u.norm_sqr();
+        let r1 = om.norm_sqr();
+        let cands = [r0, r0 / r1, r1, r1 / r0, 1.0 / r0, 1.0 / r1]; // squared moduli
         let mut best = 0;
         for k in 1..6 {
             if cands[k] < cands[best] {
                 best = k;
             }
         }
-        if cands[best] > RHO {
+        if cands[best] > RHO * RHO {
             let b0 = match anchor {
                 Some(v) => *v,
                 None => {
-                    let v = self.incomplete_beta(ANCHOR_SIGMA, &mut None)
-                        - self.patch_series(ANCHOR_SIGMA.exp() - U0);
+                    let v = self.eval(ANCHOR_SIGMA, &mut None).b
+                        - self.patch_series(ANCHOR_SIGMA.exp() - U0).0;
                     *anchor = Some(v);
                     v
                 }
             };
-            return b0 + self.patch_series(u - U0);
+            let (s, f) = self.patch_series(u - U0);
+            return Eval {
+                b: b0 + s,
+                d: u * f,
+                l,
+            };
         }
         match best {
-            0 => (sigma.scale(a)).exp() * kummer_series(1.0 - b, a, u),
-            1 => {
-                (sigma.scale(a)).exp()
-                    * one_minus_u.powf(-a)
-                    * kummer_series(a + b, a, -u / one_minus_u)
+            0 => {
+                let pre = sigma.scale(a).exp();
+                let (s, t) = kummer_series(1.0 - b, a, u);
+                Eval {
+                    b: pre * s,
+                    d: pre * t,
+                    l,
+                }
             }
-            2 => c_real(self.beta) - one_minus_u.powf(b) * kummer_series(1.0 - a, b, one_minus_u),
+            1 => {
+                let pre = (sigma - om.ln()).scale(a).exp();
+                let (s, t) = kummer_series(a + b, a, -u / om);
+                Eval {
+                    b: pre * s,
+                    d: pre * t / om,
+                    l,
+                }
+            }
+            2 => {
+                let pre = om.ln().scale(b).exp(); // (1-u)^b
+                let (s, t) = kummer_series(1.0 - a, b, om);
+                Eval {
+                    b: c_real(self.beta) - pre * s,
+                    d: pre * t * u / om,
+                    l,
+                }
+            }
             3 => {
-                c_real(self.beta)
-                    - one_minus_u.powf(b)
-                        * (sigma.scale(-b)).exp()
-                        * kummer_series(a + b, b, -one_minus_u / u)
+                let pre = (om.ln() - sigma).scale(b).exp(); // (1-u)^b u^(-b)
+                let (s, t) = kummer_series(a + b, b, -om / u);
+                Eval {
+                    b: c_real(self.beta) - pre * s,
+                    d: pre * t / om,
+                    l,
+                }
             }
             4 => {
-                self.v_inf
-                    - self.phase * (sigma.scale(-cc)).exp() * kummer_series(1.0 - b, cc, u.recip())
+                let pre0 = self.phase * sigma.scale(-cc).exp();
+                let (s, t) = kummer_series(1.0 - b, cc, u.recip());
+                Eval {
+                    b: self.v_inf - pre0 * s,
+                    d: pre0 * t,
+                    l,
+                }
             }
             _ => {
                 let v = u.recip();
-                let one_minus_v = c(1.0 - v.re, -v.im);
-                self.v_inf
-                    - self.phase
-                        * (sigma.scale(-cc)).exp()
-                        * one_minus_v.powf(-cc)
-                        * kummer_series(1.0 - a, cc, one_minus_u.recip())
+                let omv = c(1.0 - v.re, -v.im);
+                let pre = self.phase * (sigma + omv.ln()).scale(-cc).exp();
+                let (s, t) = kummer_series(1.0 - a, cc, om.recip());
+                Eval {
+                    b: self.v_inf - pre * s,
+                    d: pre * t / omv,
+                    l,
+                }
             }
-        }
-    }
-
-    /// `dB/dσ = u^a (1-u)^(b-1)` and the log-derivative `(d²B/dσ²)/(dB/dσ) = a + (1-b)·u/(1-u)`.
-    fn d_incomplete_beta(&self, sigma: C) -> (C, C) {
-        if sigma.re <= 0.0 {
-            let one_minus_u = -sigma.exp_m1();
-            let u = sigma.exp();
-            let d = (sigma.scale(self.a)).exp() * one_minus_u.powf(self.b - 1.0);
-            (d, c_real(self.a) + (u / one_minus_u).scale(1.0 - self.b))
-        } else {
-            let one_minus_v = -(-sigma).exp_m1(); // 1 - 1/u;  u/(1-u) = -1/(1-1/u)
-            let d = self.phase * (sigma.scale(-self.c)).exp() * one_minus_v.powf(self.b - 1.0);
-            (d, c_real(self.a) - one_minus_v.recip().scale(1.0 - self.b))
         }
     }
 
     /// Normalized map `g(e^σ)` (image triangle `0, 1, w3`).
     fn g(&self, sigma: C, anchor: &mut Option<C>) -> C {
-        #[cfg(test)]
-        EVALS.with(|e| e.set(e.get() + 1));
-        self.incomplete_beta(sigma, anchor).scale(self.inv_beta)
+        self.eval(sigma, anchor).b.scale(self.inv_beta)
     }
 
-    /// Initial guess for `g⁻¹(z)` from the power law of the vertex whose expansion is best.
+    /// Initial guess for `g⁻¹(z)` from the power law of the vertex whose expansion variable is
+    /// smallest there (`g ≈ u^a/(aB)` near `P0`, `1-g ≈ (1-u)^b/(bB)` near `P1`,
+    /// `w3-g ≈ e^{iπ(1-b)} u^(-c)/(cB)` near `P2`). The three moduli need only real logarithms;
+    /// the complex guess is formed for the chosen vertex only.
     fn initial_guess(&self, z: C) -> C {
         let (a, b, cc) = (self.a, self.b, self.c);
-        // P0: g ≈ u^a/(a B)
-        let s0 = (z.ln() + c_real((a * self.beta).ln())).scale(1.0 / a);
-        let m0 = s0.re; // ln|u|
-        // P2: w3 - g ≈ e^{iπ(1-b)} u^(-c)/(c B)
-        let s2 = -(((self.w3 - z) / self.phase).ln() + c_real((cc * self.beta).ln())).scale(1.0 / cc);
-        let m2 = -s2.re; // ln|1/u|
-        // P1: 1 - g ≈ (1-u)^b/(b B)
         let one_minus_z = c(1.0 - z.re, -z.im);
-        let w = (one_minus_z.ln() + c_real((b * self.beta).ln())).scale(1.0 / b).exp(); // 1-u
-        let m1 = w.norm().ln();
+        let w3z = self.w3 - z;
+        let l0 = ln_abs(z);
+        let l1 = ln_abs(one_minus_z);
+        let l2 = ln_abs(w3z);
+        let m0 = (l0 + self.ln_ab) / a; // ln|u| at the P0 guess
+        let m1 = (l1 + self.ln_bb) / b; // ln|1-u| at the P1 guess
+        let m2 = (l2 + self.ln_cb) / cc; // ln|1/u| at the P2 guess
         let s = if m0 <= m1 && m0 <= m2 {
-            s0
+            c(m0, z.im.atan2(z.re) / a)
         } else if m2 <= m1 {
-            s2
+            // u^(-c) ≈ (w3 - z) c B / e^{iπ(1-b)}
+            let q = w3z * c(self.phase.re, -self.phase.im);
+            c(-m2, -q.im.atan2(q.re) / cc)
         } else {
+            let w = c(m1, one_minus_z.im.atan2(one_minus_z.re) / b).exp(); // 1-u
             c(1.0 - w.re, -w.im).ln()
         };
         clamp_strip(s)
@@ -429,12 +563,13 @@ impl ScHalfPlane {
     /// triangle's size is followed by one last step without re-evaluating `g`).
     fn inverse(&self, z: C, anchor: &mut Option<C>) -> C {
         let mut s = self.initial_guess(z);
-        let mut r = self.g(s, anchor) - z;
+        let mut ev = self.eval(s, anchor);
+        let mut r = ev.b.scale(self.inv_beta) - z;
+        let done = 1e-10 * (1.0 + self.w3.norm_sqr());
         for _ in 0..60 {
-            let (d, log_d) = self.d_incomplete_beta(s);
-            let newton = r / d.scale(self.inv_beta);
-            let halley = newton / (C::ONE - (newton * log_d).scale(0.5));
-            let step = if halley.is_finite() && halley.norm() <= 2.0 * newton.norm() {
+            let newton = r / ev.d.scale(self.inv_beta);
+            let halley = newton / (C::ONE - (newton * ev.l).scale(0.5));
+            let step = if halley.is_finite() && halley.norm_sqr() <= 4.0 * newton.norm_sqr() {
                 halley
             } else {
                 newton
@@ -442,17 +577,19 @@ impl ScHalfPlane {
             if !step.is_finite() {
                 break;
             }
-            if r.norm_sqr() < 1e-10 * (1.0 + self.w3.norm_sqr()) {
+            if r.norm_sqr() < done {
                 s = clamp_strip(s - step);
                 break;
             }
             let mut t = 1.0;
             loop {
                 let s_new = clamp_strip(s - step.scale(t));
-                let r_new = self.g(s_new, anchor) - z;
+                let ev_new = self.eval(s_new, anchor);
+                let r_new = ev_new.b.scale(self.inv_beta) - z;
                 if r_new.norm_sqr() < r.norm_sqr() || t < 1e-4 {
                     s = s_new;
                     r = r_new;
+                    ev = ev_new;
                     break;
                 }
                 t *= 0.5;
@@ -462,11 +599,18 @@ impl ScHalfPlane {
     }
 }
 
-#[cfg(test)]
-thread_local!(static EVALS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) });
-
 fn c_real(x: f64) -> C {
     c(x, 0.0)
+}
+
+/// `ln|z|`, from `|z|²` where that neither under- nor overflows.
+fn ln_abs(z: C) -> f64 {
+    let n2 = z.norm_sqr();
+    if n2 > 1e-300 && n2 < 1e300 {
+        0.5 * n2.ln()
+    } else {
+        z.re.hypot(z.im).ln()
+    }
 }
 
 /// Clamp into the closed strip `0 ≤ Im σ ≤ π` (the closed upper half plane in `u = e^σ`).
@@ -492,7 +636,11 @@ fn equilateral() -> &'static (ScHalfPlane, C) {
 #[derive(Clone, Copy, Debug)]
 enum Kind {
     /// Conformal map; `shift` is the cyclic relabelling: label `j` is input vertex `(j + shift) % 3`.
-    Conformal { sc: ScHalfPlane, shift: usize, anchor: Option<C> },
+    Conformal {
+        sc: ScHalfPlane,
+        shift: usize,
+        anchor: Option<C>,
+    },
     /// Degenerate triangle: affine barycentric map.
     Affine,
 }
@@ -543,7 +691,11 @@ fn build_kind(ang: [f64; 3]) -> Kind {
     let sum = ang[0] + ang[1] + ang[2];
     let (a, cc) = (a / sum, cc / sum);
     let b = 1.0 - a - cc;
-    Kind::Conformal { sc: ScHalfPlane::new(a, b, cc), shift, anchor: None }
+    Kind::Conformal {
+        sc: ScHalfPlane::new(a, b, cc),
+        shift,
+        anchor: None,
+    }
 }
 
 fn sanitize(bary: [f64; 3]) -> [f64; 3] {
@@ -567,7 +719,7 @@ fn map_bary(kind: &mut Kind, bary: [f64; 3]) -> [f64; 3] {
     let shift = *shift;
     // Relabelled coordinates.
     let m = [l[shift], l[(shift + 1) % 3], l[(shift + 2) % 3]];
-    if m.iter().any(|&x| x == 1.0) {
+    if m.contains(&1.0) {
         return l; // a vertex maps to its vertex
     }
     let z = c_real(m[1]) + sc.w3.scale(m[2]);
@@ -612,9 +764,15 @@ impl ScTriangleMap {
         let mut kind = build_kind(ang);
         if let Kind::Conformal { sc, anchor, .. } = &mut kind {
             // Eagerly compute the patch constant so that `map` can take `&self`.
-            let _ = sc.incomplete_beta(c(0.0, PI / 3.0), anchor);
+            let _ = sc.eval(c(0.0, PI / 3.0), anchor);
         }
-        ScTriangleMap { p0, e1, e2, inv_det: if det != 0.0 { 1.0 / det } else { 0.0 }, kind }
+        ScTriangleMap {
+            p0,
+            e1,
+            e2,
+            inv_det: if det != 0.0 { 1.0 / det } else { 0.0 },
+            kind,
+        }
     }
 
     /// Barycentric coordinates of `z` w.r.t. `(p0, p1, p2)` (unclamped).
@@ -681,7 +839,11 @@ pub fn bench_throughput(n: usize) -> f64 {
             let mut v = || DVec3::new(rnd(), rnd(), rnd());
             let (a, b, c) = (v(), v(), v());
             let (x, y) = (rnd(), rnd());
-            let (x, y) = if x + y > 1.0 { (1.0 - x, 1.0 - y) } else { (x, y) };
+            let (x, y) = if x + y > 1.0 {
+                (1.0 - x, 1.0 - y)
+            } else {
+                (x, y)
+            };
             (a, b, c, [1.0 - x - y, x, y])
         })
         .collect();
@@ -745,7 +907,14 @@ mod tests {
     impl Reference {
         fn new(a: f64, b: f64) -> Self {
             let c = 1.0 - a - b;
-            let mut r = Reference { a, b, c, bn: 0.0, w3: C::ZERO, gl: gauss_legendre(16) };
+            let mut r = Reference {
+                a,
+                b,
+                c,
+                bn: 0.0,
+                w3: C::ZERO,
+                gl: gauss_legendre(16),
+            };
             // B(a,b) = 1/a ∫_0^1 (1 - v^{1/a})^{b-1} dv by tanh-sinh (complement kept exact).
             let step = 1.0 / 128.0;
             let mut sum = 0.0;
@@ -793,14 +962,19 @@ mod tests {
             } else {
                 let f = |v: f64| (C::ONE - (c_real(v.ln() / c) - s).exp()).powf(b - 1.0);
                 self.w3.scale(self.bn)
-                    - C::cis(PI * (1.0 - b)) * (s.scale(-c)).exp().scale(1.0 / c) * self.quad(&f, 0.0, 1.0, 0)
+                    - C::cis(PI * (1.0 - b))
+                        * (s.scale(-c)).exp().scale(1.0 / c)
+                        * self.quad(&f, 0.0, 1.0, 0)
             };
             b_u.scale(1.0 / self.bn)
         }
         /// dG/dσ = u^a (1-u)^{b-1} / B(a,b), written with u = e^σ directly.
         fn dg(&self, s: C) -> C {
             let u = s.exp();
-            (s.scale(self.a)).exp() * (c(1.0 - u.re, -u.im)).powf(self.b - 1.0).scale(1.0 / self.bn)
+            (s.scale(self.a)).exp()
+                * (c(1.0 - u.re, -u.im))
+                    .powf(self.b - 1.0)
+                    .scale(1.0 / self.bn)
         }
         fn inverse(&self, z: C) -> C {
             let mut s = c(0.0, 0.5 * PI);
@@ -863,15 +1037,88 @@ mod tests {
         assert!((re.bn - beta(1.0 / 3.0, 1.0 / 3.0)).abs() < 1e-12);
     }
 
+    #[test]
+    fn beta_matches_quadrature() {
+        for (a, b) in [
+            (0.5, 0.25),
+            (0.1, 0.45),
+            (1e-4, 0.6),
+            (0.05, 0.9),
+            (0.3, 0.69),
+        ] {
+            let want = Reference::new(a, b).bn;
+            assert!(
+                (beta(a, b) / want - 1.0).abs() < 1e-12,
+                "B({a}, {b}) = {} vs {want}",
+                beta(a, b)
+            );
+        }
+    }
+
+    #[test]
+    fn eval_derivatives_match_the_integrand_in_every_branch() {
+        for (a, b) in [
+            (0.2, 0.5),
+            (0.1, 0.45),
+            (0.05, 0.9),
+            (1.0 / 3.0, 1.0 / 3.0),
+            (0.3, 0.35),
+        ] {
+            let sc = ScHalfPlane::new(a, b, 1.0 - a - b);
+            let mut anchor = None;
+            for re in [-3.0, -0.6, -0.36, -0.2, 0.0, 0.05, 0.3, 0.36, 0.6, 3.0] {
+                for im in [0.0, 0.05, 0.4, 1.0, PI / 3.0, 2.0, 3.0, PI] {
+                    let s = c(re, im);
+                    let e = sc.eval(s, &mut anchor);
+                    if re == 0.0 && im == 0.0 {
+                        continue; // u = 1, the vertex itself
+                    }
+                    // dB/dσ = u^a (1-u)^(b-1), principal branches on the upper half plane.
+                    let u = s.exp();
+                    let want = s.scale(a).exp() * c(1.0 - u.re, -u.im).powf(b - 1.0);
+                    assert!(
+                        (e.d - want).norm() < 1e-10 * want.norm(),
+                        "({a},{b}) σ={s:?}: {:?} vs {want:?}",
+                        e.d
+                    );
+                    let want_l = c_real(a) + (u / c(1.0 - u.re, -u.im)).scale(1.0 - b);
+                    assert!(
+                        (e.l - want_l).norm() < 1e-10 * (1.0 + want_l.norm()),
+                        "({a},{b}) σ={s:?}"
+                    );
+                    // And B's own derivative, by central differences along the strip.
+                    if im > 0.01 && im < PI - 0.01 {
+                        let h = 1e-5;
+                        let fd = (sc.eval(s + c(h, 0.0), &mut anchor).b
+                            - sc.eval(s - c(h, 0.0), &mut anchor).b)
+                            .scale(0.5 / h);
+                        // (Series truncation at ~3e-14 of |B| shows up divided by h.)
+                        let tol = 1e-8 * want.norm() + 1e-13 * e.b.norm() / h;
+                        assert!(
+                            (fd - want).norm() < tol,
+                            "({a},{b}) σ={s:?}: fd {fd:?} vs {want:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     fn tri_from_angles(a0: f64, a1: f64) -> [DVec2; 3] {
         // P0 = 0, P1 = 1, P2 by the law of sines.
         let a2 = 1.0 - a0 - a1;
         let r = (PI * a1).sin() / (PI * a2).sin();
-        [DVec2::ZERO, DVec2::X, DVec2::new(r * (PI * a0).cos(), r * (PI * a0).sin())]
+        [
+            DVec2::ZERO,
+            DVec2::X,
+            DVec2::new(r * (PI * a0).cos(), r * (PI * a0).sin()),
+        ]
     }
 
     fn size(p: [DVec2; 3]) -> f64 {
-        p[0].distance(p[1]).max(p[1].distance(p[2])).max(p[2].distance(p[0]))
+        p[0].distance(p[1])
+            .max(p[1].distance(p[2]))
+            .max(p[2].distance(p[0]))
     }
 
     #[test]
@@ -881,7 +1128,11 @@ mod tests {
         let mut worst: f64 = 0.0;
         for i in 0..=20 {
             for j in 0..=(20 - i) {
-                let l = [1.0 - (i + j) as f64 / 20.0, i as f64 / 20.0, j as f64 / 20.0];
+                let l = [
+                    1.0 - (i + j) as f64 / 20.0,
+                    i as f64 / 20.0,
+                    j as f64 / 20.0,
+                ];
                 let l = sanitize(l);
                 let z = DVec2::new(l[1] + 0.5 * l[2], h * l[2]);
                 worst = worst.max(m.map(z).distance(z));
@@ -889,7 +1140,11 @@ mod tests {
         }
         assert!(worst < 1e-9, "worst {worst}");
         // Also any placement in 3D.
-        let (a, b, cc) = (DVec3::new(1.0, 2.0, 3.0), DVec3::new(1.0, 4.0, 3.0), DVec3::new(1.0, 3.0, 3.0 + 3f64.sqrt()));
+        let (a, b, cc) = (
+            DVec3::new(1.0, 2.0, 3.0),
+            DVec3::new(1.0, 4.0, 3.0),
+            DVec3::new(1.0, 3.0, 3.0 + 3f64.sqrt()),
+        );
         let l = [0.2, 0.3, 0.5];
         let r = conformal_barycentric(a, b, cc, l);
         assert!((0..3).all(|k| (r[k] - l[k]).abs() < 1e-9), "{r:?}");
@@ -913,22 +1168,49 @@ mod tests {
 
     #[test]
     fn sc_map_agrees_with_slow_reference_on_fixed_triangles() {
-        for (a0, a1) in [(0.2, 0.5), (0.1, 0.3), (0.45, 0.1), (0.08, 0.84), (0.3, 0.3)] {
+        for (a0, a1) in [
+            (0.2, 0.5),
+            (0.1, 0.3),
+            (0.45, 0.1),
+            (0.08, 0.84),
+            (0.3, 0.3),
+        ] {
             let p = tri_from_angles(a0, a1);
             let m = ScTriangleMap::new(p[0], p[1], p[2]);
-            for l in [[0.2, 0.3, 0.5], [0.001, 0.001, 0.998], [0.998, 0.001, 0.001], [0.001, 0.998, 0.001], [0.5, 0.499, 0.001], [1.0 / 3.0; 3]] {
+            for l in [
+                [0.2, 0.3, 0.5],
+                [0.001, 0.001, 0.998],
+                [0.998, 0.001, 0.001],
+                [0.001, 0.998, 0.001],
+                [0.5, 0.499, 0.001],
+                [1.0 / 3.0; 3],
+            ] {
                 let z = p[0] * l[0] + p[1] * l[1] + p[2] * l[2];
                 let got = m.map(z);
                 let want = reference_map(p, l);
-                eprintln!("angles ({a0},{a1}) l={l:?}: |err| = {:.2e}", got.distance(want));
-                assert!(got.distance(want) < 1e-8, "angles ({a0},{a1}) l={l:?}: {got} vs {want}");
+                eprintln!(
+                    "angles ({a0},{a1}) l={l:?}: |err| = {:.2e}",
+                    got.distance(want)
+                );
+                assert!(
+                    got.distance(want) < 1e-8,
+                    "angles ({a0},{a1}) l={l:?}: {got} vs {want}"
+                );
             }
         }
     }
 
     /// Random triangle with all angles ≥ min (units of π), random placement/orientation.
     fn arb_triangle(min: f64) -> impl Strategy<Value = [DVec2; 3]> {
-        (min..(1.0 - 2.0 * min), 0.0..1.0f64, -10.0..10.0f64, -10.0..10.0f64, 0.0..(2.0 * PI), 0.01..100.0f64, any::<bool>())
+        (
+            min..(1.0 - 2.0 * min),
+            0.0..1.0f64,
+            -10.0..10.0f64,
+            -10.0..10.0f64,
+            0.0..(2.0 * PI),
+            0.01..100.0f64,
+            any::<bool>(),
+        )
             .prop_map(move |(a0, t, x, y, rot, scale, flip)| {
                 let a1 = min + t * (1.0 - a0 - 2.0 * min);
                 let p = tri_from_angles(a0, a1);
@@ -943,7 +1225,11 @@ mod tests {
 
     fn arb_bary(min: f64) -> impl Strategy<Value = [f64; 3]> {
         (0.0..1.0f64, 0.0..1.0f64).prop_map(move |(x, y)| {
-            let (x, y) = if x + y > 1.0 { (1.0 - x, 1.0 - y) } else { (x, y) };
+            let (x, y) = if x + y > 1.0 {
+                (1.0 - x, 1.0 - y)
+            } else {
+                (x, y)
+            };
             let k = 1.0 - 3.0 * min;
             [min + k * (1.0 - x - y), min + k * x, min + k * y]
         })
@@ -1032,7 +1318,12 @@ mod tests {
     #[test]
     fn needle_interior_maps_near_the_sharp_vertex() {
         let p = tri_from_angles(1e-4, 0.5);
-        let r = conformal_barycentric(p[0].extend(0.0), p[1].extend(0.0), p[2].extend(0.0), [0.5, 0.25, 0.25]);
+        let r = conformal_barycentric(
+            p[0].extend(0.0),
+            p[1].extend(0.0),
+            p[2].extend(0.0),
+            [0.5, 0.25, 0.25],
+        );
         assert!(r[0] > 0.999, "{r:?}");
     }
 
@@ -1061,21 +1352,26 @@ mod tests {
         let q = p.map(|v| DVec2::new(v.x, -v.y));
         let cw = ScTriangleMap::new(q[0], q[1], q[2]);
         let l = [0.3, 0.3, 0.4];
-        let (zp, zq) = (p[0] * l[0] + p[1] * l[1] + p[2] * l[2], q[0] * l[0] + q[1] * l[1] + q[2] * l[2]);
+        let (zp, zq) = (
+            p[0] * l[0] + p[1] * l[1] + p[2] * l[2],
+            q[0] * l[0] + q[1] * l[1] + q[2] * l[2],
+        );
         assert!(ccw.map(zp).distance(cw.map(zq)) < 1e-14);
     }
 
     #[test]
     #[ignore]
     fn bench_conformal_barycentric() {
-        println!("conformal_barycentric: {:.0} evaluations/s", bench_throughput(1_000_000));
-        EVALS.with(|e| e.set(0));
+        println!(
+            "conformal_barycentric: {:.0} evaluations/s",
+            bench_throughput(1_000_000)
+        );
         let n = 100_000;
-        bench_throughput(n);
-        println!("g evaluations per call: {}", EVALS.with(|e| e.get()) as f64 / n as f64);
         let t = std::time::Instant::now();
         let mut acc = 0.0;
-        for i in 0..n { acc += beta(0.1 + 0.3 * (i as f64 / n as f64), 0.4); }
+        for i in 0..n {
+            acc += beta(0.1 + 0.3 * (i as f64 / n as f64), 0.4);
+        }
         println!("beta: {:?} per call {acc}", t.elapsed() / n as u32);
     }
 }
