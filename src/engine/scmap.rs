@@ -204,11 +204,14 @@ fn rgamma(x: f64) -> f64 {
     } else {
         (x, 1.0)
     };
-    let mut s = 0.0;
-    for c in RGAMMA.iter().rev() {
-        s = s * y + c;
+    // Even and odd coefficients in y² as two independent Horner chains (shorter latency).
+    let y2 = y * y;
+    let (mut even, mut odd) = (0.0, 0.0);
+    for pair in RGAMMA.chunks_exact(2).rev() {
+        even = even * y2 + pair[0];
+        odd = odd * y2 + pair[1];
     }
-    s * y * k
+    (even + odd * y) * y * k
 }
 
 /// Complete beta function `B(a, b) = Γ(a)Γ(b)/Γ(a+b)` for `a, b > 0`, `a + b ≤ 2`.
@@ -299,9 +302,16 @@ struct ScHalfPlane {
     v_inf: C,
     /// `e^{iπ(1-b)}`: phase of `(1-u)^(b-1)` relative to `u^(b-1)(1-1/u)^(b-1)`.
     phase: C,
-    /// Taylor-patch data: `q0 = (a-1) - (a+b-2)u₀`, `q1 = 1 + c`, `f(u₀) = e^{iπ(a-b)/3}`.
+    /// Taylor-patch data: `q0 = (a-1) - (a+b-2)u₀`, `q1 = 1 + c` (and [`Patch`]).
     q0: C,
     q1: f64,
+}
+
+/// Per-triangle constants of the Taylor patch about `u₀`, computed on first use (many calls
+/// never enter the patch): `B(u₀)` and `f(u₀) = e^{iπ(a-b)/3}`.
+#[derive(Clone, Copy, Debug)]
+struct Patch {
+    b0: C,
     f_u0: C,
 }
 
@@ -334,16 +344,15 @@ impl ScHalfPlane {
             phase: C { re: -cb, im: sb },
             q0: c_real(a - 1.0) - U0.scale(a + b - 2.0),
             q1: 1.0 + c,
-            f_u0: C::cis(PI * (a - b) / 3.0),
         }
     }
 
     /// Taylor series of `B(u₀+h) - B(u₀) = Σ_{n≥0} c_n h^{n+1}/(n+1)`, `|h| ≲ 0.6`, and of the
     /// integrand `f(u₀+h) = Σ c_n hⁿ`.
-    fn patch_series(&self, h: C) -> (C, C) {
+    fn patch_series(&self, f_u0: C, h: C) -> (C, C) {
         let sqrt3 = 3f64.sqrt();
         let mut c_prev = C::ZERO; // c_{n-1}
-        let mut c_cur = self.f_u0; // c_n
+        let mut c_cur = f_u0; // c_n
         let mut hp = h; // h^{n+1}
         let mut sum = c_cur * hp;
         let mut f = c_cur;
@@ -378,7 +387,7 @@ impl ScHalfPlane {
     ///
     /// Each Kummer form `B = P·S(p, q; x)` (plus a constant) has `dB/dσ = P·T(p; x)·R` with a
     /// rational `R` in `u`, so the derivative costs no extra power.
-    fn eval(&self, sigma: C, anchor: &mut Option<C>) -> Eval {
+    fn eval(&self, sigma: C, anchor: &mut Option<Patch>) -> Eval {
         let (a, b, cc) = (self.a, self.b, self.c);
         let (sn, cs) = sigma.im.sin_cos();
         if sigma.re <= LN_RHO {
@@ -450,18 +459,20 @@ impl ScHalfPlane {
             }
         }
         if cands[best] > RHO * RHO {
-            let b0 = match anchor {
-                Some(v) => *v,
+            let p = match anchor {
+                Some(p) => *p,
                 None => {
-                    let v = self.eval(ANCHOR_SIGMA, &mut None).b
-                        - self.patch_series(ANCHOR_SIGMA.exp() - U0).0;
-                    *anchor = Some(v);
-                    v
+                    let f_u0 = C::cis(PI * (self.a - self.b) / 3.0);
+                    let b0 = self.eval(ANCHOR_SIGMA, &mut None).b
+                        - self.patch_series(f_u0, ANCHOR_SIGMA.exp() - U0).0;
+                    let p = Patch { b0, f_u0 };
+                    *anchor = Some(p);
+                    p
                 }
             };
-            let (s, f) = self.patch_series(u - U0);
+            let (s, f) = self.patch_series(p.f_u0, u - U0);
             return Eval {
-                b: b0 + s,
+                b: p.b0 + s,
                 d: u * f,
                 l,
             };
@@ -527,7 +538,7 @@ impl ScHalfPlane {
     }
 
     /// Normalized map `g(e^σ)` (image triangle `0, 1, w3`).
-    fn g(&self, sigma: C, anchor: &mut Option<C>) -> C {
+    fn g(&self, sigma: C, anchor: &mut Option<Patch>) -> C {
         self.eval(sigma, anchor).b.scale(self.inv_beta)
     }
 
@@ -561,7 +572,7 @@ impl ScHalfPlane {
     /// `g⁻¹(z)` in the strip variable, by damped Halley iteration (Newton with the
     /// second-derivative correction; cubic convergence, so a residual of 1e-5 of the
     /// triangle's size is followed by one last step without re-evaluating `g`).
-    fn inverse(&self, z: C, anchor: &mut Option<C>) -> C {
+    fn inverse(&self, z: C, anchor: &mut Option<Patch>) -> C {
         let mut s = self.initial_guess(z);
         let mut ev = self.eval(s, anchor);
         let mut r = ev.b.scale(self.inv_beta) - z;
@@ -619,13 +630,17 @@ fn clamp_strip(s: C) -> C {
 }
 
 /// The equilateral map `g_e` (all angles π/3), computed once.
-fn equilateral() -> &'static (ScHalfPlane, C) {
-    static EQ: std::sync::OnceLock<(ScHalfPlane, C)> = std::sync::OnceLock::new();
+fn equilateral() -> &'static (ScHalfPlane, Patch) {
+    static EQ: std::sync::OnceLock<(ScHalfPlane, Patch)> = std::sync::OnceLock::new();
     EQ.get_or_init(|| {
         let e = ScHalfPlane::new(1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0);
-        // By the 3-fold symmetry u ↦ 1/(1-u), u₀ maps to the centroid.
+        // By the 3-fold symmetry u ↦ 1/(1-u), u₀ maps to the centroid; f(u₀) = e^0.
         let centroid = c(0.5, 3f64.sqrt() / 6.0);
-        (e, centroid.scale(e.beta))
+        let patch = Patch {
+            b0: centroid.scale(e.beta),
+            f_u0: C::ONE,
+        };
+        (e, patch)
     })
 }
 
@@ -639,7 +654,7 @@ enum Kind {
     Conformal {
         sc: ScHalfPlane,
         shift: usize,
-        anchor: Option<C>,
+        anchor: Option<Patch>,
     },
     /// Degenerate triangle: affine barycentric map.
     Affine,
@@ -686,11 +701,19 @@ fn build_kind(ang: [f64; 3]) -> Kind {
         2
     };
     let shift = (big + 2) % 3;
-    let a = ang[shift];
-    let cc = ang[(shift + 2) % 3];
     let sum = ang[0] + ang[1] + ang[2];
-    let (a, cc) = (a / sum, cc / sum);
+    conformal_kind(shift, ang[shift] / sum, ang[(shift + 2) % 3] / sum)
+}
+
+/// The conformal map with the largest angle at label 1 (`shift`: label `j` is input vertex
+/// `(j + shift) % 3`), given the angles `a`, `c` (units of π) at labels 0 and 2; affine when
+/// either is below [`MIN_ANGLE`] or not finite, or when they leave no room for the largest.
+fn conformal_kind(shift: usize, a: f64, cc: f64) -> Kind {
     let b = 1.0 - a - cc;
+    let ok = a.is_finite() && cc.is_finite() && a >= MIN_ANGLE && cc >= MIN_ANGLE && b >= MIN_ANGLE;
+    if !ok {
+        return Kind::Affine;
+    }
     Kind::Conformal {
         sc: ScHalfPlane::new(a, b, cc),
         shift,
@@ -819,8 +842,25 @@ pub fn conformal_barycentric(a: DVec3, b: DVec3, c: DVec3, bary: [f64; 3]) -> [f
     let ac = c - a;
     let bc = c - b;
     let cross = ab.cross(ac).length();
-    let ang = angles_from(cross, ab.dot(ac), -ab.dot(bc), ac.dot(bc));
-    let mut kind = build_kind(ang);
+    let dots = [ab.dot(ac), -ab.dot(bc), ac.dot(bc)];
+    // The largest angle is opposite the longest edge; only the other two need an atan2 (the
+    // small ones, which keep their relative accuracy), the largest is 1 minus their sum.
+    let (l_bc, l_ac, l_ab) = (
+        bc.length_squared(),
+        ac.length_squared(),
+        ab.length_squared(),
+    );
+    let big = if l_bc >= l_ac && l_bc >= l_ab {
+        0
+    } else if l_ac >= l_ab {
+        1
+    } else {
+        2
+    };
+    let shift = (big + 2) % 3;
+    let a0 = cross.atan2(dots[shift]) / PI;
+    let a2 = cross.atan2(dots[(shift + 2) % 3]) / PI;
+    let mut kind = conformal_kind(shift, a0, a2);
     map_bary(&mut kind, bary)
 }
 
