@@ -38,16 +38,25 @@
 //!   modulus 1) and a Taylor series about `u₀ = e^{iπ/3}` is used instead; its coefficients follow
 //!   from the integrand's ODE `t(1-t) f' = ((a-1)(1-t) - (b-1)t) f` by a three-term recurrence,
 //!   and its constant `B(u₀)` is found once per triangle from the `u`-series at `0.6·u₀`.
-//!   `B(a, b)` comes from a Lanczos Γ (relative error ~1e-15).
-//! * **Inverse.** `g_s⁻¹(z)` is found by damped Newton in `σ` (derivative `dB/dσ = u·t^(a-1)(1-t)^(b-1)`,
-//!   the integrand), started from the local power law of the vertex whose expansion variable is
-//!   smallest at the guess (`g ≈ u^a/(aB)` near `P0`, `1-g ≈ (1-u)^b/(bB)` near `P1`,
-//!   `w3-g ≈ e^{iπ(1-b)} u^(-c)/(cB)` near `P2`), with backtracking and clamping to the strip.
-//!   Then `z' = g_e(u)`.
-//! * **Accuracy.** Series are summed to ~1e-16 relative; Newton stops at a residual below 1e-11
-//!   (of the triangle's size) and takes one more step, so the image is accurate to ~1e-12 of the
-//!   triangle's size in the interior (tests check 1e-8 against an independent quadrature
-//!   reference, 1e-9 identity on equilateral triangles, conformality to 1e-6).
+//!   `B(a, b) = Γ(a)Γ(b)/Γ(a+b)` comes from the Taylor polynomial of the entire function `1/Γ`
+//!   (all three arguments lie in `(0, 1)`; relative error ~3e-16, no transcendental calls).
+//! * **Derivatives for free.** Each Kummer form is `P·S(p, q; x)` (plus a constant), and
+//!   `dB/dσ = P·T·R` with `T = Σ (p)_n xⁿ/n! = (1-x)^(-p)` summed alongside `S` and `R` rational
+//!   in `u`; the log-derivative `a + (1-b)u/(1-u)` is rational. One evaluation gives everything
+//!   a Halley step needs.
+//! * **Inverse.** `g_s⁻¹(z)` is found by damped Halley iteration in `σ` (derivative
+//!   `dB/dσ = u·t^(a-1)(1-t)^(b-1)`, the integrand), started from the local power law of the
+//!   vertex whose expansion variable is smallest at the guess (`g ≈ u^a/(aB)` near `P0`,
+//!   `1-g ≈ (1-u)^b/(bB)` near `P1`, `w3-g ≈ e^{iπ(1-b)} u^(-c)/(cB)` near `P2`; the three
+//!   moduli need only real logarithms, the complex guess is formed for the chosen vertex), with
+//!   backtracking and clamping to the strip. Iterates after the first are evaluated, when close
+//!   enough, by continuing the previous one with the Taylor series of `B` about it (the
+//!   integrand's ODE gives its coefficients; no powers, no Kummer series). Then `z' = g_e(u)`.
+//! * **Accuracy.** Series stop at terms below ~3e-14 of their sum; Halley stops at a residual
+//!   below 1e-5 (of the triangle's size) and takes one more step (cubic convergence), so the
+//!   image is accurate to ~1e-12 of the triangle's size in the interior (tests check 1e-8
+//!   against an independent quadrature reference, 1e-9 identity on equilateral triangles,
+//!   conformality to 1e-6).
 //! * **Always inside.** The output barycentric coordinates are clamped to `≥ 0` and renormalized;
 //!   vertices map exactly to vertices, and points on an edge map onto that edge exactly (the
 //!   coordinate that is zero in the input is zero in the output).
@@ -322,6 +331,9 @@ struct Eval {
     b: C,
     d: C,
     l: C,
+    /// `u = e^σ` and `1 - u` (accurate near `u = 1`): the centre of a [`ScHalfPlane::local_eval`].
+    u: C,
+    om: C,
 }
 
 impl ScHalfPlane {
@@ -404,6 +416,8 @@ impl ScHalfPlane {
                     b: pre * s,
                     d: pre * t,
                     l,
+                    u,
+                    om,
                 };
             }
             let pre = (sigma - om.ln()).scale(a).exp(); // u^a (1-u)^(-a)
@@ -412,6 +426,8 @@ impl ScHalfPlane {
                 b: pre * s,
                 d: pre * t / om,
                 l,
+                u,
+                om,
             };
         }
         if sigma.re >= -LN_RHO {
@@ -419,6 +435,8 @@ impl ScHalfPlane {
             let e = (-sigma.re).exp();
             let v = c(e * cs, -(e * sn)); // 1/u
             let omv = c(1.0 - v.re, -v.im); // 1 - 1/u;  u/(1-u) = -1/(1-1/u)
+            let u = v.recip();
+            let om = c(1.0 - u.re, -u.im);
             let l = c_real(a) - omv.recip().scale(1.0 - b);
             let pre0 = self.phase * sigma.scale(-cc).exp();
             // |1/(1-u)| = |1/u|/|1-1/u| beats |1/u| iff |1-1/u| > 1.
@@ -428,6 +446,8 @@ impl ScHalfPlane {
                     b: self.v_inf - pre0 * s,
                     d: pre0 * t,
                     l,
+                    u,
+                    om,
                 };
             }
             // 1/(1-u) = -(1/u)/(1-1/u)
@@ -437,6 +457,8 @@ impl ScHalfPlane {
                 b: self.v_inf - pre * s,
                 d: pre * t / omv,
                 l,
+                u,
+                om,
             };
         }
         // Moderate |u|: pick the smallest of the six Kummer variables.
@@ -475,6 +497,8 @@ impl ScHalfPlane {
                 b: p.b0 + s,
                 d: u * f,
                 l,
+                u,
+                om,
             };
         }
         match best {
@@ -485,6 +509,8 @@ impl ScHalfPlane {
                     b: pre * s,
                     d: pre * t,
                     l,
+                    u,
+                    om,
                 }
             }
             1 => {
@@ -494,6 +520,8 @@ impl ScHalfPlane {
                     b: pre * s,
                     d: pre * t / om,
                     l,
+                    u,
+                    om,
                 }
             }
             2 => {
@@ -503,6 +531,8 @@ impl ScHalfPlane {
                     b: c_real(self.beta) - pre * s,
                     d: pre * t * u / om,
                     l,
+                    u,
+                    om,
                 }
             }
             3 => {
@@ -512,6 +542,8 @@ impl ScHalfPlane {
                     b: c_real(self.beta) - pre * s,
                     d: pre * t / om,
                     l,
+                    u,
+                    om,
                 }
             }
             4 => {
@@ -521,6 +553,8 @@ impl ScHalfPlane {
                     b: self.v_inf - pre0 * s,
                     d: pre0 * t,
                     l,
+                    u,
+                    om,
                 }
             }
             _ => {
@@ -532,9 +566,72 @@ impl ScHalfPlane {
                     b: self.v_inf - pre * s,
                     d: pre * t / omv,
                     l,
+                    u,
+                    om,
                 }
             }
         }
+    }
+
+    /// `eval` at `σ` by continuing a previous evaluation `ctr` (a nearby Newton iterate) with
+    /// the Taylor series of `B` about `u_c`: the integrand's ODE
+    /// `u(1-u) f' = ((a-1) + (1+c)u) f` gives the coefficients by a three-term recurrence, and
+    /// `B(u_c)`, `f(u_c) = (dB/dσ)/u_c` are known. `None` when `u = e^σ` is not within a quarter
+    /// of the convergence radius `min(|u_c|, |1-u_c|)` (or `u_c` is extreme): use `eval` then.
+    fn local_eval(&self, ctr: &Eval, sigma: C) -> Option<Eval> {
+        let (uc, omc) = (ctr.u, ctr.om);
+        let r2 = uc.norm_sqr().min(omc.norm_sqr());
+        let moderate = r2 > 1e-100 && uc.norm_sqr() < 1e100; // false for NaN too
+        if !moderate {
+            return None;
+        }
+        let u = sigma.exp();
+        let h = u - uc;
+        let h2 = h.norm_sqr();
+        let near = h2 <= 0.0625 * r2; // |h| ≤ R/4: terms shrink by 4 at least
+        if !near {
+            return None;
+        }
+        let om = omc - h;
+        // d_n = c_n hⁿ:  d_{n+1} = [(Q - n P1) h/P0 · d_n + (β + n - 1) h²/P0 · d_{n-1}] / (n+1),
+        // P0 = u_c(1-u_c), P1 = 1 - 2u_c, Q = (a-1) + β u_c, β = 1 + c.
+        let beta = 1.0 + self.c;
+        let hp = h / (uc * omc);
+        let a0 = (c_real(self.a - 1.0) + uc.scale(beta)) * hp;
+        let a1 = (omc - uc) * hp;
+        let h2p = h * hp;
+        let mut d_prev = C::ZERO;
+        let mut d = ctr.d / uc; // f(u_c)
+        let mut f = d;
+        let mut sum = d; // Σ d_n/(n+1)
+        let mut n = 0usize;
+        let mut small = 0;
+        while n + 2 < RECIP_LEN {
+            let nf = n as f64;
+            let next = ((a0 - a1.scale(nf)) * d + (h2p * d_prev).scale(beta + nf - 1.0))
+                .scale(RECIP[n + 1]);
+            d_prev = d;
+            d = next;
+            n += 1;
+            f = f + d;
+            let t = d.scale(RECIP[n + 1]);
+            sum = sum + t;
+            if t.norm_sqr() <= SERIES_TOL2 * sum.norm_sqr() {
+                small += 1;
+                if small >= 2 {
+                    break;
+                }
+            } else {
+                small = 0;
+            }
+        }
+        Some(Eval {
+            b: ctr.b + sum * h,
+            d: u * f,
+            l: c_real(self.a) + (u / om).scale(1.0 - self.b),
+            u,
+            om,
+        })
     }
 
     /// Normalized map `g(e^σ)` (image triangle `0, 1, w3`).
@@ -578,9 +675,12 @@ impl ScHalfPlane {
         let mut r = ev.b.scale(self.inv_beta) - z;
         let done = 1e-10 * (1.0 + self.w3.norm_sqr());
         for _ in 0..60 {
-            let newton = r / ev.d.scale(self.inv_beta);
-            let halley = newton / (C::ONE - (newton * ev.l).scale(0.5));
-            let step = if halley.is_finite() && halley.norm_sqr() <= 4.0 * newton.norm_sqr() {
+            let dg = ev.d.scale(self.inv_beta);
+            let newton = r / dg;
+            // newton / (1 - newton·L/2), written as one division that runs beside Newton's.
+            let halley = r / (dg - (r * ev.l).scale(0.5));
+            let ok = newton.is_finite() && halley.is_finite();
+            let step = if ok && halley.norm_sqr() <= 4.0 * newton.norm_sqr() {
                 halley
             } else {
                 newton
@@ -595,7 +695,10 @@ impl ScHalfPlane {
             let mut t = 1.0;
             loop {
                 let s_new = clamp_strip(s - step.scale(t));
-                let ev_new = self.eval(s_new, anchor);
+                let ev_new = match self.local_eval(&ev, s_new) {
+                    Some(e) => e,
+                    None => self.eval(s_new, anchor),
+                };
                 let r_new = ev_new.b.scale(self.inv_beta) - z;
                 if r_new.norm_sqr() < r.norm_sqr() || t < 1e-4 {
                     s = s_new;
@@ -1144,6 +1247,46 @@ mod tests {
         }
     }
 
+    #[test]
+    fn local_continuation_agrees_with_full_evaluation() {
+        let mut used = 0;
+        for (a, b) in [(0.2, 0.5), (0.05, 0.9), (1.0 / 3.0, 1.0 / 3.0), (1e-3, 0.6)] {
+            let sc = ScHalfPlane::new(a, b, 1.0 - a - b);
+            let mut anchor = None;
+            for re in [-5.0, -0.6, -0.2, 0.0, 0.1, 0.4, 2.0] {
+                for im in [0.0, 0.1, 1.0, PI / 3.0, 2.5, PI] {
+                    let s = c(re, im);
+                    let ctr = sc.eval(s, &mut anchor);
+                    for ds in [c(0.01, 0.0), c(-0.03, 0.02), c(0.1, -0.1), c(0.0, 0.2)] {
+                        let s2 = clamp_strip(s + ds);
+                        let Some(got) = sc.local_eval(&ctr, s2) else {
+                            continue;
+                        };
+                        used += 1;
+                        let want = sc.eval(s2, &mut anchor);
+                        let scale = want.b.norm() + sc.beta;
+                        assert!(
+                            (got.b - want.b).norm() < 1e-12 * scale,
+                            "({a},{b}) σ={s2:?}: {:?} vs {:?}",
+                            got.b,
+                            want.b
+                        );
+                        assert!(
+                            (got.d - want.d).norm() < 1e-9 * want.d.norm(),
+                            "({a},{b}) σ={s2:?}"
+                        );
+                        assert!(
+                            (got.l - want.l).norm() < 1e-9 * (1.0 + want.l.norm()),
+                            "({a},{b}) σ={s2:?}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(used > 300, "{used}");
+        eprintln!("local continuations checked: {used}");
+    }
+
     fn tri_from_angles(a0: f64, a1: f64) -> [DVec2; 3] {
         // P0 = 0, P1 = 1, P2 by the law of sines.
         let a2 = 1.0 - a0 - a1;
@@ -1397,6 +1540,71 @@ mod tests {
             q[0] * l[0] + q[1] * l[1] + q[2] * l[2],
         );
         assert!(ccw.map(zp).distance(cw.map(zq)) < 1e-14);
+    }
+
+    /// Accuracy figures (printed): worst distance to the slow reference (angles ≥ 0.1π and
+    /// ≥ 0.03π, barycentric ≥ 1e-3), worst identity error, worst conformality ratio.
+    #[test]
+    #[ignore]
+    fn accuracy_report() {
+        use proptest::strategy::ValueTree;
+        use proptest::test_runner::TestRunner;
+        let mut runner = TestRunner::deterministic();
+        for min in [0.1, 0.03] {
+            let (mut worst, mut sum, n) = (0.0f64, 0.0, 2000);
+            for _ in 0..n {
+                let p = arb_triangle(min).new_tree(&mut runner).unwrap().current();
+                let l = arb_bary(1e-3).new_tree(&mut runner).unwrap().current();
+                let m = ScTriangleMap::new(p[0], p[1], p[2]);
+                let z = p[0] * l[0] + p[1] * l[1] + p[2] * l[2];
+                let q = if (p[1] - p[0]).perp_dot(p[2] - p[0]) < 0.0 {
+                    p.map(|v| DVec2::new(v.x, -v.y))
+                } else {
+                    p
+                };
+                let e = m.map(z).distance(reference_map(q, l));
+                worst = worst.max(e);
+                sum += e;
+            }
+            println!(
+                "angles >= {min}: |map - reference| worst {worst:.2e}, mean {:.2e}",
+                sum / n as f64
+            );
+        }
+        let mut worst_ratio = 0.0f64;
+        for _ in 0..2000 {
+            let p = arb_triangle(0.03).new_tree(&mut runner).unwrap().current();
+            let l = arb_bary(0.05).new_tree(&mut runner).unwrap().current();
+            let m = ScTriangleMap::new(p[0], p[1], p[2]);
+            let z = p[0] * l[0] + p[1] * l[1] + p[2] * l[2];
+            let h = 1e-4 * size(p);
+            let d = |e: DVec2| {
+                (8.0 * (m.map(z + e * h) - m.map(z - e * h))
+                    - (m.map(z + e * 2.0 * h) - m.map(z - e * 2.0 * h)))
+                    / (12.0 * h)
+            };
+            let (jx, jy) = (d(DVec2::X), d(DVec2::Y));
+            let (a, b, cc, d) = (jx.x, jy.x, jx.y, jy.y);
+            let s1 = ((a + d).powi(2) + (cc - b).powi(2)).sqrt();
+            let s2 = ((a - d).powi(2) + (cc + b).powi(2)).sqrt();
+            worst_ratio = worst_ratio.max(((s1 + s2) / (s1 - s2).abs() - 1.0).abs());
+        }
+        println!("conformality: worst |σmax/σmin - 1| {worst_ratio:.2e}");
+        let h = 3f64.sqrt() / 2.0;
+        let m = ScTriangleMap::new(DVec2::ZERO, DVec2::X, DVec2::new(0.5, h));
+        let mut worst: f64 = 0.0;
+        for i in 0..=100 {
+            for j in 0..=(100 - i) {
+                let l = sanitize([
+                    1.0 - (i + j) as f64 / 100.0,
+                    i as f64 / 100.0,
+                    j as f64 / 100.0,
+                ]);
+                let z = DVec2::new(l[1] + 0.5 * l[2], h * l[2]);
+                worst = worst.max(m.map(z).distance(z));
+            }
+        }
+        println!("equilateral identity: worst {worst:.2e}");
     }
 
     #[test]
