@@ -394,15 +394,27 @@ pub async fn job_events(State(state): State<AppState>, Path(id): Path<String>, h
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<SseEvent, Infallible>>(64);
     let jobs = state.jobs.clone();
     let mut shutdown = state.shutdown.clone();
+    let id = id.clone();
     tokio::spawn(async move {
-        let mut live = jobs.hub.subscribe(&id);
+        follow(&jobs, &id, last, tx, &mut shutdown).await;
+        jobs.hub.release_if_unused(&id);
+    });
+    let sse = Sse::new(ReceiverStream::new(rx)).keep_alive(KeepAlive::new().interval(Duration::from_secs(10)).text("keep-alive"));
+    Ok(sse.into_response())
+}
+
+/// Sends a job's events after `last` to `tx` until the terminal one, the client leaving, or
+/// the server shutting down.
+async fn follow(jobs: &super::jobs::Jobs, id: &str, last: i64, tx: tokio::sync::mpsc::Sender<Result<SseEvent, Infallible>>, shutdown: &mut tokio::sync::watch::Receiver<bool>) {
+    {
+        let mut live = jobs.hub.subscribe(id);
         let mut sent = last;
         let to_sse = |seq: i64, kind: &str, data: &str| SseEvent::default().id(seq.to_string()).event(kind).data(data);
         // Backlog from the database, then live; on lag, back to the database.
         let mut from_db = true;
         loop {
             if from_db {
-                let rows = match jobs.db.events_after(&id, sent).await {
+                let rows = match jobs.db.events_after(id, sent).await {
                     Ok(r) => r,
                     Err(_) => return,
                 };
@@ -441,15 +453,13 @@ pub async fn job_events(State(state): State<AppState>, Path(id): Path<String>, h
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => {
                         // The job finished (its channel closed): the rest is in the database.
                         from_db = true;
-                        live = jobs.hub.subscribe(&id);
+                        live = jobs.hub.subscribe(id);
                     }
                 },
                 _ = shutdown.changed() => return,
             }
         }
-    });
-    let sse = Sse::new(ReceiverStream::new(rx)).keep_alive(KeepAlive::new().interval(Duration::from_secs(10)).text("keep-alive"));
-    Ok(sse.into_response())
+    }
 }
 
 // ---------------------------------------------------------------- artifacts

@@ -37,6 +37,14 @@ impl Hub {
         map.entry(job_id.to_string()).or_insert_with(|| broadcast::channel(1024).0).subscribe()
     }
 
+    /// Forgets a job's channel once nobody follows it (called when a follower leaves).
+    pub fn release_if_unused(&self, job_id: &str) {
+        let mut map = self.channels.lock().expect("hub lock");
+        if map.get(job_id).is_some_and(|tx| tx.receiver_count() == 0) {
+            map.remove(job_id);
+        }
+    }
+
     pub fn publish(&self, job_id: &str, event: JobEvent) {
         let mut map = self.channels.lock().expect("hub lock");
         let terminal = event.is_terminal();
