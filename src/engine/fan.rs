@@ -9,6 +9,7 @@
 use glam::DVec3;
 
 use super::dome::Dome;
+use super::winner::Weights;
 
 /// The chosen triangle `(c, j, k)` in fan order, with the barycentric coordinates
 /// `(λ_c, λ_j, λ_k)` of the projection of `x` onto its plane.
@@ -83,12 +84,18 @@ pub fn closest_point_on_triangle(a: DVec3, b: DVec3, c: DVec3, p: DVec3) -> DVec
 
 /// The fan triangle of winner `c` for input `x`; see the module documentation.
 pub fn choose(dome: &Dome, weights: &[DVec3], c: usize, x: DVec3) -> FanChoice {
-    let ring = &dome.ring[c];
-    let wc = weights[c];
+    choose_in(&dome.ring[c], c, weights, x)
+}
+
+/// [`choose`] for a winner `c` whose ring of neighbours (in fan order) is `ring`, over any
+/// [`Weights`]; the indices in `ring` and in the result are those of `weights`.
+#[inline]
+pub fn choose_in<W: Weights + ?Sized>(ring: &[u32], c: usize, weights: &W, x: DVec3) -> FanChoice {
+    let wc = weights.get(c);
     let mut best_inside: Option<(f64, FanChoice)> = None;
     for k in 0..ring.len() {
         let (j, l) = (ring[k], ring[(k + 1) % ring.len()]);
-        let (wj, wl) = (weights[j as usize], weights[l as usize]);
+        let (wj, wl) = (weights.get(j as usize), weights.get(l as usize));
         if let Some((bary, dist2)) = project_barycentric(wc, wj, wl, x) {
             if bary.iter().all(|&b| b >= 0.0) && best_inside.is_none_or(|(d, _)| dist2 < d) {
                 best_inside = Some((dist2, FanChoice { tri: [c as u32, j, l], bary, inside: true }));
@@ -102,7 +109,7 @@ pub fn choose(dome: &Dome, weights: &[DVec3], c: usize, x: DVec3) -> FanChoice {
     let mut best: Option<(f64, FanChoice)> = None;
     for k in 0..ring.len() {
         let (j, l) = (ring[k], ring[(k + 1) % ring.len()]);
-        let (wj, wl) = (weights[j as usize], weights[l as usize]);
+        let (wj, wl) = (weights.get(j as usize), weights.get(l as usize));
         let q = closest_point_on_triangle(wc, wj, wl, x);
         let d2 = (q - x).length_squared();
         if best.is_none_or(|(d, _)| d2 < d) {

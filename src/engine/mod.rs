@@ -6,6 +6,7 @@
 //! - [`normalize`]: centroid/scale normalization (§2);
 //! - [`winner`], [`sphere_index`]: exact nearest-weight search and neighbourhood range queries;
 //! - [`fan`]: the winner's fan triangle for an input (§3.4);
+//! - [`fastmath`]: vectorizable `acos` and `exp` for the training update;
 //! - [`scmap`]: the Schwarz–Christoffel triangle map (§4);
 //! - [`train`]: the online CSSM / SSOM (§3);
 //! - [`refine`]: the final fitting stage of the default schedule;
@@ -13,6 +14,7 @@
 pub mod conformality;
 pub mod dome;
 pub mod fan;
+pub mod fastmath;
 pub mod measures;
 pub mod normalize;
 pub mod reconstruct;

@@ -23,9 +23,10 @@ use serde::{Deserialize, Serialize};
 use super::conformality::step_measures;
 use super::dome::Dome;
 use super::fan;
+use super::fastmath;
 use super::scmap::conformal_barycentric;
-use super::sphere_index::SphereIndex;
-use super::winner::WinnerIndex;
+use super::sphere_index::{SphereBands, LANES};
+use super::winner::{Weights, WinnerIndex};
 
 /// Which learning rule forms the reference vector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -165,12 +166,207 @@ pub fn cutoff_radius(sigma: f64, cutoff: f64) -> f64 {
     }
 }
 
+/// One block of [`LANES`] neuron slots in structure-of-arrays form: the fixed positions `n`,
+/// the weights `w` and the winner index's positions at its last rebuild `p` (for the drift
+/// bound), each as `[x, y, z]` lanes. Blocks are what the update loop vectorizes over.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Block {
+    n: [[f64; LANES]; 3],
+    w: [[f64; LANES]; 3],
+    p: [[f64; LANES]; 3],
+}
+
+/// The neurons in the slot order of [`SphereBands`] (latitude bands, then longitude), so that
+/// a neighbourhood is a few contiguous block ranges. Slots past `len` pad the last block:
+/// their positions are NaN, so the update's cap test never selects them.
+struct Net<'a> {
+    blocks: Vec<Block>,
+    /// Slot → dome index.
+    order: &'a [u32],
+    len: usize,
+}
+
+impl<'a> Net<'a> {
+    fn new(bands: &'a SphereBands, positions: &[DVec3], weights: &[DVec3]) -> Net<'a> {
+        let order = bands.order();
+        let empty = [[0.0; LANES]; 3];
+        let mut blocks = vec![Block { n: [[f64::NAN; LANES]; 3], w: empty, p: empty }; bands.padded_len() / LANES];
+        for (s, &i) in order.iter().enumerate() {
+            let (b, l) = (&mut blocks[s / LANES], s % LANES);
+            let (n, w) = (positions[i as usize], weights[i as usize]);
+            for k in 0..3 {
+                b.n[k][l] = n[k];
+                b.w[k][l] = w[k];
+                b.p[k][l] = w[k];
+            }
+        }
+        Net { blocks, order, len: order.len() }
+    }
+
+    #[inline]
+    fn position(&self, s: usize) -> DVec3 {
+        let (b, l) = (&self.blocks[s / LANES], s % LANES);
+        DVec3::new(b.n[0][l], b.n[1][l], b.n[2][l])
+    }
+
+    /// After a rebuild of the winner index: `p = w`.
+    fn rebuilt(&mut self) {
+        for b in &mut self.blocks {
+            b.p = b.w;
+        }
+    }
+
+    /// The weights in the dome's vertex order.
+    fn dome_order(&self) -> Vec<DVec3> {
+        let mut out = vec![DVec3::ZERO; self.len];
+        for (s, &i) in self.order.iter().enumerate() {
+            out[i as usize] = self.get(s);
+        }
+        out
+    }
+}
+
+impl Weights for Net<'_> {
+    #[inline]
+    fn count(&self) -> usize {
+        self.len
+    }
+    #[inline]
+    fn get(&self, s: usize) -> DVec3 {
+        let (b, l) = (&self.blocks[s / LANES], s % LANES);
+        DVec3::new(b.w[0][l], b.w[1][l], b.w[2][l])
+    }
+    /// Ties go to the lowest *dome* index, as in the brute-force search over dome order.
+    #[inline]
+    fn tie_key(&self, s: usize) -> u32 {
+        self.order[s]
+    }
+}
+
+/// The per-step constants of the update.
+#[derive(Debug, Clone, Copy)]
+struct Update {
+    r: [f64; 3],
+    x: [f64; 3],
+    alpha: f64,
+    inv_two_s2: f64,
+    cos_max: f64,
+    cutoff: f64,
+}
+
+/// The `acos` and `exp` the update uses: [`Fast`] in production; the tests also run [`Std`]
+/// to show that the vectorized loop is otherwise bit-identical to the plain one.
+trait Kernels {
+    fn acos(x: f64) -> f64;
+    fn exp(x: f64) -> f64;
+}
+
+/// [`fastmath`]: vectorizable, within 2 ulp of `std`.
+struct Fast;
+
+impl Kernels for Fast {
+    #[inline(always)]
+    fn acos(x: f64) -> f64 {
+        fastmath::acos(x)
+    }
+    #[inline(always)]
+    fn exp(x: f64) -> f64 {
+        fastmath::exp(x)
+    }
+}
+
+/// The update of SPEC §3.5 on whole blocks; returns the largest squared drift `‖w_i − p_i‖²`
+/// among the updated neurons (0 if none). Branch-free, so LLVM vectorizes the lane loop: a
+/// neuron outside the cap or below the cut-off gets its old weight back by a select (adding
+/// `α·0` would turn a `−0.0` component into `+0.0`; the select keeps every bit). Each neuron's
+/// update depends only on its own lanes, so neither the block ranges nor their order change
+/// the result.
+#[inline(always)]
+fn update_blocks<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
+    let mut drift = [0.0f64; LANES];
+    for b in blocks.iter_mut() {
+        for l in 0..LANES {
+            // Same operations, in the same order, as `n.dot(r)`, `acos`, `exp(−d d / 2σ²)` and
+            // `w += (x − w)(α h)` on `DVec3`s.
+            let c = (b.n[0][l] * u.r[0] + b.n[1][l] * u.r[1]) + b.n[2][l] * u.r[2];
+            let d = K::acos(c.clamp(-1.0, 1.0));
+            let h = K::exp(-d * d * u.inv_two_s2);
+            let hit = c >= u.cos_max && h >= u.cutoff;
+            let g = u.alpha * h;
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                let w = b.w[k][l];
+                let moved = w + (u.x[k] - w) * g;
+                let w = if hit { moved } else { w };
+                b.w[k][l] = w;
+                let e = w - b.p[k][l];
+                d2 += e * e;
+            }
+            drift[l] = if hit && d2 > drift[l] { d2 } else { drift[l] };
+        }
+    }
+    drift.into_iter().fold(0.0, |m, d| if d > m { d } else { m })
+}
+
+type UpdateFn = fn(&mut [Block], &Update) -> f64;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn update_avx512<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
+    update_blocks::<K>(blocks, u)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn update_avx2<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
+    update_blocks::<K>(blocks, u)
+}
+
+fn update_portable<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
+    update_blocks::<K>(blocks, u)
+}
+
+/// The update compiled for the best instruction set this CPU has. All variants give
+/// bit-identical results (the kernels use explicit `mul_add`), so this choice changes speed
+/// only. `CSSM_SIMD=avx2|portable` forces a lesser one, for comparisons.
+fn select_update<K: Kernels>() -> UpdateFn {
+    let forced = std::env::var("CSSM_SIMD").ok();
+    let allow = |name: &str| forced.as_deref().is_none_or(|f| f == name);
+    #[cfg(target_arch = "x86_64")]
+    {
+        let fma = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+        if fma && is_x86_feature_detected!("avx512f") && allow("avx512") {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return |b, u| unsafe { update_avx512::<K>(b, u) };
+        }
+        if fma && (allow("avx2") || forced.as_deref() == Some("avx512")) {
+            // SAFETY: as above.
+            return |b, u| unsafe { update_avx2::<K>(b, u) };
+        }
+    }
+    let _ = allow;
+    update_portable::<K>
+}
+
 /// Runs the online stage on a normalized cloud.
 ///
 /// `start` is either the initial weights (normalized; the sphere `n_i` when training from
 /// scratch, another job's weights when morphing) with epoch 0, or a checkpoint to resume.
 /// The cancel flag is polled every 1024 steps.
 pub fn train(
+    dome: &Dome,
+    points: &[DVec3],
+    params: &TrainParams,
+    start: Checkpoint,
+    cancel: &AtomicBool,
+    progress_interval: Duration,
+    on_event: &mut dyn FnMut(Event),
+) -> Result<Trained, TrainError> {
+    train_with::<Fast>(dome, points, params, start, cancel, progress_interval, on_event)
+}
+
+fn train_with<K: Kernels>(
     dome: &Dome,
     points: &[DVec3],
     params: &TrainParams,
@@ -187,10 +383,22 @@ pub fn train(
         return Err(TrainError::EmptyCloud);
     }
     let began = Instant::now();
-    let n = &dome.positions;
-    let sphere = SphereIndex::new(n);
-    let Checkpoint { epoch: first_epoch, mut weights, mut log_m } = start;
-    let mut index = WinnerIndex::new(&weights);
+    let bands = SphereBands::new(&dome.positions);
+    let (order, slot_of) = (bands.order(), bands.slot_of());
+    // The winners' rings in slot numbers, in the dome's fan order (CSR).
+    let mut ring_start = Vec::with_capacity(v + 1);
+    let mut rings = Vec::with_capacity(6 * v);
+    ring_start.push(0u32);
+    for &i in order {
+        rings.extend(dome.ring[i as usize].iter().map(|&j| slot_of[j as usize]));
+        ring_start.push(rings.len() as u32);
+    }
+    let Checkpoint { epoch: first_epoch, weights, mut log_m } = start;
+    let mut net = Net::new(&bands, &dome.positions, &weights);
+    drop(weights);
+    let mut index = WinnerIndex::new_in(&net);
+    let update = select_update::<K>();
+    let mut ranges = Vec::new();
     let p = points.len() as u64;
     let total = (params.epochs as u64 * p).max(1) as f64;
     let mut last_report = Instant::now();
@@ -204,40 +412,48 @@ pub fn train(
             let t = epoch as u64 * p + s as u64;
             (alpha, sigma) = params.schedule(t as f64 / total);
             let x = points[pi as usize];
-            let c = index.winner(&weights, x);
-            let wc = weights[c];
+            let c = index.winner_in(&net, x);
+            let wc = net.get(c);
             dist_sum += (x - wc).length();
 
             // The fan triangle serves both the reference vector and log M (SPEC §5).
-            let choice = fan::choose(dome, &weights, c, x);
+            let ring = &rings[ring_start[c] as usize..ring_start[c + 1] as usize];
+            let choice = fan::choose_in(ring, c, &net, x);
             let [_, j, k] = choice.tri.map(|i| i as usize);
             let x_rel = x - wc;
-            log_m[j] += step_measures(x_rel, weights[j] - wc, alpha, sigma).ln_k;
-            log_m[k] += step_measures(x_rel, weights[k] - wc, alpha, sigma).ln_k;
+            let (wj, wk) = (net.get(j), net.get(k));
+            log_m[net.order[j] as usize] += step_measures(x_rel, wj - wc, alpha, sigma).ln_k;
+            log_m[net.order[k] as usize] += step_measures(x_rel, wk - wc, alpha, sigma).ln_k;
 
+            let nc = net.position(c);
             let r = match params.method {
                 Method::Cssm if choice.inside => {
                     let b = match params.mapping {
-                        Mapping::Conformal => conformal_barycentric(wc, weights[j], weights[k], choice.bary),
+                        Mapping::Conformal => conformal_barycentric(wc, wj, wk, choice.bary),
                         Mapping::Barycentric => choice.bary,
                     };
-                    (n[c] * b[0] + n[j] * b[1] + n[k] * b[2]).try_normalize().unwrap_or(n[c])
+                    (nc * b[0] + net.position(j) * b[1] + net.position(k) * b[2]).try_normalize().unwrap_or(nc)
                 }
-                _ => n[c],
+                _ => nc,
             };
 
-            let inv_two_s2 = 1.0 / (2.0 * sigma * sigma);
-            let cutoff = params.cutoff;
-            sphere.for_each_within(n, r, cutoff_radius(sigma, cutoff), |i, cos_d| {
-                let d = cos_d.clamp(-1.0, 1.0).acos();
-                let h = (-d * d * inv_two_s2).exp();
-                if h >= cutoff {
-                    let w = &mut weights[i];
-                    *w += (x - *w) * (alpha * h);
-                    index.moved(i, *w);
-                }
-            });
-            index.maintain(&weights);
+            let u = Update {
+                r: r.to_array(),
+                x: x.to_array(),
+                alpha,
+                inv_two_s2: 1.0 / (2.0 * sigma * sigma),
+                cos_max: cutoff_radius(sigma, params.cutoff).min(std::f64::consts::PI).cos(),
+                cutoff: params.cutoff,
+            };
+            bands.ranges(r, u.cos_max, &mut ranges);
+            let mut drift2 = 0.0f64;
+            for &(b0, b1) in &ranges {
+                drift2 = drift2.max(update(&mut net.blocks[b0 as usize..b1 as usize], &u));
+            }
+            index.note_drift2(drift2);
+            if index.maintain_in(&net) {
+                net.rebuilt();
+            }
             steps += 1;
 
             if s % 1024 == 1023 {
@@ -272,14 +488,15 @@ pub fn train(
             mean_winner_distance: dist_sum / p as f64,
             elapsed_s: began.elapsed().as_secs_f64(),
         }));
+        let weights = net.dome_order();
         if params.snapshot_every > 0 && done % params.snapshot_every == 0 {
             on_event(Event::Snapshot { epoch: done, weights: &weights });
         }
         let ck = Checkpoint { epoch: done, weights, log_m };
         on_event(Event::EpochEnd(&ck));
-        Checkpoint { weights, log_m, .. } = ck;
+        log_m = ck.log_m;
     }
-    Ok(Trained { weights, log_m, final_alpha: alpha, final_sigma: sigma, steps })
+    Ok(Trained { weights: net.dome_order(), log_m, final_alpha: alpha, final_sigma: sigma, steps })
 }
 
 #[cfg(test)]
@@ -315,6 +532,166 @@ mod tests {
 
     fn fresh(d: &Dome) -> Checkpoint {
         Checkpoint { epoch: 0, weights: d.positions.clone(), log_m: vec![0.0; d.vertex_count()] }
+    }
+
+    /// `std`'s `acos` and `exp`: with these, [`train_with`] must equal [`reference_train`] bit
+    /// for bit.
+    struct Std;
+
+    impl Kernels for Std {
+        fn acos(x: f64) -> f64 {
+            x.acos()
+        }
+        fn exp(x: f64) -> f64 {
+            x.exp()
+        }
+    }
+
+    /// SPEC §3 in the plainest form: weights in dome order, brute-force winner, every neuron
+    /// tested against the cap, `std` math. (The same loop as the crate's first version, with
+    /// its grid indexes replaced by the brute-force searches they are tested against.)
+    fn reference_train(dome: &Dome, points: &[DVec3], params: &TrainParams, start: Checkpoint) -> (Vec<DVec3>, Vec<f64>) {
+        let n = &dome.positions;
+        let Checkpoint { epoch: first_epoch, mut weights, mut log_m } = start;
+        let p = points.len() as u64;
+        let total = (params.epochs as u64 * p).max(1) as f64;
+        for epoch in first_epoch..params.epochs {
+            for (s, &pi) in epoch_order(points.len(), params.seed, epoch).iter().enumerate() {
+                let t = epoch as u64 * p + s as u64;
+                let (alpha, sigma) = params.schedule(t as f64 / total);
+                let x = points[pi as usize];
+                let c = crate::engine::winner::brute_force_winner(&weights, x);
+                let wc = weights[c];
+                let choice = fan::choose(dome, &weights, c, x);
+                let [_, j, k] = choice.tri.map(|i| i as usize);
+                let x_rel = x - wc;
+                log_m[j] += step_measures(x_rel, weights[j] - wc, alpha, sigma).ln_k;
+                log_m[k] += step_measures(x_rel, weights[k] - wc, alpha, sigma).ln_k;
+                let r = match params.method {
+                    Method::Cssm if choice.inside => {
+                        let b = match params.mapping {
+                            Mapping::Conformal => conformal_barycentric(wc, weights[j], weights[k], choice.bary),
+                            Mapping::Barycentric => choice.bary,
+                        };
+                        (n[c] * b[0] + n[j] * b[1] + n[k] * b[2]).try_normalize().unwrap_or(n[c])
+                    }
+                    _ => n[c],
+                };
+                let inv_two_s2 = 1.0 / (2.0 * sigma * sigma);
+                let cos_max = cutoff_radius(sigma, params.cutoff).min(std::f64::consts::PI).cos();
+                for i in 0..n.len() {
+                    let cos_d = n[i].dot(r);
+                    if cos_d >= cos_max {
+                        let d = cos_d.clamp(-1.0, 1.0).acos();
+                        let h = (-d * d * inv_two_s2).exp();
+                        if h >= params.cutoff {
+                            let w = &mut weights[i];
+                            *w += (x - *w) * (alpha * h);
+                        }
+                    }
+                }
+            }
+        }
+        (weights, log_m)
+    }
+
+    fn run<K: Kernels>(dome: &Dome, pts: &[DVec3], pr: &TrainParams, start: Checkpoint) -> Trained {
+        train_with::<K>(dome, pts, pr, start, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap()
+    }
+
+    /// The block layout, band ranges, selects and winner index change nothing but speed.
+    #[test]
+    fn vectorized_loop_with_std_math_is_bit_identical_to_the_reference() {
+        let dome = Dome::new(5);
+        let pts = ellipsoid(1500, 11);
+        let mut cases = Vec::new();
+        for (method, mapping) in [(Method::Cssm, Mapping::Conformal), (Method::Cssm, Mapping::Barycentric), (Method::Ssom, Mapping::Conformal)] {
+            let mut pr = params(method, 3);
+            pr.mapping = mapping;
+            cases.push(pr);
+        }
+        let mut wide = params(Method::Cssm, 2);
+        wide.cutoff = 0.0;
+        wide.sigma = (1.5, 0.02);
+        cases.push(wide);
+        let mut narrow = params(Method::Cssm, 2);
+        narrow.cutoff = 1e-3;
+        narrow.sigma = (0.2, 0.01);
+        cases.push(narrow);
+        for pr in &cases {
+            let (rw, rm) = reference_train(&dome, &pts, pr, fresh(&dome));
+            let got = run::<Std>(&dome, &pts, pr, fresh(&dome));
+            assert!(got.weights == rw && got.log_m == rm, "{pr:?}");
+            assert!(got.weights.iter().zip(&rw).all(|(a, b)| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits)));
+            // Morphing start and resuming mid-run go through the same conversions.
+            let morph = Checkpoint { epoch: 1, weights: rw.iter().map(|w| *w * 0.9).collect(), log_m: rm.clone() };
+            let (mw, mm) = reference_train(&dome, &pts, pr, morph.clone());
+            let got = run::<Std>(&dome, &pts, pr, morph);
+            assert!(got.weights == mw && got.log_m == mm, "resumed {pr:?}");
+        }
+    }
+
+    /// With the fast kernels the result moves only by their few-ulp differences, amplified a
+    /// little by the training's own dynamics (a winner may flip on a near tie).
+    #[test]
+    fn fast_math_stays_close_to_the_reference() {
+        let dome = Dome::new(6);
+        let pts = ellipsoid(2000, 12);
+        let pr = params(Method::Cssm, 3);
+        let (rw, _) = reference_train(&dome, &pts, &pr, fresh(&dome));
+        let got = run::<Fast>(&dome, &pts, &pr, fresh(&dome));
+        let worst = got.weights.iter().zip(&rw).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
+        assert!(worst < 1e-6, "largest weight difference {worst}");
+    }
+
+    /// Every instruction-set variant of the update gives the same bits.
+    #[test]
+    fn update_variants_are_bit_identical() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut u01 = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut blocks = Vec::new();
+        for _ in 0..64 {
+            let mut b = Block { n: [[0.0; LANES]; 3], w: [[0.0; LANES]; 3], p: [[0.0; LANES]; 3] };
+            for l in 0..LANES {
+                let n = DVec3::new(u01() - 0.5, u01() - 0.5, u01() - 0.5).normalize();
+                for k in 0..3 {
+                    b.n[k][l] = n[k];
+                    b.w[k][l] = n[k] * (0.5 + u01());
+                    b.p[k][l] = b.w[k][l] + (u01() - 0.5) * 1e-3;
+                }
+            }
+            blocks.push(b);
+        }
+        blocks[3].n[0][2] = f64::NAN;
+        blocks[4].w[1][5] = -0.0;
+        let u = Update { r: DVec3::new(0.3, -0.5, 0.8).normalize().to_array(), x: [0.2, -0.4, 0.7], alpha: 0.3, inv_two_s2: 1.0 / (2.0 * 0.6 * 0.6), cos_max: -0.2, cutoff: 1e-6 };
+        let bits = |bs: &[Block]| bs.iter().flat_map(|b| b.w.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
+        let mut want = blocks.clone();
+        let d_want = update_portable::<Fast>(&mut want, &u);
+        assert!(d_want > 0.0);
+        let mut variants: Vec<UpdateFn> = vec![update_portable::<Std>];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                variants.push(|b, u| unsafe { update_avx2::<Fast>(b, u) });
+                if is_x86_feature_detected!("avx512f") {
+                    variants.push(|b, u| unsafe { update_avx512::<Fast>(b, u) });
+                }
+            }
+        }
+        for (vi, f) in variants.into_iter().enumerate() {
+            let mut got = blocks.clone();
+            let d = f(&mut got, &u);
+            if vi == 0 {
+                // std math: close, not identical.
+                assert!((d - d_want).abs() <= 1e-12 * d_want);
+                continue;
+            }
+            assert_eq!(d.to_bits(), d_want.to_bits(), "variant {vi}");
+            assert_eq!(bits(&got), bits(&want), "variant {vi}");
+        }
+        // The NaN slot and the −0.0 of a neuron outside the cap are untouched.
+        assert_eq!(want[4].w[1][5].to_bits(), (-0.0f64).to_bits());
     }
 
     #[test]

@@ -16,6 +16,30 @@
 
 use glam::DVec3;
 
+/// Read access to weights that an index does not own: a plain slice, or training's own
+/// permuted block layout ([`crate::engine::train`]). `tie_key` is the number that breaks ties
+/// (lowest wins); for a permuted layout it is the weight's index in the caller's order, so
+/// the winner is the same as the brute-force search in that order.
+pub trait Weights {
+    fn count(&self) -> usize;
+    fn get(&self, i: usize) -> DVec3;
+    #[inline]
+    fn tie_key(&self, i: usize) -> u32 {
+        i as u32
+    }
+}
+
+impl Weights for [DVec3] {
+    #[inline]
+    fn count(&self) -> usize {
+        self.len()
+    }
+    #[inline]
+    fn get(&self, i: usize) -> DVec3 {
+        self[i]
+    }
+}
+
 /// The exact reference: lowest index among the nearest weights.
 pub fn brute_force_winner(weights: &[DVec3], x: DVec3) -> usize {
     let mut best = (f64::INFINITY, 0usize);
@@ -26,6 +50,19 @@ pub fn brute_force_winner(weights: &[DVec3], x: DVec3) -> usize {
         }
     }
     best.1
+}
+
+/// [`brute_force_winner`] over any [`Weights`]: smallest `(‖w_i − x‖², tie_key(i))`.
+pub fn brute_force_winner_in<W: Weights + ?Sized>(weights: &W, x: DVec3) -> usize {
+    let mut best = (f64::INFINITY, u32::MAX, 0usize);
+    for i in 0..weights.count() {
+        let d2 = (weights.get(i) - x).length_squared();
+        let key = weights.tie_key(i);
+        if d2 < best.0 || (d2 == best.0 && key < best.1) {
+            best = (d2, key, i);
+        }
+    }
+    best.2
 }
 
 /// Grid index over moving weights; see the module documentation for the invariant.
@@ -47,6 +84,11 @@ pub struct WinnerIndex {
 
 impl WinnerIndex {
     pub fn new(weights: &[DVec3]) -> WinnerIndex {
+        WinnerIndex::new_in(weights)
+    }
+
+    /// [`WinnerIndex::new`] over any [`Weights`].
+    pub fn new_in<W: Weights + ?Sized>(weights: &W) -> WinnerIndex {
         let mut idx = WinnerIndex {
             origin: DVec3::ZERO,
             cell: 1.0,
@@ -58,7 +100,7 @@ impl WinnerIndex {
             drift2: 0.0,
             rebuilds: 0,
         };
-        idx.rebuild(weights);
+        idx.rebuild_in(weights);
         idx
     }
 
@@ -69,12 +111,19 @@ impl WinnerIndex {
 
     /// Rebuckets all weights; afterwards `p_i = w_i` and `δ = 0`.
     pub fn rebuild(&mut self, weights: &[DVec3]) {
+        self.rebuild_in(weights)
+    }
+
+    /// [`WinnerIndex::rebuild`] over any [`Weights`].
+    pub fn rebuild_in<W: Weights + ?Sized>(&mut self, weights: &W) {
         self.rebuilds += 1;
-        let n = weights.len().max(1);
+        let len = weights.count();
+        let n = len.max(1);
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for w in weights {
-            lo = lo.min(*w);
-            hi = hi.max(*w);
+        for i in 0..len {
+            let w = weights.get(i);
+            lo = lo.min(w);
+            hi = hi.max(w);
         }
         if !lo.is_finite() || !hi.is_finite() {
             lo = DVec3::ZERO;
@@ -96,7 +145,7 @@ impl WinnerIndex {
         self.dims = dims;
         let ncells = dims[0] * dims[1] * dims[2];
         let mut counts = vec![0u32; ncells + 1];
-        let keys: Vec<usize> = weights.iter().map(|w| self.cell_key(*w)).collect();
+        let keys: Vec<usize> = (0..len).map(|i| self.cell_key(weights.get(i))).collect();
         for &k in &keys {
             counts[k + 1] += 1;
         }
@@ -105,14 +154,14 @@ impl WinnerIndex {
         }
         let mut fill = counts.clone();
         self.items.clear();
-        self.items.resize(weights.len(), 0);
+        self.items.resize(len, 0);
         for (i, &k) in keys.iter().enumerate() {
             self.items[fill[k] as usize] = i as u32;
             fill[k] += 1;
         }
         self.starts = counts;
         self.built.clear();
-        self.built.extend_from_slice(weights);
+        self.built.extend((0..len).map(|i| weights.get(i)));
         self.drift2 = 0.0;
     }
 
@@ -143,25 +192,49 @@ impl WinnerIndex {
         }
     }
 
-    /// Rebuilds if the drift bound exceeds half a cell; call once per step after the updates.
+    /// Records a squared drift computed by the caller (`‖w_i − p_i‖²` for a weight that
+    /// moved, with `p_i` from [`WinnerIndex::built`]): the same bookkeeping as
+    /// [`WinnerIndex::moved`], for callers that evaluate many drifts at once.
     #[inline]
-    pub fn maintain(&mut self, weights: &[DVec3]) {
-        if self.drift2 > 0.25 * self.cell * self.cell {
-            self.rebuild(weights);
+    pub fn note_drift2(&mut self, d2: f64) {
+        if d2 > self.drift2 {
+            self.drift2 = d2;
         }
     }
 
-    /// Scans the cells in the box `lo..=hi`, keeping the (distance², index) minimum.
+    /// The weights as they were at the last rebuild (`p_i`), in the index's order.
+    pub fn built(&self) -> &[DVec3] {
+        &self.built
+    }
+
+    /// Rebuilds if the drift bound exceeds half a cell; call once per step after the updates.
     #[inline]
-    fn scan(&self, weights: &[DVec3], x: DVec3, lo: [usize; 3], hi: [usize; 3], best: &mut (f64, u32)) {
+    pub fn maintain(&mut self, weights: &[DVec3]) {
+        self.maintain_in(weights);
+    }
+
+    /// [`WinnerIndex::maintain`] over any [`Weights`]; returns whether it rebuilt.
+    #[inline]
+    pub fn maintain_in<W: Weights + ?Sized>(&mut self, weights: &W) -> bool {
+        let stale = self.drift2 > 0.25 * self.cell * self.cell;
+        if stale {
+            self.rebuild_in(weights);
+        }
+        stale
+    }
+
+    /// Scans the cells in the box `lo..=hi`, keeping the (distance², tie key) minimum as
+    /// `(distance², index, tie key)`.
+    #[inline]
+    fn scan<W: Weights + ?Sized>(&self, weights: &W, x: DVec3, lo: [usize; 3], hi: [usize; 3], best: &mut (f64, u32, u32)) {
         for cz in lo[2]..=hi[2] {
             for cy in lo[1]..=hi[1] {
                 let row = (cz * self.dims[1] + cy) * self.dims[0];
                 let (s, e) = (self.starts[row + lo[0]] as usize, self.starts[row + hi[0] + 1] as usize);
                 for &i in &self.items[s..e] {
-                    let d2 = (weights[i as usize] - x).length_squared();
-                    if d2 < best.0 || (d2 == best.0 && i < best.1) {
-                        *best = (d2, i);
+                    let d2 = (weights.get(i as usize) - x).length_squared();
+                    if d2 < best.0 || (d2 == best.0 && weights.tie_key(i as usize) < best.2) {
+                        *best = (d2, i, weights.tie_key(i as usize));
                     }
                 }
             }
@@ -170,10 +243,16 @@ impl WinnerIndex {
 
     /// The exact winner for `x` given the current weights.
     pub fn winner(&self, weights: &[DVec3], x: DVec3) -> usize {
-        debug_assert_eq!(weights.len(), self.built.len());
+        self.winner_in(weights, x)
+    }
+
+    /// [`WinnerIndex::winner`] over any [`Weights`]: the index `i` with the smallest
+    /// `(‖w_i − x‖², tie_key(i))`.
+    pub fn winner_in<W: Weights + ?Sized>(&self, weights: &W, x: DVec3) -> usize {
+        debug_assert_eq!(weights.count(), self.built.len());
         let c = self.clamp_coord(self.coord(x));
         // Step 1: a first guess from the nearest non-empty neighbourhood of x's cell.
-        let mut guess = (f64::INFINITY, u32::MAX);
+        let mut guess = (f64::INFINITY, u32::MAX, u32::MAX);
         let max_r = self.dims.iter().copied().max().unwrap_or(1);
         for r in 1..=max_r {
             let lo = [0, 1, 2].map(|k| c[k].saturating_sub(r));
@@ -184,13 +263,13 @@ impl WinnerIndex {
             }
         }
         if guess.1 == u32::MAX {
-            return brute_force_winner(weights, x);
+            return brute_force_winner_in(weights, x);
         }
         // Step 2: every p_i within R = ‖w_g − x‖ + δ, scanned with the current weights.
         let radius = guess.0.sqrt() + self.drift2.sqrt();
         let lo = self.clamp_coord(self.coord(x - DVec3::splat(radius)));
         let hi = self.clamp_coord(self.coord(x + DVec3::splat(radius)));
-        let mut best = (f64::INFINITY, u32::MAX);
+        let mut best = (f64::INFINITY, u32::MAX, u32::MAX);
         self.scan(weights, x, lo, hi, &mut best);
         best.1 as usize
     }
