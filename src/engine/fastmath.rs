@@ -96,13 +96,38 @@ fn estrin<const N: usize>(c: &[f64; N], x: f64) -> f64 {
     pairs[0]
 }
 
+/// Which inputs an `acos` variant must handle; the update picks the narrowest that holds
+/// every neuron of the cap (`c ≥ cos d_max`) and skips the other cases' arithmetic.
+pub mod domain {
+    /// The whole of `[-1, 1]`.
+    pub const ALL: u8 = 0;
+    /// `x ≥ −1/2`.
+    pub const ABOVE_MINUS_HALF: u8 = 1;
+    /// `x > 1/2`.
+    pub const ABOVE_HALF: u8 = 2;
+}
+
 /// `acos(x)` for `x` in `[-1, 1]` (NaN outside, like `std`), within 2 ulp of `f64::acos`.
 ///
 /// With `a = |x|`: for `a ≤ 1/2`, `acos x = π/2 − asin x`; for `a > 1/2`,
-/// `acos x = 2 asin √((1 − a)/2)` (`x > 0`) or `π − 2 asin √((1 − a)/2)` (`x < 0`). Both
+/// `acos x = 2 asin √((1 − a)/2)` (`x > 0`) or `π − 2 asin √((1 − a)/2)` (`x < 0`). All
 /// reduce to `asin s = s + s z g(z)` with `s ≤ 1/2`, `z = s²`; `1 − a` is exact there.
 #[inline(always)]
 pub fn acos(x: f64) -> f64 {
+    acos_in::<{ domain::ALL }>(x)
+}
+
+/// [`acos`] for inputs in the [`domain`] `D`: bit for bit the same as [`acos`] there, and
+/// unspecified (but no panic) outside it. Narrower domains skip the cases they exclude.
+#[inline(always)]
+pub fn acos_in<const D: u8>(x: f64) -> f64 {
+    if D == domain::ABOVE_HALF {
+        // Only the x > 1/2 case below, with a = x.
+        let z = (1.0 - x) * 0.5;
+        let s = z.sqrt();
+        let q = z * estrin(&ASIN_G, z);
+        return 2.0 * s.mul_add(q, s);
+    }
     let a = x.abs();
     let big = a > 0.5;
     let z = if big { (1.0 - a) * 0.5 } else { a * a };
@@ -112,6 +137,9 @@ pub fn acos(x: f64) -> f64 {
     let small = PIO2_HI - (x - (-x).mul_add(q, PIO2_LO));
     // x > 1/2: 2 (s + s q).
     let pos = 2.0 * s.mul_add(q, s);
+    if D == domain::ABOVE_MINUS_HALF {
+        return if big { pos } else { small };
+    }
     // x < −1/2: π − 2 (s + s q) = 2 (π/2 − (s + s q)).
     let neg = 2.0 * (PIO2_HI - (s + s.mul_add(q, -PIO2_LO)));
     if !big {
@@ -132,8 +160,16 @@ pub fn acos(x: f64) -> f64 {
 /// multiplication, and no intermediate over- or underflows.
 #[inline(always)]
 pub fn exp(x: f64) -> f64 {
+    exp_in::<true>(x)
+}
+
+/// [`exp`], or with `SUBNORMAL = false` a variant for callers that only need results of at
+/// least `e^−708` (> 2⁻¹⁰²²): bit for bit [`exp`] for `−708 ≤ x ≤ 709`, `e^−708` for
+/// smaller `x` (NaN stays NaN), and one power-of-two factor instead of two.
+#[inline(always)]
+pub fn exp_in<const SUBNORMAL: bool>(x: f64) -> f64 {
     // Beyond these, the result is +∞ or 0 anyway; clamping keeps q within the range below.
-    let x = x.clamp(-1000.0, 710.0);
+    let x = if SUBNORMAL { x.clamp(-1000.0, 710.0) } else { x.clamp(-708.0, 709.0) };
     let kd = x.mul_add(LOG2E, SHIFT);
     let qf = kd - SHIFT;
     let r = (-qf).mul_add(LN2_HI, x);
@@ -141,6 +177,10 @@ pub fn exp(x: f64) -> f64 {
     let er = 1.0 + (r * r).mul_add(estrin(&EXP_G, r), r);
     // b = q + 2048 ≥ 0 (q ≥ −1443 after the clamp), so only logical shifts are needed.
     let b = kd.to_bits().wrapping_sub(SHIFT.to_bits() - 2048);
+    if !SUBNORMAL {
+        // 2^q directly: −1022 ≤ q ≤ 1023 here, and er · 2^q is exact as in the split form.
+        return er * f64::from_bits(b.wrapping_sub(2048 - 1023) << 52);
+    }
     let e1 = (b >> 1).wrapping_sub(1); // q1 + 1023
     let e2 = b.wrapping_sub(b >> 1).wrapping_sub(1); // q2 + 1023 with q2 = q − q1
     er * f64::from_bits(e1 << 52) * f64::from_bits(e2 << 52)
@@ -235,6 +275,23 @@ mod tests {
     }
 
     #[test]
+    fn narrow_variants_agree_at_their_edges() {
+        for x in [-0.5, -0.5 + f64::EPSILON, 0.5, 0.5 + f64::EPSILON / 2.0, 1.0, 0.0, -0.0] {
+            if x >= -0.5 {
+                assert_eq!(acos_in::<{ domain::ABOVE_MINUS_HALF }>(x).to_bits(), acos(x).to_bits(), "{x}");
+            }
+            if x > 0.5 {
+                assert_eq!(acos_in::<{ domain::ABOVE_HALF }>(x).to_bits(), acos(x).to_bits(), "{x}");
+            }
+        }
+        for x in [-708.0, -707.9, 0.0, -0.0, 709.0, 1e-300, -1e-300] {
+            assert_eq!(exp_in::<false>(x).to_bits(), exp(x).to_bits(), "{x}");
+        }
+        assert!(exp_in::<false>(f64::NAN).is_nan());
+        assert_eq!(exp_in::<false>(f64::NEG_INFINITY), exp(-708.0));
+    }
+
+    #[test]
     fn exp_special_values() {
         assert_eq!(exp(0.0), 1.0);
         assert_eq!(exp(-0.0), 1.0);
@@ -274,6 +331,22 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn narrow_acos_variants_equal_the_general_one_on_their_domains(x in -1.0f64..=1.0) {
+            if x >= -0.5 {
+                prop_assert_eq!(acos_in::<{ domain::ABOVE_MINUS_HALF }>(x).to_bits(), acos(x).to_bits());
+            }
+            if x > 0.5 {
+                prop_assert_eq!(acos_in::<{ domain::ABOVE_HALF }>(x).to_bits(), acos(x).to_bits());
+            }
+        }
+
+        #[test]
+        fn normal_range_exp_equals_the_general_one(x in -720.0f64..=709.0) {
+            let want = if x >= -708.0 { exp(x) } else { exp(-708.0) };
+            prop_assert_eq!(exp_in::<false>(x).to_bits(), want.to_bits());
+        }
+
         #[test]
         fn acos_matches_std_on_any_double(bits in any::<u64>()) {
             let x = f64::from_bits(bits);

@@ -8,12 +8,12 @@
 //! - the sphere is cut into latitude bands of equal polar-angle height, about two dome
 //!   spacings each; slots run band by band from the north pole;
 //! - inside a band, slots run by longitude `φ = atan2(y, x)` (ties by dome index), and a
-//!   table of `BUCKETS` equal longitude buckets per band gives the first slot of each.
+//!   table of equal longitude buckets (about two per member) gives the first slot of each.
 //!
 //! A cap meets each band in a longitude interval (or the whole band, when the cap holds the
 //! band's pole side), so a query yields at most two slot ranges per band. The interval is a
 //! *conservative* bound computed from the band's extreme `z` and `ρ = √(x² + y²)` with generous
-//! margins (1e-9), and widened by a bucket on each side: the ranges always contain every
+//! margins (1e-9): the ranges always contain every
 //! neuron with `n·r ≥ cos d_max` as the update computes it, plus a few outside the cap. The
 //! caller applies the exact test itself, so the set of updated neurons is the same as a full
 //! scan's (the property test below checks the superset property against brute force).
@@ -21,14 +21,16 @@
 //! Ranges come out sorted, disjoint, and rounded out to whole blocks of [`LANES`] slots (the
 //! layout is padded to a multiple of it), so the update can work on full vectors.
 
+use std::f64::consts::{PI, TAU};
+
 use glam::DVec3;
 
 /// Slots per block: the update processes whole blocks (8 doubles: one AVX-512 vector, two
 /// AVX2 vectors).
 pub const LANES: usize = 8;
 
-/// Longitude buckets per band.
-const BUCKETS: usize = 64;
+/// Longitude buckets per band member (rounded up to a power of two per band).
+const BUCKETS_PER_MEMBER: usize = 2;
 /// Resolution of the table that bounds `acos` from above (see [`SphereBands::ranges`]).
 const ACOS_STEPS: usize = 1024;
 /// Band height in dome spacings.
@@ -42,6 +44,9 @@ struct Band {
     /// Slots `start..end`.
     start: u32,
     end: u32,
+    /// Longitude buckets: `bucket_starts[first_bucket..=first_bucket + buckets]`.
+    first_bucket: u32,
+    buckets: u32,
     zmin: f64,
     zmax: f64,
     rho_min: f64,
@@ -54,16 +59,20 @@ pub struct SphereBands {
     order: Vec<u32>,
     slot_of: Vec<u32>,
     bands: Vec<Band>,
-    /// `BUCKETS + 1` slot numbers per band: the first slot of each longitude bucket.
+    /// `buckets + 1` slot numbers per band: the first slot of each longitude bucket.
     bucket_starts: Vec<u32>,
     /// `acos_upper[k] ≥ 2 asin(k / ACOS_STEPS)`.
     acos_upper: Vec<f64>,
     padded: usize,
 }
 
+/// The bucket of longitude `phi` among `n` (monotone in `phi`, clamped to `0..n`).
 #[inline]
-fn bucket_of(phi: f64) -> i64 {
-    ((phi + std::f64::consts::PI) * (BUCKETS as f64 / std::f64::consts::TAU)).floor() as i64
+fn bucket_of(phi: f64, n: u32) -> usize {
+    // The saturating cast truncates, which is the floor for the non-negative values that
+    // matter and 0 below (no libm call: the baseline target has no rounding instruction).
+    let k = (phi + std::f64::consts::PI) * (n as f64 / std::f64::consts::TAU);
+    (k as usize).min(n as usize - 1)
 }
 
 impl SphereBands {
@@ -91,9 +100,12 @@ impl SphereBands {
         while s < v {
             let b = keyed[s].0;
             let e = s + keyed[s..].iter().take_while(|k| k.0 == b).count();
+            let buckets = ((e - s) * BUCKETS_PER_MEMBER).next_power_of_two().min(4096) as u32;
             let mut band = Band {
                 start: s as u32,
                 end: e as u32,
+                first_bucket: bucket_starts.len() as u32,
+                buckets,
                 zmin: f64::INFINITY,
                 zmax: f64::NEG_INFINITY,
                 rho_min: f64::INFINITY,
@@ -108,8 +120,8 @@ impl SphereBands {
                 band.rho_max = band.rho_max.max(rho);
             }
             let mut slot = s;
-            for bucket in 0..=BUCKETS as i64 {
-                while slot < e && bucket_of(keyed[slot].1).clamp(0, BUCKETS as i64 - 1) < bucket {
+            for bucket in 0..=buckets as usize {
+                while slot < e && bucket_of(keyed[slot].1, buckets) < bucket {
                     slot += 1;
                 }
                 bucket_starts.push(slot as u32);
@@ -168,7 +180,7 @@ impl SphereBands {
         let c = cos_max - MARGIN;
         let rho_r = (r.x * r.x + r.y * r.y).sqrt();
         let phi_r = r.y.atan2(r.x);
-        for (bi, band) in self.bands.iter().enumerate() {
+        for band in &self.bands {
             // n·r = ρ ρ_r cos Δφ + z r_z, so a member needs ρ ρ_r cos Δφ ≥ c − z r_z ≥ n_min.
             let zr_max = (band.zmin * r.z).max(band.zmax * r.z);
             if band.rho_max * rho_r + zr_max < c {
@@ -186,29 +198,42 @@ impl SphereBands {
             } else {
                 (n_min / (band.rho_max * rho_r)).min(1.0)
             };
-            let starts = &self.bucket_starts[bi * (BUCKETS + 1)..(bi + 1) * (BUCKETS + 1)];
             if t <= -1.0 {
                 push(band.start, band.end);
                 continue;
             }
             // Δφ ≤ acos t = 2 asin √((1 − t)/2), bounded from above by the table.
             let s = ((1.0 - t) * 0.5).max(0.0).sqrt();
-            let k = ((s * ACOS_STEPS as f64 + MARGIN).ceil() as usize).min(ACOS_STEPS);
+            // Truncation + 1 is at least the ceiling (an upper bound is all that is needed).
+            let k = ((s * ACOS_STEPS as f64 + MARGIN) as usize + 1).min(ACOS_STEPS);
             let half = self.acos_upper[k] + MARGIN;
-            let (lo, hi) = (bucket_of(phi_r - half) - 1, bucket_of(phi_r + half) + 1);
-            if hi - lo + 1 >= BUCKETS as i64 {
+            if half >= std::f64::consts::PI {
                 push(band.start, band.end);
                 continue;
             }
-            let (ks, ke) = (
-                lo.rem_euclid(BUCKETS as i64) as usize,
-                hi.rem_euclid(BUCKETS as i64) as usize,
-            );
-            if ks <= ke {
-                push(starts[ks], starts[ke + 1]);
+            let starts = &self.bucket_starts
+                [band.first_bucket as usize..=(band.first_bucket + band.buckets) as usize];
+            let slots = |a: f64, b: f64| {
+                (
+                    starts[bucket_of(a, band.buckets)],
+                    starts[bucket_of(b, band.buckets) + 1],
+                )
+            };
+            // [φ_r − half, φ_r + half], split where it wraps past ±π.
+            let (lo, hi) = (phi_r - half, phi_r + half);
+            if lo < -PI {
+                let (a, b) = slots(-PI, hi);
+                push(a, b);
+                let (a, b) = slots(lo + TAU - MARGIN, PI);
+                push(a, b);
+            } else if hi > PI {
+                let (a, b) = slots(-PI, hi - TAU + MARGIN);
+                push(a, b);
+                let (a, b) = slots(lo, PI);
+                push(a, b);
             } else {
-                push(starts[0], starts[ke + 1]);
-                push(starts[ks], starts[BUCKETS]);
+                let (a, b) = slots(lo, hi);
+                push(a, b);
             }
         }
     }

@@ -257,9 +257,11 @@ struct Update {
 
 /// The `acos` and `exp` the update uses: [`Fast`] in production; the tests also run [`Std`]
 /// to show that the vectorized loop is otherwise bit-identical to the plain one.
+/// The `const` parameters say which inputs matter (see [`fastmath::acos_in`] and
+/// [`fastmath::exp_in`]); implementations must be exact there and may be anything elsewhere.
 trait Kernels {
-    fn acos(x: f64) -> f64;
-    fn exp(x: f64) -> f64;
+    fn acos<const D: u8>(x: f64) -> f64;
+    fn exp<const SUBNORMAL: bool>(x: f64) -> f64;
 }
 
 /// [`fastmath`]: vectorizable, within 2 ulp of `std`.
@@ -267,12 +269,12 @@ struct Fast;
 
 impl Kernels for Fast {
     #[inline(always)]
-    fn acos(x: f64) -> f64 {
-        fastmath::acos(x)
+    fn acos<const D: u8>(x: f64) -> f64 {
+        fastmath::acos_in::<D>(x)
     }
     #[inline(always)]
-    fn exp(x: f64) -> f64 {
-        fastmath::exp(x)
+    fn exp<const SUBNORMAL: bool>(x: f64) -> f64 {
+        fastmath::exp_in::<SUBNORMAL>(x)
     }
 }
 
@@ -282,16 +284,20 @@ impl Kernels for Fast {
 /// `α·0` would turn a `−0.0` component into `+0.0`; the select keeps every bit). Each neuron's
 /// update depends only on its own lanes, so neither the block ranges nor their order change
 /// the result.
+///
+/// `D` is the [`fastmath::domain`] that holds every cap neuron's `n·r` (`≥ cos_max`), and
+/// `SUBNORMAL` whether `h` values below `e^−708` can pass the cut-off; lanes outside the cap
+/// may get meaningless `h` from the narrower kernels, and the cap test discards them.
 #[inline(always)]
-fn update_blocks<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
+fn update_blocks<K: Kernels, const D: u8, const SUBNORMAL: bool>(blocks: &mut [Block], u: &Update) -> f64 {
     let mut drift = [0.0f64; LANES];
     for b in blocks.iter_mut() {
         for l in 0..LANES {
             // Same operations, in the same order, as `n.dot(r)`, `acos`, `exp(−d d / 2σ²)` and
             // `w += (x − w)(α h)` on `DVec3`s.
             let c = (b.n[0][l] * u.r[0] + b.n[1][l] * u.r[1]) + b.n[2][l] * u.r[2];
-            let d = K::acos(c.clamp(-1.0, 1.0));
-            let h = K::exp(-d * d * u.inv_two_s2);
+            let d = K::acos::<D>(c.clamp(-1.0, 1.0));
+            let h = K::exp::<SUBNORMAL>(-d * d * u.inv_two_s2);
             let hit = c >= u.cos_max && h >= u.cutoff;
             let g = u.alpha * h;
             let mut d2 = 0.0;
@@ -311,42 +317,106 @@ fn update_blocks<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
 
 type UpdateFn = fn(&mut [Block], &Update) -> f64;
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-fn update_avx512<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
-    update_blocks::<K>(blocks, u)
-}
+/// [`update_blocks`] for each `acos` domain (index [`fastmath::domain`]) and subnormal need
+/// (index 0: no, 1: yes).
+type UpdateTable = [[UpdateFn; 2]; 3];
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn update_avx2<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
-    update_blocks::<K>(blocks, u)
-}
-
-fn update_portable<K: Kernels>(blocks: &mut [Block], u: &Update) -> f64 {
-    update_blocks::<K>(blocks, u)
-}
-
-/// The update compiled for the best instruction set this CPU has. All variants give
-/// bit-identical results (the kernels use explicit `mul_add`), so this choice changes speed
-/// only. `CSSM_SIMD=avx2|portable` forces a lesser one, for comparisons.
-fn select_update<K: Kernels>() -> UpdateFn {
-    let forced = std::env::var("CSSM_SIMD").ok();
-    let allow = |name: &str| forced.as_deref().is_none_or(|f| f == name);
-    #[cfg(target_arch = "x86_64")]
-    {
-        let fma = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
-        if fma && is_x86_feature_detected!("avx512f") && allow("avx512") {
-            // SAFETY: the CPU has the features the function is compiled for.
-            return |b, u| unsafe { update_avx512::<K>(b, u) };
+/// Instantiates [`update_blocks`] for every domain and subnormal choice under one set of
+/// target features (`$unsafe` is empty for the portable build).
+macro_rules! update_table {
+    ($name:ident, $($feature:literal)?) => {
+        $(#[target_feature(enable = $feature)])?
+        fn $name<K: Kernels, const D: u8, const SUBNORMAL: bool>(blocks: &mut [Block], u: &Update) -> f64 {
+            update_blocks::<K, D, SUBNORMAL>(blocks, u)
         }
-        if fma && (allow("avx2") || forced.as_deref() == Some("avx512")) {
-            // SAFETY: as above.
-            return |b, u| unsafe { update_avx2::<K>(b, u) };
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+update_table!(update_avx512, "avx512f,avx2,fma");
+#[cfg(target_arch = "x86_64")]
+update_table!(update_avx2, "avx2,fma");
+update_table!(update_portable,);
+
+macro_rules! table {
+    ($f:ident, $k:ty, $wrap:ident) => {
+        [
+            [$wrap!($f::<$k, { fastmath::domain::ALL }, false>), $wrap!($f::<$k, { fastmath::domain::ALL }, true>)],
+            [$wrap!($f::<$k, { fastmath::domain::ABOVE_MINUS_HALF }, false>), $wrap!($f::<$k, { fastmath::domain::ABOVE_MINUS_HALF }, true>)],
+            [$wrap!($f::<$k, { fastmath::domain::ABOVE_HALF }, false>), $wrap!($f::<$k, { fastmath::domain::ABOVE_HALF }, true>)],
+        ]
+    };
+}
+
+macro_rules! safe {
+    ($f:expr) => {
+        $f as UpdateFn
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+macro_rules! checked {
+    // SAFETY: only used after the CPU was found to have the function's target features.
+    ($f:expr) => {
+        (|b: &mut [Block], u: &Update| unsafe { $f(b, u) }) as UpdateFn
+    };
+}
+
+/// Which instruction set the update runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    Portable,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Simd {
+    /// The best this CPU has; `CSSM_SIMD=avx2|portable` forces a lesser one, for comparisons.
+    fn detect() -> Simd {
+        let forced = std::env::var("CSSM_SIMD").ok();
+        #[cfg(target_arch = "x86_64")]
+        {
+            let fma = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            match forced.as_deref() {
+                Some("portable") => {}
+                Some("avx2") if fma => return Simd::Avx2,
+                _ if fma && is_x86_feature_detected!("avx512f") => return Simd::Avx512,
+                _ if fma => return Simd::Avx2,
+                _ => {}
+            }
+        }
+        let _ = forced;
+        Simd::Portable
+    }
+
+    /// The update variants for this instruction set. All give bit-identical results (the
+    /// kernels use explicit `mul_add`), so the choice changes speed only.
+    fn table<K: Kernels>(self) -> UpdateTable {
+        match self {
+            Simd::Portable => table!(update_portable, K, safe),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => table!(update_avx2, K, checked),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => table!(update_avx512, K, checked),
         }
     }
-    let _ = allow;
-    update_portable::<K>
+}
+
+/// The narrowest `acos` domain that holds every `c ≥ cos_max`, and whether `h` may need to
+/// be subnormal to pass the cut-off.
+#[inline]
+fn pick(table: &UpdateTable, cos_max: f64, cutoff: f64) -> UpdateFn {
+    let d = if cos_max > 0.5 {
+        fastmath::domain::ABOVE_HALF
+    } else if cos_max >= -0.5 {
+        fastmath::domain::ABOVE_MINUS_HALF
+    } else {
+        fastmath::domain::ALL
+    };
+    // exp_in::<false> is exact down to e^−708 and returns e^−708 ≈ 3e-308 below it.
+    table[d as usize][usize::from(cutoff < 1e-300)]
 }
 
 /// Runs the online stage on a normalized cloud.
@@ -397,7 +467,9 @@ fn train_with<K: Kernels>(
     let mut net = Net::new(&bands, &dome.positions, &weights);
     drop(weights);
     let mut index = WinnerIndex::new_in(&net);
-    let update = select_update::<K>();
+    let updates = Simd::detect().table::<K>();
+    // cutoff_radius(σ) = σ · √(−2 ln cutoff), with the square root taken once.
+    let radius_factor = (params.cutoff > 0.0 && params.cutoff < 1.0).then(|| (-2.0 * params.cutoff.ln()).sqrt());
     let mut ranges = Vec::new();
     let p = points.len() as u64;
     let total = (params.epochs as u64 * p).max(1) as f64;
@@ -442,14 +514,15 @@ fn train_with<K: Kernels>(
                 x: x.to_array(),
                 alpha,
                 inv_two_s2: 1.0 / (2.0 * sigma * sigma),
-                cos_max: cutoff_radius(sigma, params.cutoff).min(std::f64::consts::PI).cos(),
+                cos_max: radius_factor.map_or(std::f64::consts::PI, |k| sigma * k).min(std::f64::consts::PI).cos(),
                 cutoff: params.cutoff,
             };
             bands.ranges(r, u.cos_max, &mut ranges);
-            let mut drift2 = 0.0f64;
-            for &(b0, b1) in &ranges {
-                drift2 = drift2.max(update(&mut net.blocks[b0 as usize..b1 as usize], &u));
-            }
+            let update = pick(&updates, u.cos_max, u.cutoff);
+            // One thread: splitting large neighbourhoods over two with rayon::join was tried and
+            // made the epoch up to twice as slow on the shared two-core machine (the join
+            // waits whenever the other thread is descheduled).
+            let drift2 = ranges.iter().fold(0.0f64, |m, &(b0, b1)| m.max(update(&mut net.blocks[b0 as usize..b1 as usize], &u)));
             index.note_drift2(drift2);
             if index.maintain_in(&net) {
                 net.rebuilt();
@@ -539,10 +612,10 @@ mod tests {
     struct Std;
 
     impl Kernels for Std {
-        fn acos(x: f64) -> f64 {
+        fn acos<const D: u8>(x: f64) -> f64 {
             x.acos()
         }
-        fn exp(x: f64) -> f64 {
+        fn exp<const SUBNORMAL: bool>(x: f64) -> f64 {
             x.exp()
         }
     }
@@ -664,34 +737,45 @@ mod tests {
         }
         blocks[3].n[0][2] = f64::NAN;
         blocks[4].w[1][5] = -0.0;
-        let u = Update { r: DVec3::new(0.3, -0.5, 0.8).normalize().to_array(), x: [0.2, -0.4, 0.7], alpha: 0.3, inv_two_s2: 1.0 / (2.0 * 0.6 * 0.6), cos_max: -0.2, cutoff: 1e-6 };
         let bits = |bs: &[Block]| bs.iter().flat_map(|b| b.w.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
-        let mut want = blocks.clone();
-        let d_want = update_portable::<Fast>(&mut want, &u);
-        assert!(d_want > 0.0);
-        let mut variants: Vec<UpdateFn> = vec![update_portable::<Std>];
+        let mut simds = vec![Simd::Portable];
         #[cfg(target_arch = "x86_64")]
         {
             if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                variants.push(|b, u| unsafe { update_avx2::<Fast>(b, u) });
+                simds.push(Simd::Avx2);
                 if is_x86_feature_detected!("avx512f") {
-                    variants.push(|b, u| unsafe { update_avx512::<Fast>(b, u) });
+                    simds.push(Simd::Avx512);
                 }
             }
         }
-        for (vi, f) in variants.into_iter().enumerate() {
-            let mut got = blocks.clone();
-            let d = f(&mut got, &u);
-            if vi == 0 {
+        let general = Simd::Portable.table::<Fast>()[fastmath::domain::ALL as usize][1];
+        let mut outside = 0;
+        for cos_max in [-0.9, -0.5, -0.2, 0.5, 0.5000001, 0.7, 0.99] {
+            for cutoff in [1e-6, 1e-300, 0.0] {
+                let u = Update { r: DVec3::new(0.3, -0.5, 0.8).normalize().to_array(), x: [0.2, -0.4, 0.7], alpha: 0.3, inv_two_s2: 1.0 / (2.0 * 0.6 * 0.6), cos_max, cutoff };
+                let mut want = blocks.clone();
+                let d_want = general(&mut want, &u);
+                assert!(d_want > 0.0);
+                // A −0.0 outside the cap stays −0.0; the NaN slot's weight is untouched.
+                let (n, r) = (DVec3::new(blocks[4].n[0][5], blocks[4].n[1][5], blocks[4].n[2][5]), DVec3::from_array(u.r));
+                if n.dot(r) < cos_max {
+                    outside += 1;
+                    assert_eq!(want[4].w[1][5].to_bits(), (-0.0f64).to_bits());
+                }
+                assert_eq!(want[3].w.map(|k| k[2].to_bits()), blocks[3].w.map(|k| k[2].to_bits()));
+                for &simd in &simds {
+                    let mut got = blocks.clone();
+                    let d = pick(&simd.table::<Fast>(), cos_max, cutoff)(&mut got, &u);
+                    assert_eq!(d.to_bits(), d_want.to_bits(), "{simd:?} {cos_max} {cutoff}");
+                    assert_eq!(bits(&got), bits(&want), "{simd:?} {cos_max} {cutoff}");
+                }
                 // std math: close, not identical.
+                let mut got = blocks.clone();
+                let d = pick(&Simd::Portable.table::<Std>(), cos_max, cutoff)(&mut got, &u);
                 assert!((d - d_want).abs() <= 1e-12 * d_want);
-                continue;
             }
-            assert_eq!(d.to_bits(), d_want.to_bits(), "variant {vi}");
-            assert_eq!(bits(&got), bits(&want), "variant {vi}");
         }
-        // The NaN slot and the −0.0 of a neuron outside the cap are untouched.
-        assert_eq!(want[4].w[1][5].to_bits(), (-0.0f64).to_bits());
+        assert!(outside > 0);
     }
 
     #[test]

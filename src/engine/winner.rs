@@ -65,6 +65,18 @@ pub fn brute_force_winner_in<W: Weights + ?Sized>(weights: &W, x: DVec3) -> usiz
     best.2
 }
 
+/// `⌊v⌋` as an integer (saturating), without the libm call that `f64::floor` becomes on the
+/// baseline x86-64 target: truncate, then step down where truncation went up.
+#[inline]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// Grid index over moving weights; see the module documentation for the invariant.
 #[derive(Debug, Clone)]
 pub struct WinnerIndex {
@@ -168,7 +180,7 @@ impl WinnerIndex {
     #[inline]
     fn coord(&self, p: DVec3) -> [i64; 3] {
         let q = (p - self.origin) * self.inv_cell;
-        [q.x, q.y, q.z].map(|v| if v.is_finite() { v.floor() as i64 } else { 0 })
+        [q.x, q.y, q.z].map(|v| if v.is_finite() { floor_i64(v) } else { 0 })
     }
 
     #[inline]
@@ -309,6 +321,13 @@ mod tests {
             idx.maintain(&w);
         }
         assert!(idx.rebuilds() > 1, "the drift bound should have forced rebuilds");
+    }
+
+    #[test]
+    fn floor_matches_std() {
+        for v in [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999999, -2.000001, 1e15 + 0.5, -1e15 - 0.5, 3e18, -3e18, 1e300, -1e300] {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+        }
     }
 
     #[test]
