@@ -98,7 +98,14 @@ pub fn choose_in<W: Weights + ?Sized>(ring: &[u32], c: usize, weights: &W, x: DV
         let (wj, wl) = (weights.get(j as usize), weights.get(l as usize));
         if let Some((bary, dist2)) = project_barycentric(wc, wj, wl, x) {
             if bary.iter().all(|&b| b >= 0.0) && best_inside.is_none_or(|(d, _)| dist2 < d) {
-                best_inside = Some((dist2, FanChoice { tri: [c as u32, j, l], bary, inside: true }));
+                best_inside = Some((
+                    dist2,
+                    FanChoice {
+                        tri: [c as u32, j, l],
+                        bary,
+                        inside: true,
+                    },
+                ));
             }
         }
     }
@@ -113,8 +120,17 @@ pub fn choose_in<W: Weights + ?Sized>(ring: &[u32], c: usize, weights: &W, x: DV
         let q = closest_point_on_triangle(wc, wj, wl, x);
         let d2 = (q - x).length_squared();
         if best.is_none_or(|(d, _)| d2 < d) {
-            let bary = project_barycentric(wc, wj, wl, q).map(|(b, _)| b).unwrap_or([1.0, 0.0, 0.0]);
-            best = Some((d2, FanChoice { tri: [c as u32, j, l], bary, inside: false }));
+            let bary = project_barycentric(wc, wj, wl, q)
+                .map(|(b, _)| b)
+                .unwrap_or([1.0, 0.0, 0.0]);
+            best = Some((
+                d2,
+                FanChoice {
+                    tri: [c as u32, j, l],
+                    bary,
+                    inside: false,
+                },
+            ));
         }
     }
     best.map(|(_, c)| c).expect("every dome vertex has a fan")
@@ -156,8 +172,17 @@ mod tests {
 
     #[test]
     fn closest_point_agrees_with_dense_sampling() {
-        let (a, b, c) = (DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.0, 0.2, 0.0), DVec3::new(0.3, 1.0, 0.4));
-        for p in [DVec3::new(2.0, 2.0, 2.0), DVec3::new(-1.0, 0.5, 0.0), DVec3::new(0.4, 0.4, -1.0), DVec3::new(0.5, -2.0, 0.1)] {
+        let (a, b, c) = (
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(1.0, 0.2, 0.0),
+            DVec3::new(0.3, 1.0, 0.4),
+        );
+        for p in [
+            DVec3::new(2.0, 2.0, 2.0),
+            DVec3::new(-1.0, 0.5, 0.0),
+            DVec3::new(0.4, 0.4, -1.0),
+            DVec3::new(0.5, -2.0, 0.1),
+        ] {
             let q = closest_point_on_triangle(a, b, c, p);
             let mut best = f64::INFINITY;
             let n = 400;

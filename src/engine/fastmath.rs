@@ -17,7 +17,7 @@
 //! and rounded to `f64`; their approximation error is far below the final rounding.
 
 /// `π/2` split into a double and the double nearest to the remainder (Cody–Waite style).
-const PIO2_HI: f64 = 1.570_796_326_794_896_6;
+const PIO2_HI: f64 = std::f64::consts::FRAC_PI_2;
 const PIO2_LO: f64 = 6.123_233_995_736_766e-17;
 
 /// `g(z) = (asin √z − √z) / (z √z)` on `0 ≤ z ≤ 1/4`, highest degree first (degree 12; the
@@ -169,7 +169,11 @@ pub fn exp(x: f64) -> f64 {
 #[inline(always)]
 pub fn exp_in<const SUBNORMAL: bool>(x: f64) -> f64 {
     // Beyond these, the result is +∞ or 0 anyway; clamping keeps q within the range below.
-    let x = if SUBNORMAL { x.clamp(-1000.0, 710.0) } else { x.clamp(-708.0, 709.0) };
+    let x = if SUBNORMAL {
+        x.clamp(-1000.0, 710.0)
+    } else {
+        x.clamp(-708.0, 709.0)
+    };
     let kd = x.mul_add(LOG2E, SHIFT);
     let qf = kd - SHIFT;
     let r = (-qf).mul_add(LN2_HI, x);
@@ -276,12 +280,28 @@ mod tests {
 
     #[test]
     fn narrow_variants_agree_at_their_edges() {
-        for x in [-0.5, -0.5 + f64::EPSILON, 0.5, 0.5 + f64::EPSILON / 2.0, 1.0, 0.0, -0.0] {
+        for x in [
+            -0.5,
+            -0.5 + f64::EPSILON,
+            0.5,
+            0.5 + f64::EPSILON / 2.0,
+            1.0,
+            0.0,
+            -0.0,
+        ] {
             if x >= -0.5 {
-                assert_eq!(acos_in::<{ domain::ABOVE_MINUS_HALF }>(x).to_bits(), acos(x).to_bits(), "{x}");
+                assert_eq!(
+                    acos_in::<{ domain::ABOVE_MINUS_HALF }>(x).to_bits(),
+                    acos(x).to_bits(),
+                    "{x}"
+                );
             }
             if x > 0.5 {
-                assert_eq!(acos_in::<{ domain::ABOVE_HALF }>(x).to_bits(), acos(x).to_bits(), "{x}");
+                assert_eq!(
+                    acos_in::<{ domain::ABOVE_HALF }>(x).to_bits(),
+                    acos(x).to_bits(),
+                    "{x}"
+                );
             }
         }
         for x in [-708.0, -707.9, 0.0, -0.0, 709.0, 1e-300, -1e-300] {

@@ -191,7 +191,14 @@ impl<'a> Net<'a> {
     fn new(bands: &'a SphereBands, positions: &[DVec3], weights: &[DVec3]) -> Net<'a> {
         let order = bands.order();
         let empty = [[0.0; LANES]; 3];
-        let mut blocks = vec![Block { n: [[f64::NAN; LANES]; 3], w: empty, p: empty }; bands.padded_len() / LANES];
+        let mut blocks = vec![
+            Block {
+                n: [[f64::NAN; LANES]; 3],
+                w: empty,
+                p: empty
+            };
+            bands.padded_len() / LANES
+        ];
         for (s, &i) in order.iter().enumerate() {
             let (b, l) = (&mut blocks[s / LANES], s % LANES);
             let (n, w) = (positions[i as usize], weights[i as usize]);
@@ -201,7 +208,11 @@ impl<'a> Net<'a> {
                 b.p[k][l] = w[k];
             }
         }
-        Net { blocks, order, len: order.len() }
+        Net {
+            blocks,
+            order,
+            len: order.len(),
+        }
     }
 
     #[inline]
@@ -289,7 +300,11 @@ impl Kernels for Fast {
 /// `SUBNORMAL` whether `h` values below `e^−708` can pass the cut-off; lanes outside the cap
 /// may get meaningless `h` from the narrower kernels, and the cap test discards them.
 #[inline(always)]
-fn update_blocks<K: Kernels, const D: u8, const SUBNORMAL: bool>(blocks: &mut [Block], u: &Update) -> f64 {
+#[allow(clippy::needless_range_loop)] // one lane index into nine arrays
+fn update_blocks<K: Kernels, const D: u8, const SUBNORMAL: bool>(
+    blocks: &mut [Block],
+    u: &Update,
+) -> f64 {
     let mut drift = [0.0f64; LANES];
     for b in blocks.iter_mut() {
         for l in 0..LANES {
@@ -312,7 +327,9 @@ fn update_blocks<K: Kernels, const D: u8, const SUBNORMAL: bool>(blocks: &mut [B
             drift[l] = if hit && d2 > drift[l] { d2 } else { drift[l] };
         }
     }
-    drift.into_iter().fold(0.0, |m, d| if d > m { d } else { m })
+    drift
+        .into_iter()
+        .fold(0.0, |m, d| if d > m { d } else { m })
 }
 
 type UpdateFn = fn(&mut [Block], &Update) -> f64;
@@ -341,9 +358,18 @@ update_table!(update_portable,);
 macro_rules! table {
     ($f:ident, $k:ty, $wrap:ident) => {
         [
-            [$wrap!($f::<$k, { fastmath::domain::ALL }, false>), $wrap!($f::<$k, { fastmath::domain::ALL }, true>)],
-            [$wrap!($f::<$k, { fastmath::domain::ABOVE_MINUS_HALF }, false>), $wrap!($f::<$k, { fastmath::domain::ABOVE_MINUS_HALF }, true>)],
-            [$wrap!($f::<$k, { fastmath::domain::ABOVE_HALF }, false>), $wrap!($f::<$k, { fastmath::domain::ABOVE_HALF }, true>)],
+            [
+                $wrap!($f::<$k, { fastmath::domain::ALL }, false>),
+                $wrap!($f::<$k, { fastmath::domain::ALL }, true>),
+            ],
+            [
+                $wrap!($f::<$k, { fastmath::domain::ABOVE_MINUS_HALF }, false>),
+                $wrap!($f::<$k, { fastmath::domain::ABOVE_MINUS_HALF }, true>),
+            ],
+            [
+                $wrap!($f::<$k, { fastmath::domain::ABOVE_HALF }, false>),
+                $wrap!($f::<$k, { fastmath::domain::ABOVE_HALF }, true>),
+            ],
         ]
     };
 }
@@ -433,7 +459,15 @@ pub fn train(
     progress_interval: Duration,
     on_event: &mut dyn FnMut(Event),
 ) -> Result<Trained, TrainError> {
-    train_with::<Fast>(dome, points, params, start, cancel, progress_interval, on_event)
+    train_with::<Fast>(
+        dome,
+        points,
+        params,
+        start,
+        cancel,
+        progress_interval,
+        on_event,
+    )
 }
 
 fn train_with<K: Kernels>(
@@ -447,7 +481,10 @@ fn train_with<K: Kernels>(
 ) -> Result<Trained, TrainError> {
     let v = dome.vertex_count();
     if start.weights.len() != v || start.log_m.len() != v {
-        return Err(TrainError::InitMismatch { got: start.weights.len(), want: v });
+        return Err(TrainError::InitMismatch {
+            got: start.weights.len(),
+            want: v,
+        });
     }
     if points.is_empty() {
         return Err(TrainError::EmptyCloud);
@@ -463,13 +500,18 @@ fn train_with<K: Kernels>(
         rings.extend(dome.ring[i as usize].iter().map(|&j| slot_of[j as usize]));
         ring_start.push(rings.len() as u32);
     }
-    let Checkpoint { epoch: first_epoch, weights, mut log_m } = start;
+    let Checkpoint {
+        epoch: first_epoch,
+        weights,
+        mut log_m,
+    } = start;
     let mut net = Net::new(&bands, &dome.positions, &weights);
     drop(weights);
     let mut index = WinnerIndex::new_in(&net);
     let updates = Simd::detect().table::<K>();
     // cutoff_radius(σ) = σ · √(−2 ln cutoff), with the square root taken once.
-    let radius_factor = (params.cutoff > 0.0 && params.cutoff < 1.0).then(|| (-2.0 * params.cutoff.ln()).sqrt());
+    let radius_factor =
+        (params.cutoff > 0.0 && params.cutoff < 1.0).then(|| (-2.0 * params.cutoff.ln()).sqrt());
     let mut ranges = Vec::new();
     let p = points.len() as u64;
     let total = (params.epochs as u64 * p).max(1) as f64;
@@ -504,7 +546,9 @@ fn train_with<K: Kernels>(
                         Mapping::Conformal => conformal_barycentric(wc, wj, wk, choice.bary),
                         Mapping::Barycentric => choice.bary,
                     };
-                    (nc * b[0] + net.position(j) * b[1] + net.position(k) * b[2]).try_normalize().unwrap_or(nc)
+                    (nc * b[0] + net.position(j) * b[1] + net.position(k) * b[2])
+                        .try_normalize()
+                        .unwrap_or(nc)
                 }
                 _ => nc,
             };
@@ -514,7 +558,10 @@ fn train_with<K: Kernels>(
                 x: x.to_array(),
                 alpha,
                 inv_two_s2: 1.0 / (2.0 * sigma * sigma),
-                cos_max: radius_factor.map_or(std::f64::consts::PI, |k| sigma * k).min(std::f64::consts::PI).cos(),
+                cos_max: radius_factor
+                    .map_or(std::f64::consts::PI, |k| sigma * k)
+                    .min(std::f64::consts::PI)
+                    .cos(),
                 cutoff: params.cutoff,
             };
             bands.ranges(r, u.cos_max, &mut ranges);
@@ -522,7 +569,9 @@ fn train_with<K: Kernels>(
             // One thread: splitting large neighbourhoods over two with rayon::join was tried and
             // made the epoch up to twice as slow on the shared two-core machine (the join
             // waits whenever the other thread is descheduled).
-            let drift2 = ranges.iter().fold(0.0f64, |m, &(b0, b1)| m.max(update(&mut net.blocks[b0 as usize..b1 as usize], &u)));
+            let drift2 = ranges.iter().fold(0.0f64, |m, &(b0, b1)| {
+                m.max(update(&mut net.blocks[b0 as usize..b1 as usize], &u))
+            });
             index.note_drift2(drift2);
             if index.maintain_in(&net) {
                 net.rebuilt();
@@ -563,13 +612,26 @@ fn train_with<K: Kernels>(
         }));
         let weights = net.dome_order();
         if params.snapshot_every > 0 && done % params.snapshot_every == 0 {
-            on_event(Event::Snapshot { epoch: done, weights: &weights });
+            on_event(Event::Snapshot {
+                epoch: done,
+                weights: &weights,
+            });
         }
-        let ck = Checkpoint { epoch: done, weights, log_m };
+        let ck = Checkpoint {
+            epoch: done,
+            weights,
+            log_m,
+        };
         on_event(Event::EpochEnd(&ck));
         log_m = ck.log_m;
     }
-    Ok(Trained { weights: net.dome_order(), log_m, final_alpha: alpha, final_sigma: sigma, steps })
+    Ok(Trained {
+        weights: net.dome_order(),
+        log_m,
+        final_alpha: alpha,
+        final_sigma: sigma,
+        steps,
+    })
 }
 
 #[cfg(test)]
@@ -580,7 +642,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut out = Vec::with_capacity(n);
         while out.len() < n {
-            let u = |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            let u =
+                |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
             let d = DVec3::new(u(&mut rng), u(&mut rng), u(&mut rng));
             if d.length_squared() > 1e-6 && d.length_squared() <= 1.0 {
                 let s = d.normalize();
@@ -604,7 +667,11 @@ mod tests {
     }
 
     fn fresh(d: &Dome) -> Checkpoint {
-        Checkpoint { epoch: 0, weights: d.positions.clone(), log_m: vec![0.0; d.vertex_count()] }
+        Checkpoint {
+            epoch: 0,
+            weights: d.positions.clone(),
+            log_m: vec![0.0; d.vertex_count()],
+        }
     }
 
     /// `std`'s `acos` and `exp`: with these, [`train_with`] must equal [`reference_train`] bit
@@ -623,13 +690,25 @@ mod tests {
     /// SPEC §3 in the plainest form: weights in dome order, brute-force winner, every neuron
     /// tested against the cap, `std` math. (The same loop as the crate's first version, with
     /// its grid indexes replaced by the brute-force searches they are tested against.)
-    fn reference_train(dome: &Dome, points: &[DVec3], params: &TrainParams, start: Checkpoint) -> (Vec<DVec3>, Vec<f64>) {
+    fn reference_train(
+        dome: &Dome,
+        points: &[DVec3],
+        params: &TrainParams,
+        start: Checkpoint,
+    ) -> (Vec<DVec3>, Vec<f64>) {
         let n = &dome.positions;
-        let Checkpoint { epoch: first_epoch, mut weights, mut log_m } = start;
+        let Checkpoint {
+            epoch: first_epoch,
+            mut weights,
+            mut log_m,
+        } = start;
         let p = points.len() as u64;
         let total = (params.epochs as u64 * p).max(1) as f64;
         for epoch in first_epoch..params.epochs {
-            for (s, &pi) in epoch_order(points.len(), params.seed, epoch).iter().enumerate() {
+            for (s, &pi) in epoch_order(points.len(), params.seed, epoch)
+                .iter()
+                .enumerate()
+            {
                 let t = epoch as u64 * p + s as u64;
                 let (alpha, sigma) = params.schedule(t as f64 / total);
                 let x = points[pi as usize];
@@ -643,15 +722,21 @@ mod tests {
                 let r = match params.method {
                     Method::Cssm if choice.inside => {
                         let b = match params.mapping {
-                            Mapping::Conformal => conformal_barycentric(wc, weights[j], weights[k], choice.bary),
+                            Mapping::Conformal => {
+                                conformal_barycentric(wc, weights[j], weights[k], choice.bary)
+                            }
                             Mapping::Barycentric => choice.bary,
                         };
-                        (n[c] * b[0] + n[j] * b[1] + n[k] * b[2]).try_normalize().unwrap_or(n[c])
+                        (n[c] * b[0] + n[j] * b[1] + n[k] * b[2])
+                            .try_normalize()
+                            .unwrap_or(n[c])
                     }
                     _ => n[c],
                 };
                 let inv_two_s2 = 1.0 / (2.0 * sigma * sigma);
-                let cos_max = cutoff_radius(sigma, params.cutoff).min(std::f64::consts::PI).cos();
+                let cos_max = cutoff_radius(sigma, params.cutoff)
+                    .min(std::f64::consts::PI)
+                    .cos();
                 for i in 0..n.len() {
                     let cos_d = n[i].dot(r);
                     if cos_d >= cos_max {
@@ -669,7 +754,16 @@ mod tests {
     }
 
     fn run<K: Kernels>(dome: &Dome, pts: &[DVec3], pr: &TrainParams, start: Checkpoint) -> Trained {
-        train_with::<K>(dome, pts, pr, start, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap()
+        train_with::<K>(
+            dome,
+            pts,
+            pr,
+            start,
+            &AtomicBool::new(false),
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap()
     }
 
     /// The block layout, band ranges, selects and winner index change nothing but speed.
@@ -678,7 +772,11 @@ mod tests {
         let dome = Dome::new(5);
         let pts = ellipsoid(1500, 11);
         let mut cases = Vec::new();
-        for (method, mapping) in [(Method::Cssm, Mapping::Conformal), (Method::Cssm, Mapping::Barycentric), (Method::Ssom, Mapping::Conformal)] {
+        for (method, mapping) in [
+            (Method::Cssm, Mapping::Conformal),
+            (Method::Cssm, Mapping::Barycentric),
+            (Method::Ssom, Mapping::Conformal),
+        ] {
             let mut pr = params(method, 3);
             pr.mapping = mapping;
             cases.push(pr);
@@ -695,9 +793,17 @@ mod tests {
             let (rw, rm) = reference_train(&dome, &pts, pr, fresh(&dome));
             let got = run::<Std>(&dome, &pts, pr, fresh(&dome));
             assert!(got.weights == rw && got.log_m == rm, "{pr:?}");
-            assert!(got.weights.iter().zip(&rw).all(|(a, b)| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits)));
+            assert!(got
+                .weights
+                .iter()
+                .zip(&rw)
+                .all(|(a, b)| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits)));
             // Morphing start and resuming mid-run go through the same conversions.
-            let morph = Checkpoint { epoch: 1, weights: rw.iter().map(|w| *w * 0.9).collect(), log_m: rm.clone() };
+            let morph = Checkpoint {
+                epoch: 1,
+                weights: rw.iter().map(|w| *w * 0.9).collect(),
+                log_m: rm.clone(),
+            };
             let (mw, mm) = reference_train(&dome, &pts, pr, morph.clone());
             let got = run::<Std>(&dome, &pts, pr, morph);
             assert!(got.weights == mw && got.log_m == mm, "resumed {pr:?}");
@@ -713,7 +819,12 @@ mod tests {
         let pr = params(Method::Cssm, 3);
         let (rw, _) = reference_train(&dome, &pts, &pr, fresh(&dome));
         let got = run::<Fast>(&dome, &pts, &pr, fresh(&dome));
-        let worst = got.weights.iter().zip(&rw).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
+        let worst = got
+            .weights
+            .iter()
+            .zip(&rw)
+            .map(|(a, b)| (*a - *b).length())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-6, "largest weight difference {worst}");
     }
 
@@ -724,7 +835,11 @@ mod tests {
         let mut u01 = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
         let mut blocks = Vec::new();
         for _ in 0..64 {
-            let mut b = Block { n: [[0.0; LANES]; 3], w: [[0.0; LANES]; 3], p: [[0.0; LANES]; 3] };
+            let mut b = Block {
+                n: [[0.0; LANES]; 3],
+                w: [[0.0; LANES]; 3],
+                p: [[0.0; LANES]; 3],
+            };
             for l in 0..LANES {
                 let n = DVec3::new(u01() - 0.5, u01() - 0.5, u01() - 0.5).normalize();
                 for k in 0..3 {
@@ -737,7 +852,16 @@ mod tests {
         }
         blocks[3].n[0][2] = f64::NAN;
         blocks[4].w[1][5] = -0.0;
-        let bits = |bs: &[Block]| bs.iter().flat_map(|b| b.w.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
+        let bits = |bs: &[Block]| {
+            bs.iter()
+                .flat_map(|b| {
+                    b.w.iter()
+                        .flatten()
+                        .map(|v| v.to_bits())
+                        .collect::<Vec<_>>()
+                })
+                .collect::<Vec<_>>()
+        };
         let mut simds = vec![Simd::Portable];
         #[cfg(target_arch = "x86_64")]
         {
@@ -752,17 +876,30 @@ mod tests {
         let mut outside = 0;
         for cos_max in [-0.9, -0.5, -0.2, 0.5, 0.5000001, 0.7, 0.99] {
             for cutoff in [1e-6, 1e-300, 0.0] {
-                let u = Update { r: DVec3::new(0.3, -0.5, 0.8).normalize().to_array(), x: [0.2, -0.4, 0.7], alpha: 0.3, inv_two_s2: 1.0 / (2.0 * 0.6 * 0.6), cos_max, cutoff };
+                let u = Update {
+                    r: DVec3::new(0.3, -0.5, 0.8).normalize().to_array(),
+                    x: [0.2, -0.4, 0.7],
+                    alpha: 0.3,
+                    inv_two_s2: 1.0 / (2.0 * 0.6 * 0.6),
+                    cos_max,
+                    cutoff,
+                };
                 let mut want = blocks.clone();
                 let d_want = general(&mut want, &u);
                 assert!(d_want > 0.0);
                 // A −0.0 outside the cap stays −0.0; the NaN slot's weight is untouched.
-                let (n, r) = (DVec3::new(blocks[4].n[0][5], blocks[4].n[1][5], blocks[4].n[2][5]), DVec3::from_array(u.r));
+                let (n, r) = (
+                    DVec3::new(blocks[4].n[0][5], blocks[4].n[1][5], blocks[4].n[2][5]),
+                    DVec3::from_array(u.r),
+                );
                 if n.dot(r) < cos_max {
                     outside += 1;
                     assert_eq!(want[4].w[1][5].to_bits(), (-0.0f64).to_bits());
                 }
-                assert_eq!(want[3].w.map(|k| k[2].to_bits()), blocks[3].w.map(|k| k[2].to_bits()));
+                assert_eq!(
+                    want[3].w.map(|k| k[2].to_bits()),
+                    blocks[3].w.map(|k| k[2].to_bits())
+                );
                 for &simd in &simds {
                     let mut got = blocks.clone();
                     let d = pick(&simd.table::<Fast>(), cos_max, cutoff)(&mut got, &u);
@@ -813,20 +950,56 @@ mod tests {
                 cks.push(c.clone());
             }
         };
-        let a = train(&dome, &pts, &pr, fresh(&dome), &never, Duration::from_secs(60), &mut on).unwrap();
-        let b = train(&dome, &pts, &pr, fresh(&dome), &never, Duration::from_secs(60), &mut |_| {}).unwrap();
+        let a = train(
+            &dome,
+            &pts,
+            &pr,
+            fresh(&dome),
+            &never,
+            Duration::from_secs(60),
+            &mut on,
+        )
+        .unwrap();
+        let b = train(
+            &dome,
+            &pts,
+            &pr,
+            fresh(&dome),
+            &never,
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap();
         assert_eq!(a.weights, b.weights);
         assert_eq!(a.log_m, b.log_m);
         assert_eq!(cks.len(), 4);
         assert_eq!(cks[1].epoch, 2);
         // Resume from the epoch-2 checkpoint: the rest of the run is bit-identical.
-        let resumed = train(&dome, &pts, &pr, cks[1].clone(), &never, Duration::from_secs(60), &mut |_| {}).unwrap();
+        let resumed = train(
+            &dome,
+            &pts,
+            &pr,
+            cks[1].clone(),
+            &never,
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap();
         assert_eq!(resumed.weights, a.weights);
         assert_eq!(resumed.log_m, a.log_m);
         // A different seed gives a different result.
         let mut other = pr.clone();
         other.seed += 1;
-        let c = train(&dome, &pts, &other, fresh(&dome), &never, Duration::from_secs(60), &mut |_| {}).unwrap();
+        let c = train(
+            &dome,
+            &pts,
+            &other,
+            fresh(&dome),
+            &never,
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap();
         assert_ne!(c.weights, a.weights);
     }
 
@@ -835,7 +1008,15 @@ mod tests {
         let dome = Dome::new(8);
         let pts = ellipsoid(5000, 2);
         let cancel = AtomicBool::new(true);
-        let r = train(&dome, &pts, &params(Method::Cssm, 50), fresh(&dome), &cancel, Duration::from_secs(1), &mut |_| {});
+        let r = train(
+            &dome,
+            &pts,
+            &params(Method::Cssm, 50),
+            fresh(&dome),
+            &cancel,
+            Duration::from_secs(1),
+            &mut |_| {},
+        );
         assert_eq!(r.unwrap_err(), TrainError::Cancelled);
     }
 
@@ -844,7 +1025,16 @@ mod tests {
         let dome = Dome::new(6);
         let pts = ellipsoid(3000, 3);
         for method in [Method::Cssm, Method::Ssom] {
-            let t = train(&dome, &pts, &params(method, 6), fresh(&dome), &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap();
+            let t = train(
+                &dome,
+                &pts,
+                &params(method, 6),
+                fresh(&dome),
+                &AtomicBool::new(false),
+                Duration::from_secs(60),
+                &mut |_| {},
+            )
+            .unwrap();
             // Every weight should end near the ellipsoid x² + (y/0.8)² + (z/0.6)² = 1.
             let worst = t
                 .weights
@@ -868,7 +1058,16 @@ mod tests {
             Event::EpochEnd(_) => ends += 1,
             Event::Progress(_) => progress += 1,
         };
-        train(&dome, &pts, &pr, fresh(&dome), &AtomicBool::new(false), Duration::from_secs(60), &mut on).unwrap();
+        train(
+            &dome,
+            &pts,
+            &pr,
+            fresh(&dome),
+            &AtomicBool::new(false),
+            Duration::from_secs(60),
+            &mut on,
+        )
+        .unwrap();
         assert_eq!(snaps, vec![(2, 92), (4, 92), (6, 92)]);
         assert_eq!(ends, 6);
         assert!(progress >= 6);

@@ -238,11 +238,21 @@ impl WinnerIndex {
     /// Scans the cells in the box `lo..=hi`, keeping the (distance², tie key) minimum as
     /// `(distance², index, tie key)`.
     #[inline]
-    fn scan<W: Weights + ?Sized>(&self, weights: &W, x: DVec3, lo: [usize; 3], hi: [usize; 3], best: &mut (f64, u32, u32)) {
+    fn scan<W: Weights + ?Sized>(
+        &self,
+        weights: &W,
+        x: DVec3,
+        lo: [usize; 3],
+        hi: [usize; 3],
+        best: &mut (f64, u32, u32),
+    ) {
         for cz in lo[2]..=hi[2] {
             for cy in lo[1]..=hi[1] {
                 let row = (cz * self.dims[1] + cy) * self.dims[0];
-                let (s, e) = (self.starts[row + lo[0]] as usize, self.starts[row + hi[0] + 1] as usize);
+                let (s, e) = (
+                    self.starts[row + lo[0]] as usize,
+                    self.starts[row + hi[0] + 1] as usize,
+                );
                 for &i in &self.items[s..e] {
                     let d2 = (weights.get(i as usize) - x).length_squared();
                     if d2 < best.0 || (d2 == best.0 && weights.tie_key(i as usize) < best.2) {
@@ -297,8 +307,12 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         (0..n)
             .map(|_| {
-                DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))
-                    .normalize_or_zero()
+                DVec3::new(
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                )
+                .normalize_or_zero()
             })
             .collect()
     }
@@ -309,7 +323,11 @@ mod tests {
         let mut w = sphere_points(2562, 1);
         let mut idx = WinnerIndex::new(&w);
         for step in 0..20_000 {
-            let x = DVec3::new(rng.gen_range(-1.5..1.5), rng.gen_range(-1.5..1.5), rng.gen_range(-1.5..1.5));
+            let x = DVec3::new(
+                rng.gen_range(-1.5..1.5),
+                rng.gen_range(-1.5..1.5),
+                rng.gen_range(-1.5..1.5),
+            );
             assert_eq!(idx.winner(&w, x), brute_force_winner(&w, x), "step {step}");
             // Drift a random subset of weights towards x, as a SOM update does.
             for _ in 0..50 {
@@ -320,12 +338,30 @@ mod tests {
             }
             idx.maintain(&w);
         }
-        assert!(idx.rebuilds() > 1, "the drift bound should have forced rebuilds");
+        assert!(
+            idx.rebuilds() > 1,
+            "the drift bound should have forced rebuilds"
+        );
     }
 
     #[test]
     fn floor_matches_std() {
-        for v in [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999999, -2.000001, 1e15 + 0.5, -1e15 - 0.5, 3e18, -3e18, 1e300, -1e300] {
+        for v in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.999999,
+            -2.000001,
+            1e15 + 0.5,
+            -1e15 - 0.5,
+            3e18,
+            -3e18,
+            1e300,
+            -1e300,
+        ] {
             assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
         }
     }
@@ -335,7 +371,10 @@ mod tests {
         let w = vec![DVec3::X, DVec3::NEG_X, DVec3::X, DVec3::Y];
         let idx = WinnerIndex::new(&w);
         assert_eq!(idx.winner(&w, DVec3::new(2.0, 0.0, 0.0)), 0);
-        assert_eq!(idx.winner(&w, DVec3::ZERO), brute_force_winner(&w, DVec3::ZERO));
+        assert_eq!(
+            idx.winner(&w, DVec3::ZERO),
+            brute_force_winner(&w, DVec3::ZERO)
+        );
         assert_eq!(brute_force_winner(&w, DVec3::ZERO), 0);
     }
 
