@@ -9,6 +9,7 @@
 use glam::DVec3;
 
 use super::dome::Dome;
+use super::winner::Weights;
 
 /// The chosen triangle `(c, j, k)` in fan order, with the barycentric coordinates
 /// `(λ_c, λ_j, λ_k)` of the projection of `x` onto its plane.
@@ -83,15 +84,28 @@ pub fn closest_point_on_triangle(a: DVec3, b: DVec3, c: DVec3, p: DVec3) -> DVec
 
 /// The fan triangle of winner `c` for input `x`; see the module documentation.
 pub fn choose(dome: &Dome, weights: &[DVec3], c: usize, x: DVec3) -> FanChoice {
-    let ring = &dome.ring[c];
-    let wc = weights[c];
+    choose_in(&dome.ring[c], c, weights, x)
+}
+
+/// [`choose`] for a winner `c` whose ring of neighbours (in fan order) is `ring`, over any
+/// [`Weights`]; the indices in `ring` and in the result are those of `weights`.
+#[inline]
+pub fn choose_in<W: Weights + ?Sized>(ring: &[u32], c: usize, weights: &W, x: DVec3) -> FanChoice {
+    let wc = weights.get(c);
     let mut best_inside: Option<(f64, FanChoice)> = None;
     for k in 0..ring.len() {
         let (j, l) = (ring[k], ring[(k + 1) % ring.len()]);
-        let (wj, wl) = (weights[j as usize], weights[l as usize]);
+        let (wj, wl) = (weights.get(j as usize), weights.get(l as usize));
         if let Some((bary, dist2)) = project_barycentric(wc, wj, wl, x) {
             if bary.iter().all(|&b| b >= 0.0) && best_inside.is_none_or(|(d, _)| dist2 < d) {
-                best_inside = Some((dist2, FanChoice { tri: [c as u32, j, l], bary, inside: true }));
+                best_inside = Some((
+                    dist2,
+                    FanChoice {
+                        tri: [c as u32, j, l],
+                        bary,
+                        inside: true,
+                    },
+                ));
             }
         }
     }
@@ -102,12 +116,21 @@ pub fn choose(dome: &Dome, weights: &[DVec3], c: usize, x: DVec3) -> FanChoice {
     let mut best: Option<(f64, FanChoice)> = None;
     for k in 0..ring.len() {
         let (j, l) = (ring[k], ring[(k + 1) % ring.len()]);
-        let (wj, wl) = (weights[j as usize], weights[l as usize]);
+        let (wj, wl) = (weights.get(j as usize), weights.get(l as usize));
         let q = closest_point_on_triangle(wc, wj, wl, x);
         let d2 = (q - x).length_squared();
         if best.is_none_or(|(d, _)| d2 < d) {
-            let bary = project_barycentric(wc, wj, wl, q).map(|(b, _)| b).unwrap_or([1.0, 0.0, 0.0]);
-            best = Some((d2, FanChoice { tri: [c as u32, j, l], bary, inside: false }));
+            let bary = project_barycentric(wc, wj, wl, q)
+                .map(|(b, _)| b)
+                .unwrap_or([1.0, 0.0, 0.0]);
+            best = Some((
+                d2,
+                FanChoice {
+                    tri: [c as u32, j, l],
+                    bary,
+                    inside: false,
+                },
+            ));
         }
     }
     best.map(|(_, c)| c).expect("every dome vertex has a fan")
@@ -149,8 +172,17 @@ mod tests {
 
     #[test]
     fn closest_point_agrees_with_dense_sampling() {
-        let (a, b, c) = (DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.0, 0.2, 0.0), DVec3::new(0.3, 1.0, 0.4));
-        for p in [DVec3::new(2.0, 2.0, 2.0), DVec3::new(-1.0, 0.5, 0.0), DVec3::new(0.4, 0.4, -1.0), DVec3::new(0.5, -2.0, 0.1)] {
+        let (a, b, c) = (
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(1.0, 0.2, 0.0),
+            DVec3::new(0.3, 1.0, 0.4),
+        );
+        for p in [
+            DVec3::new(2.0, 2.0, 2.0),
+            DVec3::new(-1.0, 0.5, 0.0),
+            DVec3::new(0.4, 0.4, -1.0),
+            DVec3::new(0.5, -2.0, 0.1),
+        ] {
             let q = closest_point_on_triangle(a, b, c, p);
             let mut best = f64::INFINITY;
             let n = 400;
