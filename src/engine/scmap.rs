@@ -1440,6 +1440,13 @@ mod tests {
         fn sc_map_is_conformal(p in arb_triangle(0.03), l in arb_bary(0.05)) {
             let m = ScTriangleMap::new(p[0], p[1], p[2]);
             let z = p[0] * l[0] + p[1] * l[1] + p[2] * l[2];
+            // Near a sharp vertex the map contracts like |z − v|^(1/(3a)), so the image of a
+            // point a tenth of the way from a 0.03π vertex lies ~1e-11 from the image vertex;
+            // there the outputs (absolute coordinates, resolution 1e-16) cannot resolve a
+            // finite difference. Conformality is measured where the image is resolvable.
+            let w = m.map(z);
+            let e3 = DVec2::new(0.5, 3f64.sqrt() / 2.0);
+            prop_assume!([DVec2::ZERO, DVec2::X, e3].iter().all(|v| (w - *v).length() > 1e-4));
             let h = 1e-4 * size(p);
             // Fourth-order central differences.
             let d = |e: DVec2| {
@@ -1577,6 +1584,15 @@ mod tests {
             let l = arb_bary(0.05).new_tree(&mut runner).unwrap().current();
             let m = ScTriangleMap::new(p[0], p[1], p[2]);
             let z = p[0] * l[0] + p[1] * l[1] + p[2] * l[2];
+            // Near a sharp vertex the map contracts like |z − v|^(1/(3a)), so the image of a
+            // point a tenth of the way from a 0.03π vertex lies ~1e-11 from the image vertex;
+            // there the outputs (absolute coordinates, resolution 1e-16) cannot resolve a
+            // finite difference. Conformality is measured where the image is resolvable.
+            let w = m.map(z);
+            let e3 = DVec2::new(0.5, 3f64.sqrt() / 2.0);
+            if ![DVec2::ZERO, DVec2::X, e3].iter().all(|v| (w - *v).length() > 1e-4) {
+                continue;
+            }
             let h = 1e-4 * size(p);
             let d = |e: DVec2| {
                 (8.0 * (m.map(z + e * h) - m.map(z - e * h))
@@ -1623,3 +1639,4 @@ mod tests {
         println!("beta: {:?} per call {acc}", t.elapsed() / n as u32);
     }
 }
+
