@@ -48,15 +48,34 @@ fn one_epoch_s(points: &[glam::DVec3], params: &engine::Params, sigma: f64) -> f
     tp.epochs = 1;
     tp.sigma = (sigma, sigma);
     tp.alpha = (params.train.alpha.1, params.train.alpha.1);
-    let ck = Checkpoint { epoch: 0, weights: dome.positions.clone(), log_m: vec![0.0; dome.vertex_count()] };
+    let ck = Checkpoint {
+        epoch: 0,
+        weights: dome.positions.clone(),
+        log_m: vec![0.0; dome.vertex_count()],
+    };
     let t = Instant::now();
-    let _ = train::train(&dome, &xs, &tp, ck, &AtomicBool::new(false), Duration::from_secs(3600), &mut |_| {});
+    let _ = train::train(
+        &dome,
+        &xs,
+        &tp,
+        ck,
+        &AtomicBool::new(false),
+        Duration::from_secs(3600),
+        &mut |_| {},
+    );
     t.elapsed().as_secs_f64()
 }
 
 fn run_one(points: &[glam::DVec3], params: &engine::Params) -> Result<Value> {
     let t = Instant::now();
-    let rec = engine::reconstruct(points, params, Start::Sphere, &AtomicBool::new(false), Duration::from_secs(3600), &mut |_| {})?;
+    let rec = engine::reconstruct(
+        points,
+        params,
+        Start::Sphere,
+        &AtomicBool::new(false),
+        Duration::from_secs(3600),
+        &mut |_| {},
+    )?;
     let wall = t.elapsed().as_secs_f64();
     let m = &rec.measures;
     Ok(json!({
@@ -83,7 +102,11 @@ fn run_one(points: &[glam::DVec3], params: &engine::Params) -> Result<Value> {
 fn machine() -> Value {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown".into());
     json!({ "cpu": cpu, "threads": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) })
 }
@@ -97,7 +120,11 @@ pub fn run_bench(args: &BenchArgs) -> Result<()> {
     let main = run_one(&points, &params)?;
     let ssom = if args.compare {
         let mut p = params.clone();
-        p.train.method = if p.train.method == Method::Cssm { Method::Ssom } else { Method::Cssm };
+        p.train.method = if p.train.method == Method::Cssm {
+            Method::Ssom
+        } else {
+            Method::Cssm
+        };
         Some(run_one(&points, &p)?)
     } else {
         None
@@ -117,10 +144,27 @@ pub fn run_bench(args: &BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         let r = &out["run"];
-        println!("input {} ({} points) on {}", out["input"], out["points"], out["machine"]["cpu"]);
-        println!("whole job {:.2}s, mean epoch {:.3}s, epoch on one core at σ0 {:.3}s / σ1 {:.3}s", r["wall_s"].as_f64().unwrap_or(0.0), r["mean_epoch_s"].as_f64().unwrap_or(0.0), epoch_start, epoch_end);
-        println!("SC map {:.0} evaluations/s/core, peak RSS {:.1} MiB", sc_rate, out["peak_rss_mib"].as_f64().unwrap_or(0.0));
-        for (name, r) in std::iter::once(("run", r)).chain(out["compare"].as_object().map(|_| ("compare", &out["compare"]))) {
+        println!(
+            "input {} ({} points) on {}",
+            out["input"], out["points"], out["machine"]["cpu"]
+        );
+        println!(
+            "whole job {:.2}s, mean epoch {:.3}s, epoch on one core at σ0 {:.3}s / σ1 {:.3}s",
+            r["wall_s"].as_f64().unwrap_or(0.0),
+            r["mean_epoch_s"].as_f64().unwrap_or(0.0),
+            epoch_start,
+            epoch_end
+        );
+        println!(
+            "SC map {:.0} evaluations/s/core, peak RSS {:.1} MiB",
+            sc_rate,
+            out["peak_rss_mib"].as_f64().unwrap_or(0.0)
+        );
+        for (name, r) in std::iter::once(("run", r)).chain(
+            out["compare"]
+                .as_object()
+                .map(|_| ("compare", &out["compare"])),
+        ) {
             println!(
                 "{name:8} {:5}: Q {:.6} K {:.6} E {:.3e} qc {:.3} angles<30 {:.2}% |θ−60| {:.2}° fit {:.4}% closed {} self-int {}",
                 r["method"].as_str().unwrap_or(""),

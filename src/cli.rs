@@ -20,7 +20,11 @@ use crate::io::{read, write};
 use crate::report;
 
 #[derive(Parser, Debug)]
-#[command(name = "cssm", version, about = "Conformal spherical self-organizing map: point cloud → closed regular mesh + conformal sphere map")]
+#[command(
+    name = "cssm",
+    version,
+    about = "Conformal spherical self-organizing map: point cloud → closed regular mesh + conformal sphere map"
+)]
 pub struct Cli {
     /// What to do; without one, `serve` with its defaults (and `CSSM_*` variables).
     #[command(subcommand)]
@@ -92,7 +96,9 @@ pub struct TrainArgs {
 }
 
 fn parse_pair(s: &str) -> Result<(f64, f64), String> {
-    let (a, b) = s.split_once(':').ok_or_else(|| format!("expected A:B, got {s:?}"))?;
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected A:B, got {s:?}"))?;
     let p = |x: &str| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}"));
     Ok((p(a)?, p(b)?))
 }
@@ -107,8 +113,12 @@ impl TrainArgs {
             p.frequency = f;
         }
         if let Some(n) = self.target_vertices {
-            p.frequency = dome::frequency_for_vertices(n)
-                .with_context(|| format!("--target-vertices {n} exceeds the largest dome ({} vertices)", dome::vertex_count(dome::MAX_FREQUENCY)))?;
+            p.frequency = dome::frequency_for_vertices(n).with_context(|| {
+                format!(
+                    "--target-vertices {n} exceeds the largest dome ({} vertices)",
+                    dome::vertex_count(dome::MAX_FREQUENCY)
+                )
+            })?;
         }
         if let Some(m) = self.method {
             p.train.method = match m {
@@ -138,7 +148,14 @@ impl TrainArgs {
             p.train.cutoff = c;
         }
         if let Some(i) = self.refine_iterations {
-            p.refine = RefineParams { iterations: i, ..if p.refine.iterations > 0 { p.refine } else { Params::preset(Preset::Default).refine } };
+            p.refine = RefineParams {
+                iterations: i,
+                ..if p.refine.iterations > 0 {
+                    p.refine
+                } else {
+                    Params::preset(Preset::Default).refine
+                }
+            };
         }
         engine::reconstruct::validate(&p).map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(p)
@@ -176,21 +193,35 @@ enum MeshFormat {
 }
 
 fn mesh_format(path: &Path) -> Result<MeshFormat> {
-    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
         Some("glb") => Ok(MeshFormat::Glb),
         Some("ply") => Ok(MeshFormat::Ply),
         Some("obj") => Ok(MeshFormat::Obj),
-        _ => bail!("cannot tell the output format of {}: use a .glb, .ply or .obj extension", path.display()),
+        _ => bail!(
+            "cannot tell the output format of {}: use a .glb, .ply or .obj extension",
+            path.display()
+        ),
     }
 }
 
 /// Writes `bytes` next to `path` and renames it into place, so no partial file is ever visible.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).with_context(|| format!("cannot create a file in {}", dir.display()))?;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("cannot create a file in {}", dir.display()))?;
     std::io::Write::write_all(&mut tmp, bytes)?;
     tmp.as_file().sync_all()?;
-    tmp.persist(path).map_err(|e| e.error).with_context(|| format!("cannot write {}", path.display()))?;
+    tmp.persist(path)
+        .map_err(|e| e.error)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
@@ -206,13 +237,18 @@ fn mesh_bytes(format: MeshFormat, mesh: &write::ExportMesh) -> Result<Vec<u8>> {
 
 /// Reads a cloud file, with the file name in every error.
 pub fn read_input(path: &Path) -> Result<(Vec<glam::DVec3>, read::Format)> {
-    let (cloud, format) = read::read_cloud_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (cloud, format) =
+        read::read_cloud_path(path).with_context(|| format!("cannot read {}", path.display()))?;
     Ok((cloud.points, format))
 }
 
 fn bbox(points: &[glam::DVec3]) -> ([f64; 3], [f64; 3]) {
-    let lo = points.iter().fold(glam::DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
-    let hi = points.iter().fold(glam::DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+    let lo = points
+        .iter()
+        .fold(glam::DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
+    let hi = points
+        .iter()
+        .fold(glam::DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
     (lo.to_array(), hi.to_array())
 }
 
@@ -229,7 +265,12 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
             let (w, _) = read_input(p)?;
             let want = dome::vertex_count(params.frequency);
             if w.len() != want {
-                bail!("--init {} has {} vertices but frequency {} needs {want}", p.display(), w.len(), params.frequency);
+                bail!(
+                    "--init {} has {} vertices but frequency {} needs {want}",
+                    p.display(),
+                    w.len(),
+                    params.frequency
+                );
             }
             Start::Weights(w)
         }
@@ -237,26 +278,41 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
 
     let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
         let b = ProgressBar::new(1000);
-        b.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% {msg}").expect("valid template"));
+        b.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% {msg}",
+            )
+            .expect("valid template"),
+        );
         b
     });
     let mut snapshots: Vec<(u32, Vec<glam::DVec3>)> = Vec::new();
     let cancel = AtomicBool::new(false);
-    let rec = engine::reconstruct(&points, &params, start, &cancel, Duration::from_millis(200), &mut |ev| match ev {
-        Event::Progress(p) => {
-            if let Some(b) = &bar {
-                b.set_position((p.fraction * 1000.0) as u64);
-                b.set_message(format!("epoch {}/{} α {:.4} σ {:.4} dist {:.4}", p.epoch, p.epochs, p.alpha, p.sigma, p.mean_winner_distance));
+    let rec = engine::reconstruct(
+        &points,
+        &params,
+        start,
+        &cancel,
+        Duration::from_millis(200),
+        &mut |ev| match ev {
+            Event::Progress(p) => {
+                if let Some(b) = &bar {
+                    b.set_position((p.fraction * 1000.0) as u64);
+                    b.set_message(format!(
+                        "epoch {}/{} α {:.4} σ {:.4} dist {:.4}",
+                        p.epoch, p.epochs, p.alpha, p.sigma, p.mean_winner_distance
+                    ));
+                }
             }
-        }
-        Event::Stage(s) => {
-            if let Some(b) = &bar {
-                b.set_message(format!("{s:?}"));
+            Event::Stage(s) => {
+                if let Some(b) = &bar {
+                    b.set_message(format!("{s:?}"));
+                }
             }
-        }
-        Event::Snapshot { epoch, weights } => snapshots.push((epoch, weights)),
-        Event::Checkpoint(_) => {}
-    })?;
+            Event::Snapshot { epoch, weights } => snapshots.push((epoch, weights)),
+            Event::Checkpoint(_) => {}
+        },
+    )?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -268,14 +324,39 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
     if !snapshots.is_empty() {
         let stem = args.output.with_extension("");
         let dir = PathBuf::from(format!("{}.snapshots", stem.display()));
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
         for (epoch, w) in &snapshots {
-            let snap = write::ExportMesh { positions: w, triangles: &rec.dome.triangles, sphere: &rec.dome.positions, log_m: &[], qc: &[], extras: serde_json::json!({"epoch": epoch}) };
-            write_atomically(&dir.join(format!("epoch-{epoch:04}.glb")), &write::glb_bytes(&snap)?)?;
+            let snap = write::ExportMesh {
+                positions: w,
+                triangles: &rec.dome.triangles,
+                sphere: &rec.dome.positions,
+                log_m: &[],
+                qc: &[],
+                extras: serde_json::json!({"epoch": epoch}),
+            };
+            write_atomically(
+                &dir.join(format!("epoch-{epoch:04}.glb")),
+                &write::glb_bytes(&snap)?,
+            )?;
         }
-        let frames: Vec<Vec<glam::DVec3>> = snapshots.iter().map(|(_, w)| w.clone()).chain(std::iter::once(rec.vertices.clone())).collect();
-        let first = write::ExportMesh { positions: &frames[0], triangles: &rec.dome.triangles, sphere: &rec.dome.positions, log_m: &[], qc: &[], extras: serde_json::json!({"frames": frames.len()}) };
-        write_atomically(&PathBuf::from(format!("{}.morph.glb", stem.display())), &write::glb_morph_sequence(&first, &frames[1..], 0.5)?)?;
+        let frames: Vec<Vec<glam::DVec3>> = snapshots
+            .iter()
+            .map(|(_, w)| w.clone())
+            .chain(std::iter::once(rec.vertices.clone()))
+            .collect();
+        let first = write::ExportMesh {
+            positions: &frames[0],
+            triangles: &rec.dome.triangles,
+            sphere: &rec.dome.positions,
+            log_m: &[],
+            qc: &[],
+            extras: serde_json::json!({"frames": frames.len()}),
+        };
+        write_atomically(
+            &PathBuf::from(format!("{}.morph.glb", stem.display())),
+            &write::glb_morph_sequence(&first, &frames[1..], 0.5)?,
+        )?;
     }
 
     let (lo, hi) = bbox(&points);
@@ -289,8 +370,17 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
     if let Some(path) = &args.report {
         let json = report::report_json(&params, &input, &rec);
         write_atomically(path, serde_json::to_string_pretty(&json)?.as_bytes())?;
-        let title = format!("{} — {:?}, f = {}, {} epochs", args.input.display(), params.train.method, params.frequency, params.train.epochs);
-        write_atomically(&path.with_extension("svg"), report::report_svg(&title, &rec).as_bytes())?;
+        let title = format!(
+            "{} — {:?}, f = {}, {} epochs",
+            args.input.display(),
+            params.train.method,
+            params.frequency,
+            params.train.epochs
+        );
+        write_atomically(
+            &path.with_extension("svg"),
+            report::report_svg(&title, &rec).as_bytes(),
+        )?;
     }
     let m = &rec.measures;
     eprintln!(

@@ -24,8 +24,10 @@ pub fn ensure_installed() -> Result<(), String> {
         return Ok(());
     }
     let lock_path = dir.join(".install.lock");
-    let lock = std::fs::File::create(&lock_path).map_err(|e| format!("cannot create {}: {e}", lock_path.display()))?;
-    lock.lock().map_err(|e| format!("cannot lock {}: {e}", lock_path.display()))?;
+    let lock = std::fs::File::create(&lock_path)
+        .map_err(|e| format!("cannot create {}: {e}", lock_path.display()))?;
+    lock.lock()
+        .map_err(|e| format!("cannot lock {}: {e}", lock_path.display()))?;
     if module.exists() {
         return Ok(());
     }
@@ -33,9 +35,15 @@ pub fn ensure_installed() -> Result<(), String> {
         .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"])
         .current_dir(&dir)
         .output()
-        .map_err(|e| format!("cannot run npm ({e}): install Node.js (>= 16) with npm to validate glTF files"))?;
+        .map_err(|e| {
+            format!("cannot run npm ({e}): install Node.js (>= 16) with npm to validate glTF files")
+        })?;
     if !out.status.success() || !module.exists() {
-        return Err(format!("`npm ci` in {} failed: {}", dir.display(), String::from_utf8_lossy(&out.stderr)));
+        return Err(format!(
+            "`npm ci` in {} failed: {}",
+            dir.display(),
+            String::from_utf8_lossy(&out.stderr)
+        ));
     }
     Ok(())
 }
@@ -51,10 +59,20 @@ pub fn validate(path: &Path) -> Result<Value, String> {
         .map_err(|e| format!("cannot run node ({e}): install Node.js (>= 16)"))?;
     let stdout = String::from_utf8_lossy(&out.stdout);
     if !matches!(out.status.code(), Some(0) | Some(1)) {
-        return Err(format!("validator failed on {} ({}): {}{}", path.display(), out.status, String::from_utf8_lossy(&out.stderr), stdout));
+        return Err(format!(
+            "validator failed on {} ({}): {}{}",
+            path.display(),
+            out.status,
+            String::from_utf8_lossy(&out.stderr),
+            stdout
+        ));
     }
-    let line = stdout.lines().next().ok_or_else(|| format!("validator printed nothing for {}", path.display()))?;
-    let report: Value = serde_json::from_str(line).map_err(|e| format!("unreadable validator output ({e}): {line}"))?;
+    let line = stdout
+        .lines()
+        .next()
+        .ok_or_else(|| format!("validator printed nothing for {}", path.display()))?;
+    let report: Value = serde_json::from_str(line)
+        .map_err(|e| format!("unreadable validator output ({e}): {line}"))?;
     if !report.get("numErrors").is_some_and(Value::is_u64) {
         return Err(format!("unexpected validator output: {line}"));
     }
@@ -64,6 +82,11 @@ pub fn validate(path: &Path) -> Result<Value, String> {
 /// Panics unless the validator accepts the file with zero errors (for tests).
 pub fn assert_valid(path: &Path) -> Value {
     let report = validate(path).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(report["numErrors"], 0, "glTF validator errors in {}: {report:#}", path.display());
+    assert_eq!(
+        report["numErrors"],
+        0,
+        "glTF validator errors in {}: {report:#}",
+        path.display()
+    );
     report
 }

@@ -7,8 +7,12 @@ fn main() -> std::process::ExitCode {
         Some(c) => c,
         // No command: serve, with settings from the CSSM_* variables and the defaults.
         None => {
-            let matches = <cssm::service::ServeArgs as clap::Args>::augment_args(clap::Command::new("cssm")).get_matches_from(["cssm"]);
-            Command::Serve(cssm::service::ServeArgs::from_arg_matches(&matches).expect("defaults parse"))
+            let matches =
+                <cssm::service::ServeArgs as clap::Args>::augment_args(clap::Command::new("cssm"))
+                    .get_matches_from(["cssm"]);
+            Command::Serve(
+                cssm::service::ServeArgs::from_arg_matches(&matches).expect("defaults parse"),
+            )
         }
     };
     let result = match &command {

@@ -71,7 +71,9 @@ pub fn export_mesh<'a>(rec: &'a Reconstruction, extras: Value) -> ExportMesh<'a>
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 /// An SVG figure: the mesh-angle histogram (the paper's Fig. 12) with the 60° ideal marked,
@@ -94,8 +96,15 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
     let total: u64 = hist.iter().sum::<u64>().max(1);
     let peak = hist.iter().copied().max().unwrap_or(1).max(1) as f64 / total as f64;
     let bw = pw / hist.len() as f64;
-    let _ = writeln!(s, r#"<text x="{x0}" y="{}" font-weight="bold">Mesh angles (5° bins), share of all corners</text>"#, y0 - 8.0);
-    let _ = writeln!(s, r##"<rect x="{x0}" y="{y0}" width="{pw}" height="{ph}" fill="none" stroke="#888"/>"##);
+    let _ = writeln!(
+        s,
+        r#"<text x="{x0}" y="{}" font-weight="bold">Mesh angles (5° bins), share of all corners</text>"#,
+        y0 - 8.0
+    );
+    let _ = writeln!(
+        s,
+        r##"<rect x="{x0}" y="{y0}" width="{pw}" height="{ph}" fill="none" stroke="#888"/>"##
+    );
     for (i, &c) in hist.iter().enumerate() {
         let frac = c as f64 / total as f64;
         let bh = ph * frac / peak;
@@ -114,11 +123,25 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
     }
     for deg in (0..=180).step_by(30) {
         let x = x0 + pw * deg as f64 / 180.0;
-        let _ = writeln!(s, r#"<text x="{x:.1}" y="{}" text-anchor="middle">{deg}°</text>"#, y0 + ph + 16.0);
+        let _ = writeln!(
+            s,
+            r#"<text x="{x:.1}" y="{}" text-anchor="middle">{deg}°</text>"#,
+            y0 + ph + 16.0
+        );
     }
     let x60 = x0 + pw / 3.0;
-    let _ = writeln!(s, r##"<line x1="{x60:.1}" y1="{y0}" x2="{x60:.1}" y2="{}" stroke="#2ca02c" stroke-dasharray="4 3"/>"##, y0 + ph);
-    let _ = writeln!(s, r#"<text x="{}" y="{}" text-anchor="end">peak share {:.3}</text>"#, x0 + pw - 6.0, y0 + 16.0, peak);
+    let _ = writeln!(
+        s,
+        r##"<line x1="{x60:.1}" y1="{y0}" x2="{x60:.1}" y2="{}" stroke="#2ca02c" stroke-dasharray="4 3"/>"##,
+        y0 + ph
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="{}" y="{}" text-anchor="end">peak share {:.3}</text>"#,
+        x0 + pw - 6.0,
+        y0 + 16.0,
+        peak
+    );
     // Summary panels.
     let d = &m.distortion.quasi_conformal;
     let a = &m.angles;
@@ -127,22 +150,73 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
     // (text, bold); an empty text is a small gap.
     let lines: Vec<(String, bool)> = vec![
         ("Paper measures (normalized units)".into(), true),
-        (format!("Q_total {:.6}  K_total {:.6}", m.paper.Q_total, m.paper.K_total), false),
+        (
+            format!(
+                "Q_total {:.6}  K_total {:.6}",
+                m.paper.Q_total, m.paper.K_total
+            ),
+            false,
+        ),
         (format!("E_total {:.6e}", m.paper.E_total), false),
         (String::new(), false),
         ("Quasi-conformal distortion s1/s2".into(), true),
-        (format!("mean {:.3}  p50 {:.3}  p95 {:.3}  max {:.3}", d.mean, d.p50, d.p95, d.max), false),
-        (format!("angles < 30°: {:.2}%   min {:.1}°", 100.0 * a.below_30_share, a.min_deg), false),
-        (format!("mean |θ − 60°|: {:.2}°", a.mean_abs_dev_from_60_deg), false),
+        (
+            format!(
+                "mean {:.3}  p50 {:.3}  p95 {:.3}  max {:.3}",
+                d.mean, d.p50, d.p95, d.max
+            ),
+            false,
+        ),
+        (
+            format!(
+                "angles < 30°: {:.2}%   min {:.1}°",
+                100.0 * a.below_30_share,
+                a.min_deg
+            ),
+            false,
+        ),
+        (
+            format!("mean |θ − 60°|: {:.2}°", a.mean_abs_dev_from_60_deg),
+            false,
+        ),
         (String::new(), false),
         ("Fit (relative to bbox diagonal)".into(), true),
-        (format!("cloud→mesh mean {:.4}%  max {:.3}%", 100.0 * f.cloud_to_mesh.mean_rel, 100.0 * f.cloud_to_mesh.max_rel), false),
-        (format!("mesh→cloud mean {:.4}%  max {:.3}%", 100.0 * f.mesh_to_cloud.mean_rel, 100.0 * f.mesh_to_cloud.max_rel), false),
-        (format!("two-sided mean {:.4}%", 100.0 * f.two_sided_mean_rel), false),
+        (
+            format!(
+                "cloud→mesh mean {:.4}%  max {:.3}%",
+                100.0 * f.cloud_to_mesh.mean_rel,
+                100.0 * f.cloud_to_mesh.max_rel
+            ),
+            false,
+        ),
+        (
+            format!(
+                "mesh→cloud mean {:.4}%  max {:.3}%",
+                100.0 * f.mesh_to_cloud.mean_rel,
+                100.0 * f.mesh_to_cloud.max_rel
+            ),
+            false,
+        ),
+        (
+            format!("two-sided mean {:.4}%", 100.0 * f.two_sided_mean_rel),
+            false,
+        ),
         (String::new(), false),
         ("Topology".into(), true),
-        (format!("V {}  F {}  χ {}  closed {}", t.vertices, t.faces, t.euler_characteristic, t.closed), false),
-        (format!("self-intersecting pairs {}  folded edges {}", t.self_intersecting_pairs, t.folded_edges), false),
+        (
+            format!(
+                "V {}  F {}  χ {}  closed {}",
+                t.vertices, t.faces, t.euler_characteristic, t.closed
+            ),
+            false,
+        ),
+        (
+            format!(
+                "self-intersecting pairs {}  folded edges {}",
+                t.self_intersecting_pairs, t.folded_edges
+            ),
+            false,
+        ),
     ];
     let (tx, mut ty) = (600.0, 60.0);
     for (text, bold) in lines {
@@ -151,7 +225,11 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
             continue;
         }
         let weight = if bold { r#" font-weight="bold""# } else { "" };
-        let _ = writeln!(s, r#"<text x="{tx}" y="{ty}"{weight}>{}</text>"#, esc(&text));
+        let _ = writeln!(
+            s,
+            r#"<text x="{tx}" y="{ty}"{weight}>{}</text>"#,
+            esc(&text)
+        );
         ty += 18.0;
     }
     s.push_str("</svg>\n");

@@ -11,12 +11,20 @@ use glam::DVec3;
 use rand::{Rng, SeedableRng};
 
 fn cssm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cssm")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("run cssm")
+    Command::new(env!("CARGO_BIN_EXE_cssm"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run cssm")
 }
 
 fn ok(args: &[&str]) -> Output {
     let out = cssm(args);
-    assert!(out.status.success(), "cssm {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "cssm {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
@@ -33,7 +41,11 @@ fn write_ellipsoid(path: &Path, n: usize, seed: u64) -> Vec<DVec3> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut pts = Vec::with_capacity(n);
     while pts.len() < n {
-        let d = DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let d = DVec3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
         if d.length_squared() > 1e-4 && d.length_squared() <= 1.0 {
             let u = d.normalize();
             pts.push(DVec3::new(u.x, 0.8 * u.y, 0.6 * u.z) * 10.0 + DVec3::new(3.0, -2.0, 1.0));
@@ -46,7 +58,9 @@ fn write_ellipsoid(path: &Path, n: usize, seed: u64) -> Vec<DVec3> {
         }
     }
     std::fs::write(path, bytes).unwrap();
-    pts.iter().map(|p| DVec3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64)).collect()
+    pts.iter()
+        .map(|p| DVec3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64))
+        .collect()
 }
 
 /// Positions and triangles of the first primitive of a .glb, read with the `gltf` crate.
@@ -55,10 +69,22 @@ fn read_glb(path: &Path) -> (Vec<DVec3>, Vec<[u32; 3]>, serde_json::Value) {
     let mesh = doc.meshes().next().expect("a mesh");
     let prim = mesh.primitives().next().expect("a primitive");
     let reader = prim.reader(|b| Some(&buffers[b.index()]));
-    let pos: Vec<DVec3> = reader.read_positions().unwrap().map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    let pos: Vec<DVec3> = reader
+        .read_positions()
+        .unwrap()
+        .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect();
     let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
-    let extras: serde_json::Value = mesh.extras().as_ref().map(|r| serde_json::from_str(r.get()).unwrap()).unwrap_or_default();
-    (pos, idx.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), extras)
+    let extras: serde_json::Value = mesh
+        .extras()
+        .as_ref()
+        .map(|r| serde_json::from_str(r.get()).unwrap())
+        .unwrap_or_default();
+    (
+        pos,
+        idx.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        extras,
+    )
 }
 
 /// (V, E, F, every edge in exactly two triangles, consistently oriented).
@@ -69,9 +95,17 @@ fn edge_check(v: usize, tris: &[[u32; 3]]) -> (usize, usize, usize, bool, bool) 
             *directed.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
         }
     }
-    let consistent = directed.iter().all(|(&(a, b), &c)| c == 1 && directed.get(&(b, a)) == Some(&1));
-    let undirected: std::collections::HashSet<(u32, u32)> = directed.keys().map(|&(a, b)| (a.min(b), a.max(b))).collect();
-    let closed = undirected.iter().all(|&(a, b)| directed.get(&(a, b)).copied().unwrap_or(0) + directed.get(&(b, a)).copied().unwrap_or(0) == 2);
+    let consistent = directed
+        .iter()
+        .all(|(&(a, b), &c)| c == 1 && directed.get(&(b, a)) == Some(&1));
+    let undirected: std::collections::HashSet<(u32, u32)> = directed
+        .keys()
+        .map(|&(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    let closed = undirected.iter().all(|&(a, b)| {
+        directed.get(&(a, b)).copied().unwrap_or(0) + directed.get(&(b, a)).copied().unwrap_or(0)
+            == 2
+    });
     (v, undirected.len(), tris.len(), closed, consistent)
 }
 
@@ -82,13 +116,28 @@ fn ellipsoid_cloud_gives_a_closed_embedded_genus_zero_mesh_that_fits() {
     let cloud = write_ellipsoid(&cloud_path, 20_000, 1);
     let out = dir.path().join("ellipsoid.glb");
     let report = dir.path().join("report.json");
-    ok(&["reconstruct", s(&cloud_path), "-o", s(&out), "--frequency", "8", "--epochs", "20", "--report", s(&report), "--quiet"]);
+    ok(&[
+        "reconstruct",
+        s(&cloud_path),
+        "-o",
+        s(&out),
+        "--frequency",
+        "8",
+        "--epochs",
+        "20",
+        "--report",
+        s(&report),
+        "--quiet",
+    ]);
     assert_valid(&out);
 
     let (pos, tris, _) = read_glb(&out);
     let (v, e, f, closed, consistent) = edge_check(pos.len(), &tris);
     assert_eq!((v, f), (642, 1280));
-    assert!(closed && consistent, "closed {closed}, consistently wound {consistent}");
+    assert!(
+        closed && consistent,
+        "closed {closed}, consistently wound {consistent}"
+    );
     assert_eq!(v as i64 - e as i64 + f as i64, 2, "Euler characteristic");
 
     // Embedded: the ellipsoid is star-shaped about its centre, and every triangle seen from the
@@ -98,7 +147,10 @@ fn ellipsoid_cloud_gives_a_closed_embedded_genus_zero_mesh_that_fits() {
     let centre = DVec3::new(3.0, -2.0, 1.0);
     for t in &tris {
         let [a, b, c] = t.map(|i| pos[i as usize] - centre);
-        assert!(a.dot(b.cross(c)) > 0.0, "triangle {t:?} is folded or inverted");
+        assert!(
+            a.dot(b.cross(c)) > 0.0,
+            "triangle {t:?} is folded or inverted"
+        );
     }
 
     // Fit, measured against the analytic surface and the cloud with brute force.
@@ -109,18 +161,39 @@ fn ellipsoid_cloud_gives_a_closed_embedded_genus_zero_mesh_that_fits() {
         (q - q / k.sqrt()).length() // radial gap: an upper bound on the distance to the surface
     };
     let mean_vertex_gap = pos.iter().map(|&p| to_surface(p)).sum::<f64>() / pos.len() as f64;
-    assert!(mean_vertex_gap < 0.01 * diag, "vertices are {:.4}% of the diagonal off the surface", 100.0 * mean_vertex_gap / diag);
+    assert!(
+        mean_vertex_gap < 0.01 * diag,
+        "vertices are {:.4}% of the diagonal off the surface",
+        100.0 * mean_vertex_gap / diag
+    );
     // Every cloud point is near a mesh vertex (no part of the surface left uncovered).
     let step = cloud.len() / 2000;
     let worst = cloud
         .iter()
         .step_by(step)
-        .map(|&p| pos.iter().map(|&q| (q - p).length()).fold(f64::INFINITY, f64::min))
+        .map(|&p| {
+            pos.iter()
+                .map(|&q| (q - p).length())
+                .fold(f64::INFINITY, f64::min)
+        })
         .fold(0.0, f64::max);
-    assert!(worst < 0.05 * diag, "a cloud point is {:.3}% of the diagonal from every vertex", 100.0 * worst / diag);
+    assert!(
+        worst < 0.05 * diag,
+        "a cloud point is {:.3}% of the diagonal from every vertex",
+        100.0 * worst / diag
+    );
 
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    for key in ["params", "paper", "distortion", "angles", "fit", "topology", "timing"] {
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    for key in [
+        "params",
+        "paper",
+        "distortion",
+        "angles",
+        "fit",
+        "topology",
+        "timing",
+    ] {
         assert!(r.get(key).is_some(), "report lacks {key}");
     }
     for key in ["Q_total", "K_total", "E_total"] {
@@ -128,14 +201,28 @@ fn ellipsoid_cloud_gives_a_closed_embedded_genus_zero_mesh_that_fits() {
     }
     assert_eq!(r["topology"]["self_intersecting_pairs"], 0);
     assert!(r["fit"]["two_sided_mean_rel"].as_f64().unwrap() < 0.01);
-    assert!(std::fs::read_to_string(report.with_extension("svg")).unwrap().starts_with("<svg"));
+    assert!(std::fs::read_to_string(report.with_extension("svg"))
+        .unwrap()
+        .starts_with("<svg"));
 }
 
 #[test]
 fn igea_at_frequency_16_gives_a_glb_the_khronos_validator_accepts() {
     let dir = tmp();
     let out = dir.path().join("igea.glb");
-    ok(&["reconstruct", "../shared/data/igea-50k.ply", "-o", s(&out), "--frequency", "16", "--epochs", "2", "--refine-iterations", "2", "--quiet"]);
+    ok(&[
+        "reconstruct",
+        "../shared/data/igea-50k.ply",
+        "-o",
+        s(&out),
+        "--frequency",
+        "16",
+        "--epochs",
+        "2",
+        "--refine-iterations",
+        "2",
+        "--quiet",
+    ]);
     let report = assert_valid(&out);
     assert_eq!(report["numWarnings"], 0, "{report:#}");
     let (pos, tris, extras) = read_glb(&out);
@@ -145,7 +232,11 @@ fn igea_at_frequency_16_gives_a_glb_the_khronos_validator_accepts() {
     // The mesh lies in the cloud's original coordinates: inside the cloud's bounding box
     // (read here straight from the float32 records), grown by 5% of its diagonal.
     let bytes = std::fs::read("../shared/data/igea-50k.ply").unwrap();
-    let start = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let start = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
     let cloud: Vec<DVec3> = bytes[start..]
         .chunks_exact(12)
         .map(|c| {
@@ -153,10 +244,16 @@ fn igea_at_frequency_16_gives_a_glb_the_khronos_validator_accepts() {
             DVec3::new(f(0), f(4), f(8))
         })
         .collect();
-    let lo = cloud.iter().fold(DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
-    let hi = cloud.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+    let lo = cloud
+        .iter()
+        .fold(DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
+    let hi = cloud
+        .iter()
+        .fold(DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
     let margin = DVec3::splat(0.05 * (hi - lo).length());
-    assert!(pos.iter().all(|p| p.cmpge(lo - margin).all() && p.cmple(hi + margin).all()));
+    assert!(pos
+        .iter()
+        .all(|p| p.cmpge(lo - margin).all() && p.cmple(hi + margin).all()));
 }
 
 #[test]
@@ -166,7 +263,17 @@ fn output_format_follows_the_extension() {
     write_ellipsoid(&cloud, 3000, 2);
     for ext in ["ply", "obj", "glb"] {
         let out = dir.path().join(format!("mesh.{ext}"));
-        ok(&["reconstruct", s(&cloud), "-o", s(&out), "--frequency", "4", "--epochs", "2", "--quiet"]);
+        ok(&[
+            "reconstruct",
+            s(&cloud),
+            "-o",
+            s(&out),
+            "--frequency",
+            "4",
+            "--epochs",
+            "2",
+            "--quiet",
+        ]);
         let bytes = std::fs::read(&out).unwrap();
         match ext {
             "ply" => {
@@ -184,7 +291,12 @@ fn output_format_follows_the_extension() {
             }
         }
     }
-    let bad = cssm(&["reconstruct", s(&cloud), "-o", s(&dir.path().join("mesh.stl"))]);
+    let bad = cssm(&[
+        "reconstruct",
+        s(&cloud),
+        "-o",
+        s(&dir.path().join("mesh.stl")),
+    ]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains(".glb, .ply or .obj"));
 }
@@ -195,8 +307,22 @@ fn snapshots_and_morphing_from_a_previous_result() {
     let cloud = dir.path().join("e.ply");
     write_ellipsoid(&cloud, 3000, 3);
     let first = dir.path().join("first.glb");
-    ok(&["reconstruct", s(&cloud), "-o", s(&first), "--frequency", "5", "--epochs", "3", "--snapshots", "1", "--quiet"]);
-    let snaps: Vec<PathBuf> = (1..=3).map(|e| dir.path().join(format!("first.snapshots/epoch-{e:04}.glb"))).collect();
+    ok(&[
+        "reconstruct",
+        s(&cloud),
+        "-o",
+        s(&first),
+        "--frequency",
+        "5",
+        "--epochs",
+        "3",
+        "--snapshots",
+        "1",
+        "--quiet",
+    ]);
+    let snaps: Vec<PathBuf> = (1..=3)
+        .map(|e| dir.path().join(format!("first.snapshots/epoch-{e:04}.glb")))
+        .collect();
     for p in &snaps {
         assert_valid(p);
     }
@@ -206,17 +332,46 @@ fn snapshots_and_morphing_from_a_previous_result() {
     // about the same centre; its vertices start up to 2 away from that sphere.
     let sphere = dir.path().join("sphere.xyz");
     let centre = DVec3::new(3.0, -2.0, 1.0);
-    let pts: String = cssm::engine::dome::Dome::new(20).positions.iter().map(|p| *p * 8.0 + centre).map(|p| format!("{} {} {}\n", p.x, p.y, p.z)).collect();
+    let pts: String = cssm::engine::dome::Dome::new(20)
+        .positions
+        .iter()
+        .map(|p| *p * 8.0 + centre)
+        .map(|p| format!("{} {} {}\n", p.x, p.y, p.z))
+        .collect();
     std::fs::write(&sphere, pts).unwrap();
     let second = dir.path().join("second.glb");
-    ok(&["reconstruct", s(&sphere), "-o", s(&second), "--frequency", "5", "--epochs", "3", "--init", s(&first), "--quiet"]);
+    ok(&[
+        "reconstruct",
+        s(&sphere),
+        "-o",
+        s(&second),
+        "--frequency",
+        "5",
+        "--epochs",
+        "3",
+        "--init",
+        s(&first),
+        "--quiet",
+    ]);
     assert_valid(&second);
     let (pos, _, _) = read_glb(&second);
-    let worst = pos.iter().map(|p| ((*p - centre).length() - 8.0).abs()).fold(0.0, f64::max);
+    let worst = pos
+        .iter()
+        .map(|p| ((*p - centre).length() - 8.0).abs())
+        .fold(0.0, f64::max);
     assert!(worst < 0.5, "morphed mesh is {worst} off the target sphere");
 
     // A different frequency cannot start from those weights.
-    let bad = cssm(&["reconstruct", s(&sphere), "-o", s(&second), "--frequency", "6", "--init", s(&first)]);
+    let bad = cssm(&[
+        "reconstruct",
+        s(&sphere),
+        "-o",
+        s(&second),
+        "--frequency",
+        "6",
+        "--init",
+        s(&first),
+    ]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("vertices"));
 }
@@ -226,23 +381,78 @@ fn bad_inputs_fail_with_a_clear_message_and_nonzero_exit() {
     let dir = tmp();
     let out = dir.path().join("x.glb");
     let cases: Vec<(Vec<String>, &str)> = vec![
-        (vec!["reconstruct".into(), "no/such/file.ply".into(), "-o".into(), s(&out).into()], "no/such/file.ply"),
-        (vec!["reconstruct".into(), "tests/fixtures/read/truncated-vertices.ply".into(), "-o".into(), s(&out).into()], "truncated-vertices.ply"),
-        (vec!["reconstruct".into(), "../shared/data/igea-50k.ply".into(), "-o".into(), s(&out).into(), "--frequency".into(), "0".into()], "frequency"),
-        (vec!["reconstruct".into(), "../shared/data/igea-50k.ply".into(), "-o".into(), s(&out).into(), "--alpha".into(), "2:0.1".into()], "alpha"),
-        (vec!["reconstruct".into(), "../shared/data/igea-50k.ply".into(), "-o".into(), s(&out).into(), "--sigma".into(), "0.3".into()], "A:B"),
+        (
+            vec![
+                "reconstruct".into(),
+                "no/such/file.ply".into(),
+                "-o".into(),
+                s(&out).into(),
+            ],
+            "no/such/file.ply",
+        ),
+        (
+            vec![
+                "reconstruct".into(),
+                "tests/fixtures/read/truncated-vertices.ply".into(),
+                "-o".into(),
+                s(&out).into(),
+            ],
+            "truncated-vertices.ply",
+        ),
+        (
+            vec![
+                "reconstruct".into(),
+                "../shared/data/igea-50k.ply".into(),
+                "-o".into(),
+                s(&out).into(),
+                "--frequency".into(),
+                "0".into(),
+            ],
+            "frequency",
+        ),
+        (
+            vec![
+                "reconstruct".into(),
+                "../shared/data/igea-50k.ply".into(),
+                "-o".into(),
+                s(&out).into(),
+                "--alpha".into(),
+                "2:0.1".into(),
+            ],
+            "alpha",
+        ),
+        (
+            vec![
+                "reconstruct".into(),
+                "../shared/data/igea-50k.ply".into(),
+                "-o".into(),
+                s(&out).into(),
+                "--sigma".into(),
+                "0.3".into(),
+            ],
+            "A:B",
+        ),
     ];
     for (args, needle) in cases {
         let a: Vec<&str> = args.iter().map(String::as_str).collect();
         let o = cssm(&a);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{a:?} should fail");
-        assert!(err.contains(needle), "{a:?}: message {err:?} should mention {needle:?}");
+        assert!(
+            err.contains(needle),
+            "{a:?}: message {err:?} should mention {needle:?}"
+        );
     }
     assert!(!out.exists(), "no output file after a failure");
     // Collinear points are not a surface.
     let line = dir.path().join("line.xyz");
-    std::fs::write(&line, (0..10).map(|i| format!("{i} {i} {i}\n")).collect::<String>()).unwrap();
+    std::fs::write(
+        &line,
+        (0..10)
+            .map(|i| format!("{i} {i} {i}\n"))
+            .collect::<String>(),
+    )
+    .unwrap();
     let o = cssm(&["reconstruct", s(&line), "-o", s(&out)]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("one line"));
@@ -250,7 +460,17 @@ fn bad_inputs_fail_with_a_clear_message_and_nonzero_exit() {
 
 #[test]
 fn bench_prints_json_figures() {
-    let o = ok(&["bench", "--json", "--frequency", "3", "--epochs", "1", "--refine-iterations", "1", "--compare"]);
+    let o = ok(&[
+        "bench",
+        "--json",
+        "--frequency",
+        "3",
+        "--epochs",
+        "1",
+        "--refine-iterations",
+        "1",
+        "--compare",
+    ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench prints JSON");
     assert!(v["run"]["wall_s"].as_f64().unwrap() > 0.0);
     assert!(v["one_epoch_one_core_s"]["at_sigma_end"].as_f64().unwrap() > 0.0);
@@ -266,7 +486,19 @@ fn same_seed_and_input_give_byte_identical_meshes_and_another_seed_does_not() {
     write_ellipsoid(&cloud, 4000, 5);
     let run = |name: &str, seed: &str| {
         let out = dir.path().join(name);
-        ok(&["reconstruct", s(&cloud), "-o", s(&out), "--frequency", "6", "--epochs", "3", "--seed", seed, "--quiet"]);
+        ok(&[
+            "reconstruct",
+            s(&cloud),
+            "-o",
+            s(&out),
+            "--frequency",
+            "6",
+            "--epochs",
+            "3",
+            "--seed",
+            seed,
+            "--quiet",
+        ]);
         std::fs::read(out).unwrap()
     };
     let (a, b, c) = (run("a.glb", "7"), run("b.glb", "7"), run("c.glb", "8"));

@@ -30,9 +30,31 @@ fn one_training_step_adds_ln_k_to_exactly_the_two_relative_synapses() {
     // Slightly above a point inside the fan triangle (c, j, k), nearest to n_c.
     let x = (n[c] * 0.6 + n[j] * 0.25 + n[k] * 0.15) * 1.02;
     let (alpha, sigma) = (0.3, 0.4);
-    let params = TrainParams { method: Method::Cssm, mapping: Mapping::Conformal, epochs: 1, alpha: (alpha, alpha), sigma: (sigma, sigma), seed: 0, cutoff: 0.0, snapshot_every: 0 };
-    let start = Checkpoint { epoch: 0, weights: n.clone(), log_m: vec![0.0; n.len()] };
-    let out = train::train(&dome, &[x], &params, start, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap();
+    let params = TrainParams {
+        method: Method::Cssm,
+        mapping: Mapping::Conformal,
+        epochs: 1,
+        alpha: (alpha, alpha),
+        sigma: (sigma, sigma),
+        seed: 0,
+        cutoff: 0.0,
+        snapshot_every: 0,
+    };
+    let start = Checkpoint {
+        epoch: 0,
+        weights: n.clone(),
+        log_m: vec![0.0; n.len()],
+    };
+    let out = train::train(
+        &dome,
+        &[x],
+        &params,
+        start,
+        &AtomicBool::new(false),
+        Duration::from_secs(60),
+        &mut |_| {},
+    )
+    .unwrap();
 
     // ln K by hand from the paper's eqs. 17 and 20 with n = 2.
     let ln_k = |v: DVec3| {
@@ -67,9 +89,32 @@ fn cssm_and_ssom_differ_only_in_the_reference_vector() {
     let (j, k) = (dome.ring[c][0] as usize, dome.ring[c][1] as usize);
     let x = (n[c] * 0.5 + n[j] * 0.3 + n[k] * 0.2) * 1.01;
     let run = |method| {
-        let p = TrainParams { method, mapping: Mapping::Conformal, epochs: 1, alpha: (0.5, 0.5), sigma: (0.05, 0.05), seed: 0, cutoff: 0.0, snapshot_every: 0 };
-        let start = Checkpoint { epoch: 0, weights: n.clone(), log_m: vec![0.0; n.len()] };
-        train::train(&dome, &[x], &p, start, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap().weights
+        let p = TrainParams {
+            method,
+            mapping: Mapping::Conformal,
+            epochs: 1,
+            alpha: (0.5, 0.5),
+            sigma: (0.05, 0.05),
+            seed: 0,
+            cutoff: 0.0,
+            snapshot_every: 0,
+        };
+        let start = Checkpoint {
+            epoch: 0,
+            weights: n.clone(),
+            log_m: vec![0.0; n.len()],
+        };
+        train::train(
+            &dome,
+            &[x],
+            &p,
+            start,
+            &AtomicBool::new(false),
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap()
+        .weights
     };
     let (cssm, ssom) = (run(Method::Cssm), run(Method::Ssom));
     // SSOM: h(n_c, n_c) = 1, so w_c moves exactly halfway to x.
@@ -82,16 +127,37 @@ fn cssm_and_ssom_differ_only_in_the_reference_vector() {
 #[test]
 fn reconstruct_reports_in_original_coordinates_and_is_deterministic() {
     // A sphere of radius 50 around (100, 0, 0) sampled by a fine dome.
-    let cloud: Vec<DVec3> = Dome::new(25).positions.iter().map(|p| *p * 50.0 + DVec3::new(100.0, 0.0, 0.0)).collect();
+    let cloud: Vec<DVec3> = Dome::new(25)
+        .positions
+        .iter()
+        .map(|p| *p * 50.0 + DVec3::new(100.0, 0.0, 0.0))
+        .collect();
     let mut params = Params::preset(Preset::Default);
     params.frequency = 6;
     params.train.epochs = 4;
-    let run = || reconstruct(&cloud, &params, Start::Sphere, &AtomicBool::new(false), Duration::from_secs(60), &mut |_| {}).unwrap();
+    let run = || {
+        reconstruct(
+            &cloud,
+            &params,
+            Start::Sphere,
+            &AtomicBool::new(false),
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap()
+    };
     let (a, b) = (run(), run());
     assert_eq!(a.vertices, b.vertices);
     assert_eq!(a.log_m, b.log_m);
-    let worst = a.vertices.iter().map(|v| ((*v - DVec3::new(100.0, 0.0, 0.0)).length() - 50.0).abs()).fold(0.0, f64::max);
-    assert!(worst < 1.0, "vertices up to {worst} off the sphere of radius 50");
+    let worst = a
+        .vertices
+        .iter()
+        .map(|v| ((*v - DVec3::new(100.0, 0.0, 0.0)).length() - 50.0).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1.0,
+        "vertices up to {worst} off the sphere of radius 50"
+    );
     assert!(a.measures.topology.closed);
     assert_eq!(a.measures.topology.genus, Some(0));
     assert_eq!(a.measures.topology.self_intersecting_pairs, 0);
@@ -113,7 +179,15 @@ fn invalid_parameters_are_rejected_before_any_work() {
     for (mutate, field) in cases {
         let mut p = Params::preset(Preset::Default);
         mutate(&mut p);
-        let err = reconstruct(&cloud, &p, Start::Sphere, &AtomicBool::new(false), Duration::from_secs(1), &mut |_| {}).unwrap_err();
+        let err = reconstruct(
+            &cloud,
+            &p,
+            Start::Sphere,
+            &AtomicBool::new(false),
+            Duration::from_secs(1),
+            &mut |_| {},
+        )
+        .unwrap_err();
         assert!(err.to_string().contains(field), "{err} should name {field}");
     }
 }

@@ -39,7 +39,8 @@ impl Server {
                 if !sent {
                     if let Some(rest) = line.split("addr=").nth(1) {
                         if line.contains("listening") {
-                            let _ = tx.send(rest.split_whitespace().next().unwrap_or("").to_string());
+                            let _ =
+                                tx.send(rest.split_whitespace().next().unwrap_or("").to_string());
                             sent = true;
                         }
                     }
@@ -49,8 +50,14 @@ impl Server {
                 }
             }
         });
-        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("the server reports its address");
-        Server { child, base: format!("http://{addr}"), data: data.to_path_buf() }
+        let addr = rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the server reports its address");
+        Server {
+            child,
+            base: format!("http://{addr}"),
+            data: data.to_path_buf(),
+        }
     }
 
     fn url(&self, path: &str) -> String {
@@ -63,13 +70,19 @@ impl Server {
     }
 
     fn terminate(&mut self) -> std::process::ExitStatus {
-        Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().unwrap();
+        Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
         let deadline = Instant::now() + Duration::from_secs(40);
         loop {
             if let Some(s) = self.child.try_wait().unwrap() {
                 return s;
             }
-            assert!(Instant::now() < deadline, "server did not stop after SIGTERM");
+            assert!(
+                Instant::now() < deadline,
+                "server did not stop after SIGTERM"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -83,12 +96,21 @@ impl Drop for Server {
 }
 
 fn client() -> Client {
-    Client::builder().timeout(Duration::from_secs(120)).build().unwrap()
+    Client::builder()
+        .timeout(Duration::from_secs(120))
+        .build()
+        .unwrap()
 }
 
 async fn upload(c: &Client, s: &Server, path: &str) -> (StatusCode, Value) {
     let bytes = std::fs::read(path).unwrap();
-    let r = c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(bytes).send().await.unwrap();
+    let r = c
+        .post(s.url("/v1/clouds"))
+        .header(header::CONTENT_TYPE, "application/octet-stream")
+        .body(bytes)
+        .send()
+        .await
+        .unwrap();
     let status = r.status();
     (status, r.json().await.unwrap())
 }
@@ -98,19 +120,35 @@ async fn create_job(c: &Client, s: &Server, body: Value) -> reqwest::Response {
 }
 
 /// Reads the job's event stream from `last_id` to its end (or `max` events).
-async fn read_events(c: &Client, s: &Server, job: &str, last_id: Option<&str>, max: usize) -> Vec<(String, String, Value)> {
+async fn read_events(
+    c: &Client,
+    s: &Server,
+    job: &str,
+    last_id: Option<&str>,
+    max: usize,
+) -> Vec<(String, String, Value)> {
     let mut req = c.get(s.url(&format!("/v1/jobs/{job}/events")));
     if let Some(id) = last_id {
         req = req.header("Last-Event-ID", id);
     }
     let resp = req.send().await.unwrap();
     assert_eq!(resp.status(), StatusCode::OK);
-    assert!(resp.headers()[header::CONTENT_TYPE].to_str().unwrap().starts_with("text/event-stream"));
+    assert!(resp.headers()[header::CONTENT_TYPE]
+        .to_str()
+        .unwrap()
+        .starts_with("text/event-stream"));
     let mut stream = resp.bytes_stream().eventsource();
     let mut out = Vec::new();
-    while let Some(ev) = tokio::time::timeout(Duration::from_secs(120), stream.next()).await.expect("an event within 120 s") {
+    while let Some(ev) = tokio::time::timeout(Duration::from_secs(120), stream.next())
+        .await
+        .expect("an event within 120 s")
+    {
         let ev = ev.expect("well-formed SSE");
-        out.push((ev.id.clone(), ev.event.clone(), serde_json::from_str(&ev.data).unwrap()));
+        out.push((
+            ev.id.clone(),
+            ev.event.clone(),
+            serde_json::from_str(&ev.data).unwrap(),
+        ));
         if out.len() >= max {
             break;
         }
@@ -121,18 +159,33 @@ async fn read_events(c: &Client, s: &Server, job: &str, last_id: Option<&str>, m
 async fn wait_state(c: &Client, s: &Server, job: &str, want: &[&str]) -> Value {
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
-        let j: Value = c.get(s.url(&format!("/v1/jobs/{job}"))).send().await.unwrap().json().await.unwrap();
+        let j: Value = c
+            .get(s.url(&format!("/v1/jobs/{job}")))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
         if want.contains(&j["state"].as_str().unwrap_or("")) {
             return j;
         }
-        assert!(Instant::now() < deadline, "job {job} stuck in {}", j["state"]);
+        assert!(
+            Instant::now() < deadline,
+            "job {job} stuck in {}",
+            j["state"]
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
 
 fn assert_problem(status: StatusCode, headers: &header::HeaderMap, body: &Value, want: StatusCode) {
     assert_eq!(status, want, "{body}");
-    assert_eq!(headers[header::CONTENT_TYPE], "application/problem+json", "{body}");
+    assert_eq!(
+        headers[header::CONTENT_TYPE],
+        "application/problem+json",
+        "{body}"
+    );
     for key in ["type", "title", "status", "detail"] {
         assert!(body.get(key).is_some(), "problem lacks {key}: {body}");
     }
@@ -144,8 +197,14 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
     let c = client();
-    assert_eq!(c.get(s.url("/healthz")).send().await.unwrap().status(), StatusCode::OK);
-    assert_eq!(c.get(s.url("/readyz")).send().await.unwrap().status(), StatusCode::OK);
+    assert_eq!(
+        c.get(s.url("/healthz")).send().await.unwrap().status(),
+        StatusCode::OK
+    );
+    assert_eq!(
+        c.get(s.url("/readyz")).send().await.unwrap().status(),
+        StatusCode::OK
+    );
 
     let (st, cloud) = upload(&c, &s, IGEA).await;
     assert_eq!(st, StatusCode::CREATED, "{cloud}");
@@ -153,8 +212,18 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     assert_eq!(cloud["format"], "ply");
     let (st2, again) = upload(&c, &s, IGEA).await;
     assert_eq!(st2, StatusCode::OK);
-    assert_eq!(again["id"], cloud["id"], "the same bytes give the same cloud");
-    let got: Value = c.get(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap()))).send().await.unwrap().json().await.unwrap();
+    assert_eq!(
+        again["id"], cloud["id"],
+        "the same bytes give the same cloud"
+    );
+    let got: Value = c
+        .get(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap())))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(got["sha256"], cloud["sha256"]);
 
     let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 6, "epochs": 3, "snapshot_every": 1, "refine_iterations": 3})).await;
@@ -166,8 +235,16 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
 
     let events = read_events(&c, &s, &id, None, usize::MAX).await;
     let ids: Vec<i64> = events.iter().map(|e| e.0.parse().unwrap()).collect();
-    assert_eq!(ids, (1..=ids.len() as i64).collect::<Vec<_>>(), "event ids are 1, 2, 3, … without gaps");
-    let states: Vec<&str> = events.iter().filter(|e| e.1 == "state").map(|e| e.2["state"].as_str().unwrap()).collect();
+    assert_eq!(
+        ids,
+        (1..=ids.len() as i64).collect::<Vec<_>>(),
+        "event ids are 1, 2, 3, … without gaps"
+    );
+    let states: Vec<&str> = events
+        .iter()
+        .filter(|e| e.1 == "state")
+        .map(|e| e.2["state"].as_str().unwrap())
+        .collect();
     assert_eq!(states, ["queued", "running", "succeeded"]);
     assert!(events.iter().filter(|e| e.1 == "progress").count() >= 3);
     assert_eq!(events.iter().filter(|e| e.1 == "snapshot").count(), 3);
@@ -179,11 +256,20 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     let etag = r.headers()[header::ETAG].to_str().unwrap().to_string();
     let j: Value = r.json().await.unwrap();
     assert_eq!(j["state"], "succeeded");
-    let r = c.get(s.url(&loc)).header(header::IF_NONE_MATCH, &etag).send().await.unwrap();
+    let r = c
+        .get(s.url(&loc))
+        .header(header::IF_NONE_MATCH, &etag)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::NOT_MODIFIED);
 
     // Artifacts.
-    let glb = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).send().await.unwrap();
+    let glb = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(glb.status(), StatusCode::OK);
     assert_eq!(glb.headers()[header::CONTENT_TYPE], "model/gltf-binary");
     let glb_etag = glb.headers()[header::ETAG].to_str().unwrap().to_string();
@@ -191,38 +277,105 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     let path = dir.path().join("downloaded.glb");
     std::fs::write(&path, &bytes).unwrap();
     cssm::gltf_validator::assert_valid(&path);
-    let part = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).header(header::RANGE, "bytes=4-11").send().await.unwrap();
+    let part = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .header(header::RANGE, "bytes=4-11")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(part.status(), StatusCode::PARTIAL_CONTENT);
-    assert_eq!(part.headers()[header::CONTENT_RANGE], format!("bytes 4-11/{}", bytes.len()));
+    assert_eq!(
+        part.headers()[header::CONTENT_RANGE],
+        format!("bytes 4-11/{}", bytes.len())
+    );
     assert_eq!(&part.bytes().await.unwrap()[..], &bytes[4..12]);
-    let r = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).header(header::IF_NONE_MATCH, &glb_etag).send().await.unwrap();
+    let r = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .header(header::IF_NONE_MATCH, &glb_etag)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::NOT_MODIFIED);
-    let r = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).header(header::RANGE, "bytes=999999999-").send().await.unwrap();
+    let r = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .header(header::RANGE, "bytes=999999999-")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::RANGE_NOT_SATISFIABLE);
-    for (name, ct) in [("mesh.ply", "application/x-ply"), ("mesh.obj", "model/obj"), ("report.json", "application/json"), ("report.svg", "image/svg+xml")] {
-        let r = c.get(s.url(&format!("/v1/jobs/{id}/{name}"))).send().await.unwrap();
+    for (name, ct) in [
+        ("mesh.ply", "application/x-ply"),
+        ("mesh.obj", "model/obj"),
+        ("report.json", "application/json"),
+        ("report.svg", "image/svg+xml"),
+    ] {
+        let r = c
+            .get(s.url(&format!("/v1/jobs/{id}/{name}")))
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), StatusCode::OK, "{name}");
         assert_eq!(r.headers()[header::CONTENT_TYPE], ct, "{name}");
     }
-    let report: Value = c.get(s.url(&format!("/v1/jobs/{id}/report.json"))).send().await.unwrap().json().await.unwrap();
-    for key in ["params", "paper", "distortion", "angles", "fit", "topology", "timing"] {
+    let report: Value = c
+        .get(s.url(&format!("/v1/jobs/{id}/report.json")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    for key in [
+        "params",
+        "paper",
+        "distortion",
+        "angles",
+        "fit",
+        "topology",
+        "timing",
+    ] {
         assert!(report.get(key).is_some(), "report lacks {key}");
     }
-    let snap = c.get(s.url(&format!("/v1/jobs/{id}/snapshots/2.glb"))).send().await.unwrap();
+    let snap = c
+        .get(s.url(&format!("/v1/jobs/{id}/snapshots/2.glb")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(snap.status(), StatusCode::OK);
     let spath = dir.path().join("snap.glb");
     std::fs::write(&spath, snap.bytes().await.unwrap()).unwrap();
     cssm::gltf_validator::assert_valid(&spath);
 
-    let metrics = c.get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    assert!(metrics.contains("cssm_jobs{state=\"succeeded\"} 1"), "{metrics}");
+    let metrics = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains("cssm_jobs{state=\"succeeded\"} 1"),
+        "{metrics}"
+    );
     assert!(metrics.contains("cssm_queue_depth 0"));
 
     // The cloud cannot go while... it is free now: delete it, then the job.
-    let r = c.delete(s.url(&format!("/v1/jobs/{id}"))).send().await.unwrap();
+    let r = c
+        .delete(s.url(&format!("/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
-    assert_eq!(c.get(s.url(&loc)).send().await.unwrap().status(), StatusCode::NOT_FOUND);
-    let r = c.delete(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap()))).send().await.unwrap();
+    assert_eq!(
+        c.get(s.url(&loc)).send().await.unwrap().status(),
+        StatusCode::NOT_FOUND
+    );
+    let r = c
+        .delete(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap())))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
 }
 
@@ -232,18 +385,40 @@ async fn one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_i
     let s = Server::start(dir.path(), &[]);
     let c = client();
     let form = reqwest::multipart::Form::new()
-        .part("file", reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()).file_name("igea-50k.ply"))
-        .text("params", json!({"frequency": 4, "epochs": 4, "refine_iterations": 2}).to_string());
-    let r = c.post(s.url("/v1/jobs")).multipart(form).send().await.unwrap();
+        .part(
+            "file",
+            reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()).file_name("igea-50k.ply"),
+        )
+        .text(
+            "params",
+            json!({"frequency": 4, "epochs": 4, "refine_iterations": 2}).to_string(),
+        );
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
 
     // Read a few events, drop the connection, resume after the last one seen.
     let first = read_events(&c, &s, &id, None, 3).await;
     assert_eq!(first.len(), 3);
     let rest = read_events(&c, &s, &id, Some(&first[2].0), usize::MAX).await;
-    let all: Vec<i64> = first.iter().chain(&rest).map(|e| e.0.parse().unwrap()).collect();
-    assert_eq!(all, (1..=all.len() as i64).collect::<Vec<_>>(), "nothing lost, nothing repeated");
+    let all: Vec<i64> = first
+        .iter()
+        .chain(&rest)
+        .map(|e| e.0.parse().unwrap())
+        .collect();
+    assert_eq!(
+        all,
+        (1..=all.len() as i64).collect::<Vec<_>>(),
+        "nothing lost, nothing repeated"
+    );
     assert_eq!(rest.last().unwrap().2["state"], "succeeded");
 
     // Many clients following one finished job all get the whole stream.
@@ -267,10 +442,31 @@ async fn cancel_queue_full_and_pagination() {
     let c = client();
     let (_, cloud) = upload(&c, &s, IGEA).await;
     let long = json!({"cloud_id": cloud["id"], "frequency": 16, "epochs": 500});
-    let a = create_job(&c, &s, long.clone()).await.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let a = create_job(&c, &s, long.clone())
+        .await
+        .json::<Value>()
+        .await
+        .unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     wait_state(&c, &s, &a, &["running"]).await;
-    let b = create_job(&c, &s, long.clone()).await.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
-    let d = create_job(&c, &s, long.clone()).await.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let b = create_job(&c, &s, long.clone())
+        .await
+        .json::<Value>()
+        .await
+        .unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let d = create_job(&c, &s, long.clone())
+        .await
+        .json::<Value>()
+        .await
+        .unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     // Two queued: the queue is full.
     let r = create_job(&c, &s, long.clone()).await;
     let (st, h) = (r.status(), r.headers().clone());
@@ -279,25 +475,62 @@ async fn cancel_queue_full_and_pagination() {
     assert!(h.get(header::RETRY_AFTER).is_some());
 
     // Newest first, two per page.
-    let p1: Value = c.get(s.url("/v1/jobs?limit=2")).send().await.unwrap().json().await.unwrap();
-    let ids: Vec<&str> = p1["items"].as_array().unwrap().iter().map(|j| j["id"].as_str().unwrap()).collect();
+    let p1: Value = c
+        .get(s.url("/v1/jobs?limit=2"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let ids: Vec<&str> = p1["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
     assert_eq!(ids, [d.as_str(), b.as_str()]);
     let cursor = p1["next_cursor"].as_str().unwrap();
-    let p2: Value = c.get(s.url(&format!("/v1/jobs?limit=2&cursor={cursor}"))).send().await.unwrap().json().await.unwrap();
+    let p2: Value = c
+        .get(s.url(&format!("/v1/jobs?limit=2&cursor={cursor}")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(p2["items"][0]["id"], a.as_str());
     assert!(p2["next_cursor"].is_null());
-    let queued: Value = c.get(s.url("/v1/jobs?state=queued")).send().await.unwrap().json().await.unwrap();
+    let queued: Value = c
+        .get(s.url("/v1/jobs?state=queued"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(queued["items"].as_array().unwrap().len(), 2);
 
     // Cancel a queued job (at once) and the running one (at its next check).
     for id in [&b, &d, &a] {
-        let r = c.post(s.url(&format!("/v1/jobs/{id}/cancel"))).send().await.unwrap();
+        let r = c
+            .post(s.url(&format!("/v1/jobs/{id}/cancel")))
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), StatusCode::ACCEPTED);
     }
     for id in [&a, &b, &d] {
-        assert_eq!(wait_state(&c, &s, id, &["cancelled"]).await["state"], "cancelled");
+        assert_eq!(
+            wait_state(&c, &s, id, &["cancelled"]).await["state"],
+            "cancelled"
+        );
     }
-    let r = c.post(s.url(&format!("/v1/jobs/{a}/cancel"))).send().await.unwrap();
+    let r = c
+        .post(s.url(&format!("/v1/jobs/{a}/cancel")))
+        .send()
+        .await
+        .unwrap();
     let (st, h) = (r.status(), r.headers().clone());
     assert_problem(st, &h, &r.json().await.unwrap(), StatusCode::CONFLICT);
     let events = read_events(&c, &s, &a, None, usize::MAX).await;
@@ -307,48 +540,178 @@ async fn cancel_queue_full_and_pagination() {
 #[tokio::test(flavor = "multi_thread")]
 async fn bad_requests_get_a_4xx_problem_naming_what_is_wrong() {
     let dir = tempfile::tempdir().unwrap();
-    let s = Server::start(dir.path(), &["--max-upload-bytes", "700000", "--max-frequency", "32"]);
+    let s = Server::start(
+        dir.path(),
+        &["--max-upload-bytes", "700000", "--max-frequency", "32"],
+    );
     let c = client();
     let (_, cloud) = upload(&c, &s, IGEA).await;
     let cid = cloud["id"].as_str().unwrap();
     let big = vec![b'1'; 800_000];
     let truncated = std::fs::read("tests/fixtures/read/truncated-vertices.ply").unwrap();
     let cases: Vec<(reqwest::RequestBuilder, StatusCode, &str)> = vec![
-        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "text/html").body("<p>"), StatusCode::UNSUPPORTED_MEDIA_TYPE, "octet-stream"),
-        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(big), StatusCode::PAYLOAD_TOO_LARGE, "limit"),
-        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(truncated), StatusCode::UNPROCESSABLE_ENTITY, "vertex"),
-        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body("1 2 3\n4 5 6\n"), StatusCode::UNPROCESSABLE_ENTITY, "distinct"),
-        (c.post(s.url("/v1/clouds?format=stl")).header(header::CONTENT_TYPE, "application/octet-stream").body("x"), StatusCode::UNPROCESSABLE_ENTITY, "format"),
-        (c.post(s.url("/v1/clouds")).header(header::CONTENT_TYPE, "application/octet-stream").body(""), StatusCode::UNPROCESSABLE_ENTITY, "empty"),
-        (c.post(s.url("/v1/jobs")).header(header::CONTENT_TYPE, "application/json").body("{not json"), StatusCode::BAD_REQUEST, "JSON"),
-        (c.post(s.url("/v1/jobs")).header(header::CONTENT_TYPE, "text/plain").body("{}"), StatusCode::UNSUPPORTED_MEDIA_TYPE, "application/json"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "colour": "red"})), StatusCode::UNPROCESSABLE_ENTITY, "colour"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "frequency": 40})), StatusCode::UNPROCESSABLE_ENTITY, "limit"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "frequency": 8, "target_vertices": 100})), StatusCode::UNPROCESSABLE_ENTITY, "not both"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "alpha": [2.0, 0.1]})), StatusCode::UNPROCESSABLE_ENTITY, "alpha"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "epochs": -3})), StatusCode::UNPROCESSABLE_ENTITY, "epochs"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": "nope"})), StatusCode::UNPROCESSABLE_ENTITY, "cloud"),
-        (c.post(s.url("/v1/jobs")).json(&json!({})), StatusCode::UNPROCESSABLE_ENTITY, "cloud_id"),
-        (c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": cid, "init_job_id": "nope"})), StatusCode::UNPROCESSABLE_ENTITY, "init_job_id"),
+        (
+            c.post(s.url("/v1/clouds"))
+                .header(header::CONTENT_TYPE, "text/html")
+                .body("<p>"),
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "octet-stream",
+        ),
+        (
+            c.post(s.url("/v1/clouds"))
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(big),
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "limit",
+        ),
+        (
+            c.post(s.url("/v1/clouds"))
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(truncated),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "vertex",
+        ),
+        (
+            c.post(s.url("/v1/clouds"))
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body("1 2 3\n4 5 6\n"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "distinct",
+        ),
+        (
+            c.post(s.url("/v1/clouds?format=stl"))
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body("x"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "format",
+        ),
+        (
+            c.post(s.url("/v1/clouds"))
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(""),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "empty",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .header(header::CONTENT_TYPE, "application/json")
+                .body("{not json"),
+            StatusCode::BAD_REQUEST,
+            "JSON",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .header(header::CONTENT_TYPE, "text/plain")
+                .body("{}"),
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "application/json",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cid, "colour": "red"})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "colour",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cid, "frequency": 40})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "limit",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cid, "frequency": 8, "target_vertices": 100})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "not both",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cid, "alpha": [2.0, 0.1]})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "alpha",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cid, "epochs": -3})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "epochs",
+        ),
+        (
+            c.post(s.url("/v1/jobs")).json(&json!({"cloud_id": "nope"})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "cloud",
+        ),
+        (
+            c.post(s.url("/v1/jobs")).json(&json!({})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "cloud_id",
+        ),
+        (
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cid, "init_job_id": "nope"})),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "init_job_id",
+        ),
         (c.get(s.url("/v1/jobs/nope")), StatusCode::NOT_FOUND, "nope"),
-        (c.get(s.url("/v1/clouds/nope")), StatusCode::NOT_FOUND, "nope"),
-        (c.get(s.url("/v1/jobs/nope/events")), StatusCode::NOT_FOUND, "nope"),
-        (c.get(s.url("/v1/jobs/nope/mesh.glb")), StatusCode::NOT_FOUND, "nope"),
-        (c.get(s.url("/v1/jobs?limit=0")), StatusCode::UNPROCESSABLE_ENTITY, "limit"),
-        (c.get(s.url("/v1/jobs?cursor=abc")), StatusCode::UNPROCESSABLE_ENTITY, "cursor"),
-        (c.get(s.url("/v1/jobs?state=done")), StatusCode::UNPROCESSABLE_ENTITY, "state"),
+        (
+            c.get(s.url("/v1/clouds/nope")),
+            StatusCode::NOT_FOUND,
+            "nope",
+        ),
+        (
+            c.get(s.url("/v1/jobs/nope/events")),
+            StatusCode::NOT_FOUND,
+            "nope",
+        ),
+        (
+            c.get(s.url("/v1/jobs/nope/mesh.glb")),
+            StatusCode::NOT_FOUND,
+            "nope",
+        ),
+        (
+            c.get(s.url("/v1/jobs?limit=0")),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "limit",
+        ),
+        (
+            c.get(s.url("/v1/jobs?cursor=abc")),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "cursor",
+        ),
+        (
+            c.get(s.url("/v1/jobs?state=done")),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "state",
+        ),
         (c.get(s.url("/v1/nothing")), StatusCode::NOT_FOUND, "route"),
-        (c.put(s.url("/v1/jobs")), StatusCode::METHOD_NOT_ALLOWED, "PUT"),
+        (
+            c.put(s.url("/v1/jobs")),
+            StatusCode::METHOD_NOT_ALLOWED,
+            "PUT",
+        ),
     ];
     for (req, want, needle) in cases {
         let r = req.send().await.unwrap();
         let (st, h) = (r.status(), r.headers().clone());
-        let body: Value = r.json().await.unwrap_or_else(|e| panic!("{want}: body is not JSON: {e}"));
+        let body: Value = r
+            .json()
+            .await
+            .unwrap_or_else(|e| panic!("{want}: body is not JSON: {e}"));
         assert_problem(st, &h, &body, want);
-        assert!(body["detail"].as_str().unwrap().contains(needle), "{want}: {body} should mention {needle:?}");
+        assert!(
+            body["detail"].as_str().unwrap().contains(needle),
+            "{want}: {body} should mention {needle:?}"
+        );
     }
     // Nothing accepted was lost on the way: the good cloud is still there.
-    assert_eq!(c.get(s.url(&format!("/v1/clouds/{cid}"))).send().await.unwrap().status(), StatusCode::OK);
+    assert_eq!(
+        c.get(s.url(&format!("/v1/clouds/{cid}")))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        StatusCode::OK
+    );
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -357,12 +720,27 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     let mut s = Server::start(dir.path(), &[]);
     let c = client();
     let (_, cloud) = upload(&c, &s, IGEA).await;
-    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 60, "refine_iterations": 2})).await;
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let r = create_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 60, "refine_iterations": 2}),
+    )
+    .await;
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     // Wait until at least two epochs (and so a checkpoint) are done.
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
-        let j: Value = c.get(s.url(&format!("/v1/jobs/{id}"))).send().await.unwrap().json().await.unwrap();
+        let j: Value = c
+            .get(s.url(&format!("/v1/jobs/{id}")))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
         if j["progress"]["epoch"].as_u64().unwrap_or(0) >= 2 {
             break;
         }
@@ -377,9 +755,23 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     assert_eq!(j["attempts"], 2);
     let events = read_events(&c, &s, &id, None, usize::MAX).await;
     assert!(events.iter().any(|e| e.1 == "resumed"));
-    let states: Vec<&str> = events.iter().filter(|e| e.1 == "state").map(|e| e.2["state"].as_str().unwrap()).collect();
-    assert_eq!(states, ["queued", "running", "queued", "running", "succeeded"]);
-    let bytes = c.get(s.url(&format!("/v1/jobs/{id}/mesh.glb"))).send().await.unwrap().bytes().await.unwrap();
+    let states: Vec<&str> = events
+        .iter()
+        .filter(|e| e.1 == "state")
+        .map(|e| e.2["state"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        states,
+        ["queued", "running", "queued", "running", "succeeded"]
+    );
+    let bytes = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
     let path = dir.path().join("after-crash.glb");
     std::fs::write(&path, bytes).unwrap();
     cssm::gltf_validator::assert_valid(&path);
@@ -391,14 +783,35 @@ async fn sigterm_stops_cleanly_and_the_running_job_resumes_after_restart() {
     let mut s = Server::start(dir.path(), &[]);
     let c = client();
     let (_, cloud) = upload(&c, &s, IGEA).await;
-    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 40, "refine_iterations": 1})).await;
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let r = create_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 40, "refine_iterations": 1}),
+    )
+    .await;
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     wait_state(&c, &s, &id, &["running"]).await;
     let status = s.terminate();
     assert!(status.success(), "exit status {status}");
     let s = Server::start(&s.data, &[]);
-    let j: Value = c.get(s.url(&format!("/v1/jobs/{id}"))).send().await.unwrap().json().await.unwrap();
-    assert!(matches!(j["state"].as_str().unwrap(), "queued" | "running" | "succeeded"), "{j}");
+    let j: Value = c
+        .get(s.url(&format!("/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        matches!(
+            j["state"].as_str().unwrap(),
+            "queued" | "running" | "succeeded"
+        ),
+        "{j}"
+    );
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
 }

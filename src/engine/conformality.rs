@@ -56,7 +56,12 @@ mod tests {
     #[test]
     fn a_step_with_the_input_on_the_synapse_is_conformal() {
         // d = 0 ⇒ λ1 = λ2 = 1 − α ⇒ Q = K = 1, E = 0.
-        let m = step_measures(DVec3::new(0.3, 0.1, 0.0), DVec3::new(0.3, 0.1, 0.0), 0.5, 0.2);
+        let m = step_measures(
+            DVec3::new(0.3, 0.1, 0.0),
+            DVec3::new(0.3, 0.1, 0.0),
+            0.5,
+            0.2,
+        );
         assert_eq!(m.q, 1.0);
         assert_eq!(m.k, 1.0);
         assert_eq!(m.e, 0.0);
@@ -85,15 +90,22 @@ mod tests {
 
     #[test]
     fn paper_identities_hold_q_and_k_at_least_one_e_nonnegative() {
-        for &(d, a, s) in &[(0.01f64, 0.01, 0.3), (1.0, 0.001, 0.1), (4.0, 0.9, 0.05), (1e-8, 0.01, 0.01)] {
+        for &(d, a, s) in &[
+            (0.01f64, 0.01, 0.3),
+            (1.0, 0.001, 0.1),
+            (4.0, 0.9, 0.05),
+            (1e-8, 0.01, 0.01),
+        ] {
             let x_rel = DVec3::new(d.sqrt(), 0.0, 0.0);
             let m = step_measures(x_rel, DVec3::ZERO, a, s);
             assert!(m.q >= 1.0 && m.k >= 1.0 && m.e >= 0.0);
             // General-n formula evaluated literally for n = 2 agrees with the reduced one.
             let (l1, l2) = eigenvalues(d, a, s);
             let n = 2.0f64;
-            let k_lit = (l2 * l2 + (n - 1.0) * l1 * l1).powf(n / 2.0) / (n.powf(n / 2.0) * l2 * l1.powf(n - 1.0));
-            let e_lit = (l2 * l2 + (n - 1.0) * l1 * l1).powf(n / 2.0) - n.powf(n / 2.0) * l2 * l1.powf(n - 1.0);
+            let k_lit = (l2 * l2 + (n - 1.0) * l1 * l1).powf(n / 2.0)
+                / (n.powf(n / 2.0) * l2 * l1.powf(n - 1.0));
+            let e_lit = (l2 * l2 + (n - 1.0) * l1 * l1).powf(n / 2.0)
+                - n.powf(n / 2.0) * l2 * l1.powf(n - 1.0);
             assert!((m.k - k_lit).abs() < 1e-12);
             assert!((m.e - e_lit).abs() < 1e-12);
         }

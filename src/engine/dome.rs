@@ -83,7 +83,10 @@ impl Dome {
     /// # Panics
     /// If `f` is outside that range; callers validate user input first.
     pub fn new(f: u32) -> Dome {
-        assert!((1..=MAX_FREQUENCY).contains(&f), "frequency {f} out of range 1..=128");
+        assert!(
+            (1..=MAX_FREQUENCY).contains(&f),
+            "frequency {f} out of range 1..=128"
+        );
         let (corners, faces) = icosahedron();
         let fu = f as usize;
         let mut positions: Vec<DVec3> = corners.clone();
@@ -124,7 +127,11 @@ impl Dome {
         let mut grid = vec![0u32; (fu + 1) * (fu + 1)];
         for face in &faces {
             let [a, b, c] = *face;
-            let (pa, pb, pc) = (corners[a as usize], corners[b as usize], corners[c as usize]);
+            let (pa, pb, pc) = (
+                corners[a as usize],
+                corners[b as usize],
+                corners[c as usize],
+            );
             // Grid point (i, j) is A + i/f (B - A) + j/f (C - A).
             for i in 0..=fu {
                 for j in 0..=fu - i {
@@ -135,7 +142,9 @@ impl Dome {
                     } else if i + j == fu {
                         edge_point(b, c, j)
                     } else {
-                        let p = pa + (pb - pa) * (i as f64 / f as f64) + (pc - pa) * (j as f64 / f as f64);
+                        let p = pa
+                            + (pb - pa) * (i as f64 / f as f64)
+                            + (pc - pa) * (j as f64 / f as f64);
                         positions.push(p.normalize());
                         (positions.len() - 1) as u32
                     };
@@ -154,7 +163,13 @@ impl Dome {
         }
         debug_assert_eq!(positions.len(), vertex_count(f));
         let (fans, ring) = ordered_fans(positions.len(), &triangles);
-        Dome { frequency: f, positions, triangles, fans, ring }
+        Dome {
+            frequency: f,
+            positions,
+            triangles,
+            fans,
+            ring,
+        }
     }
 
     pub fn vertex_count(&self) -> usize {
@@ -167,7 +182,10 @@ impl Dome {
         for t in &self.triangles {
             for e in 0..3 {
                 let (a, b) = (t[e] as usize, t[(e + 1) % 3] as usize);
-                sum += self.positions[a].dot(self.positions[b]).clamp(-1.0, 1.0).acos();
+                sum += self.positions[a]
+                    .dot(self.positions[b])
+                    .clamp(-1.0, 1.0)
+                    .acos();
                 n += 1;
             }
         }
@@ -246,7 +264,10 @@ mod tests {
         for &f in FREQS {
             let d = Dome::new(f);
             let edges = edge_counts(&d);
-            assert!(edges.values().all(|&c| c == 2), "non-manifold edge at f = {f}");
+            assert!(
+                edges.values().all(|&c| c == 2),
+                "non-manifold edge at f = {f}"
+            );
             let chi = d.positions.len() as i64 - edges.len() as i64 + d.triangles.len() as i64;
             assert_eq!(chi, 2, "Euler characteristic at f = {f}");
         }
@@ -307,7 +328,10 @@ mod tests {
                     assert!(s > 0.0);
                     turn += s.atan2(a.dot(b));
                 }
-                assert!((turn - std::f64::consts::TAU).abs() < 1e-6, "fan winds once");
+                assert!(
+                    (turn - std::f64::consts::TAU).abs() < 1e-6,
+                    "fan winds once"
+                );
             }
         }
     }

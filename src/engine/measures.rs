@@ -40,7 +40,12 @@ impl Summary {
         }
         v.sort_by(f64::total_cmp);
         let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
-        Summary { mean: v.iter().sum::<f64>() / v.len() as f64, p50: rank(0.5), p95: rank(0.95), max: v[v.len() - 1] }
+        Summary {
+            mean: v.iter().sum::<f64>() / v.len() as f64,
+            p50: rank(0.5),
+            p95: rank(0.95),
+            max: v[v.len() - 1],
+        }
     }
 }
 
@@ -60,7 +65,13 @@ pub struct PaperMeasures {
 }
 
 /// `Q_total`, `K_total`, `E_total` for normalized points and weights.
-pub fn paper_measures(dome: &Dome, weights: &[DVec3], points: &[DVec3], alpha: f64, sigma: f64) -> PaperMeasures {
+pub fn paper_measures(
+    dome: &Dome,
+    weights: &[DVec3],
+    points: &[DVec3],
+    alpha: f64,
+    sigma: f64,
+) -> PaperMeasures {
     let index = WinnerIndex::new(weights);
     let (q, k, e, outside) = points
         .par_iter()
@@ -73,7 +84,10 @@ pub fn paper_measures(dome: &Dome, weights: &[DVec3], points: &[DVec3], alpha: f
             let m2 = step_measures(xr, weights[ch.tri[2] as usize] - wc, alpha, sigma);
             (m1.q + m2.q, m1.k + m2.k, m1.e + m2.e, (!ch.inside) as u64)
         })
-        .reduce(|| (0.0, 0.0, 0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
+        .reduce(
+            || (0.0, 0.0, 0.0, 0),
+            |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
+        );
     let n = (2 * points.len()).max(1) as f64;
     PaperMeasures {
         Q_total: q / n,
@@ -172,8 +186,17 @@ pub fn distortion(sphere: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]])
             count[i as usize] += 1;
         }
     }
-    let per_vertex_qc = sum.iter().zip(&count).map(|(s, &c)| if c > 0 { s / c as f64 } else { 1.0 }).collect();
-    Distortion { quasi_conformal: Summary::of(&qc), log_area_ratio: Summary::of(&lar), degenerate_triangles: degenerate, per_vertex_qc }
+    let per_vertex_qc = sum
+        .iter()
+        .zip(&count)
+        .map(|(s, &c)| if c > 0 { s / c as f64 } else { 1.0 })
+        .collect();
+    Distortion {
+        quasi_conformal: Summary::of(&qc),
+        log_area_ratio: Summary::of(&lar),
+        degenerate_triangles: degenerate,
+        per_vertex_qc,
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -253,30 +276,50 @@ fn triangle_tree(positions: &[DVec3], triangles: &[[u32; 3]]) -> RTree<TreeTri> 
         triangles
             .iter()
             .enumerate()
-            .map(|(i, t)| TreeTri { v: t.map(|k| positions[k as usize]), index: i as u32 })
+            .map(|(i, t)| TreeTri {
+                v: t.map(|k| positions[k as usize]),
+                index: i as u32,
+            })
             .collect(),
     )
 }
 
 /// For every point, the nearest triangle of the mesh and the closest point on it
 /// (`(u32::MAX, point)` for an empty mesh).
-pub fn closest_on_mesh(points: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<(u32, DVec3)> {
+pub fn closest_on_mesh(
+    points: &[DVec3],
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+) -> Vec<(u32, DVec3)> {
     let tree = triangle_tree(positions, triangles);
     points
         .par_iter()
         .map(|p| match tree.nearest_neighbor(&p.to_array()) {
-            Some(t) => (t.index, closest_point_on_triangle(t.v[0], t.v[1], t.v[2], *p)),
+            Some(t) => (
+                t.index,
+                closest_point_on_triangle(t.v[0], t.v[1], t.v[2], *p),
+            ),
             None => (u32::MAX, *p),
         })
         .collect()
 }
 
 /// Distances from every point to a mesh surface (point-to-triangle).
-pub fn point_to_mesh_distances(points: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+pub fn point_to_mesh_distances(
+    points: &[DVec3],
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+) -> Vec<f64> {
     closest_on_mesh(points, positions, triangles)
         .iter()
         .zip(points)
-        .map(|((t, q), p)| if *t == u32::MAX { f64::INFINITY } else { (*q - *p).length() })
+        .map(|((t, q), p)| {
+            if *t == u32::MAX {
+                f64::INFINITY
+            } else {
+                (*q - *p).length()
+            }
+        })
         .collect()
 }
 
@@ -285,7 +328,11 @@ pub fn nearest_point_distances(queries: &[DVec3], cloud: &[DVec3]) -> Vec<f64> {
     let tree = RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect());
     queries
         .par_iter()
-        .map(|q| tree.nearest_neighbor(&q.to_array()).map(|n| (DVec3::from_array(*n) - *q).length()).unwrap_or(f64::INFINITY))
+        .map(|q| {
+            tree.nearest_neighbor(&q.to_array())
+                .map(|n| (DVec3::from_array(*n) - *q).length())
+                .unwrap_or(f64::INFINITY)
+        })
         .collect()
 }
 
@@ -306,7 +353,16 @@ impl FitSide {
     fn of(d: &[f64], diag: f64) -> FitSide {
         let s = Summary::of(d);
         let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
-        FitSide { mean: s.mean, rms, p95: s.p95, max: s.max, mean_rel: s.mean / diag, rms_rel: rms / diag, p95_rel: s.p95 / diag, max_rel: s.max / diag }
+        FitSide {
+            mean: s.mean,
+            rms,
+            p95: s.p95,
+            max: s.max,
+            mean_rel: s.mean / diag,
+            rms_rel: rms / diag,
+            p95_rel: s.p95 / diag,
+            max_rel: s.max / diag,
+        }
     }
 }
 
@@ -327,7 +383,10 @@ pub struct Fit {
 
 /// Length of the diagonal of the axis-aligned bounding box.
 pub fn bbox_diagonal(points: &[DVec3]) -> f64 {
-    let (lo, hi) = points.iter().fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(l, h), &p| (l.min(p), h.max(p)));
+    let (lo, hi) = points.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(l, h), &p| (l.min(p), h.max(p)),
+    );
     (hi - lo).length()
 }
 
@@ -336,7 +395,8 @@ pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit 
     let diag = bbox_diagonal(cloud).max(f64::MIN_POSITIVE);
     let c2m_d = point_to_mesh_distances(cloud, positions, triangles);
     let m2c_d = nearest_point_distances(positions, cloud);
-    let pooled = (c2m_d.iter().sum::<f64>() + m2c_d.iter().sum::<f64>()) / (c2m_d.len() + m2c_d.len()).max(1) as f64;
+    let pooled = (c2m_d.iter().sum::<f64>() + m2c_d.iter().sum::<f64>())
+        / (c2m_d.len() + m2c_d.len()).max(1) as f64;
     Fit {
         cloud_to_mesh: FitSide::of(&c2m_d, diag),
         mesh_to_cloud: FitSide::of(&m2c_d, diag),
@@ -398,7 +458,10 @@ pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
     for (ti, t) in triangles.iter().enumerate() {
         for e in 0..3 {
             let (a, b) = (t[e], t[(e + 1) % 3]);
-            edges.entry((a.min(b), a.max(b))).or_default().push(ti as u32);
+            edges
+                .entry((a.min(b), a.max(b)))
+                .or_default()
+                .push(ti as u32);
         }
     }
     let closed = edges.values().all(|v| v.len() == 2);
@@ -409,7 +472,10 @@ pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
     };
     let folded_edges = edges
         .values()
-        .filter(|v| v.len() == 2 && normal(&triangles[v[0] as usize]).dot(normal(&triangles[v[1] as usize])) < -0.5)
+        .filter(|v| {
+            v.len() == 2
+                && normal(&triangles[v[0] as usize]).dot(normal(&triangles[v[1] as usize])) < -0.5
+        })
         .count();
     let tree = triangle_tree(positions, triangles);
     let self_intersecting_pairs = tree
@@ -420,7 +486,11 @@ pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
             let ta = &triangles[tri.index as usize];
             tree.locate_in_envelope_intersecting(&tri.envelope())
                 .filter(|other| other.index > tri.index)
-                .filter(|other| !triangles[other.index as usize].iter().any(|i| ta.contains(i)))
+                .filter(|other| {
+                    !triangles[other.index as usize]
+                        .iter()
+                        .any(|i| ta.contains(i))
+                })
                 .filter(|other| triangles_intersect(tri.v, other.v))
                 .count()
         })
@@ -485,7 +555,10 @@ mod tests {
         assert_eq!(topo.self_intersecting_pairs, 0);
         assert_eq!(topo.folded_edges, 0);
         let ang = angles(&d.positions, &d.positions, &d.triangles);
-        assert_eq!(ang.histogram_5deg.iter().sum::<u64>(), 3 * d.triangles.len() as u64);
+        assert_eq!(
+            ang.histogram_5deg.iter().sum::<u64>(),
+            3 * d.triangles.len() as u64
+        );
         assert!(ang.angle_distortion_deg.max < 1e-9);
     }
 
@@ -516,7 +589,11 @@ mod tests {
         let cloud: Vec<DVec3> = fine.positions.iter().map(|p| *p * 2.0).collect();
         let f = fit(&cloud, &mesh, &d.triangles);
         let edge = 2.0 * d.mean_edge_angle();
-        assert!(f.cloud_to_mesh.max <= edge * edge / 2.0, "{:?}", f.cloud_to_mesh);
+        assert!(
+            f.cloud_to_mesh.max <= edge * edge / 2.0,
+            "{:?}",
+            f.cloud_to_mesh
+        );
         assert!(f.cloud_to_mesh.mean > 0.0);
         // A cloud point strictly above a triangle's centre at known height.
         let t = d.triangles[0].map(|i| mesh[i as usize]);

@@ -19,13 +19,22 @@ impl Normalization {
     /// clouds before training, so this only keeps the function total).
     pub fn of(points: &[DVec3]) -> Normalization {
         if points.is_empty() {
-            return Normalization { centroid: DVec3::ZERO, scale: 1.0 };
+            return Normalization {
+                centroid: DVec3::ZERO,
+                scale: 1.0,
+            };
         }
         // Kahan-free but order-fixed summation: deterministic for a given input.
         let sum = points.iter().fold(DVec3::ZERO, |a, &p| a + p);
         let centroid = sum / points.len() as f64;
-        let r = points.iter().map(|&p| (p - centroid).length()).fold(0.0, f64::max);
-        Normalization { centroid, scale: if r > 0.0 && r.is_finite() { r } else { 1.0 } }
+        let r = points
+            .iter()
+            .map(|&p| (p - centroid).length())
+            .fold(0.0, f64::max);
+        Normalization {
+            centroid,
+            scale: if r > 0.0 && r.is_finite() { r } else { 1.0 },
+        }
     }
 
     #[inline]
@@ -53,7 +62,12 @@ mod tests {
 
     #[test]
     fn normalized_cloud_has_zero_centroid_and_unit_radius() {
-        let pts = vec![DVec3::new(10.0, 0.0, 0.0), DVec3::new(12.0, 0.0, 0.0), DVec3::new(11.0, 3.0, 0.0), DVec3::new(11.0, -3.0, 4.0)];
+        let pts = vec![
+            DVec3::new(10.0, 0.0, 0.0),
+            DVec3::new(12.0, 0.0, 0.0),
+            DVec3::new(11.0, 3.0, 0.0),
+            DVec3::new(11.0, -3.0, 4.0),
+        ];
         let t = Normalization::of(&pts);
         let n = t.normalize_all(&pts);
         let c = n.iter().fold(DVec3::ZERO, |a, &p| a + p) / n.len() as f64;

@@ -48,12 +48,19 @@ impl Params {
             snapshot_every: 0,
         };
         match p {
-            Preset::Paper => Params { frequency: 16, train: paper_train, refine: RefineParams::OFF },
+            Preset::Paper => Params {
+                frequency: 16,
+                train: paper_train,
+                refine: RefineParams::OFF,
+            },
             // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
             // as in the paper's hole, noise and mixed-cloud runs), then the fitting stage.
             Preset::Default => Params {
                 frequency: 16,
-                train: TrainParams { sigma: (0.3, 0.03), ..paper_train },
+                train: TrainParams {
+                    sigma: (0.3, 0.03),
+                    ..paper_train
+                },
                 refine: RefineParams::DEFAULT,
             },
         }
@@ -83,7 +90,10 @@ pub enum Event<'a> {
     /// `mean_winner_distance` in the cloud's units.
     Progress(Progress),
     /// Snapshot mesh vertices in the cloud's original coordinates.
-    Snapshot { epoch: u32, weights: Vec<DVec3> },
+    Snapshot {
+        epoch: u32,
+        weights: Vec<DVec3>,
+    },
     Checkpoint(&'a Checkpoint),
 }
 
@@ -134,12 +144,20 @@ pub enum ReconstructError {
     #[error("frequency {0} is outside 1..=128")]
     Frequency(u32),
     #[error("invalid parameter {field}: {message}")]
-    Invalid { field: &'static str, message: String },
+    Invalid {
+        field: &'static str,
+        message: String,
+    },
 }
 
 /// Checks parameter ranges; the service and the CLI call this before queueing work.
 pub fn validate(params: &Params) -> Result<(), ReconstructError> {
-    let bad = |field, message: &str| Err(ReconstructError::Invalid { field, message: message.to_string() });
+    let bad = |field, message: &str| {
+        Err(ReconstructError::Invalid {
+            field,
+            message: message.to_string(),
+        })
+    };
     if !(1..=dome::MAX_FREQUENCY).contains(&params.frequency) {
         return Err(ReconstructError::Frequency(params.frequency));
     }
@@ -181,23 +199,40 @@ pub fn reconstruct(
     let dome = Dome::new(params.frequency);
     let v = dome.vertex_count();
     let start = match start {
-        Start::Sphere => Checkpoint { epoch: 0, weights: dome.positions.clone(), log_m: vec![0.0; v] },
-        Start::Weights(w) => Checkpoint { epoch: 0, weights: normalization.normalize_all(&w), log_m: vec![0.0; v] },
+        Start::Sphere => Checkpoint {
+            epoch: 0,
+            weights: dome.positions.clone(),
+            log_m: vec![0.0; v],
+        },
+        Start::Weights(w) => Checkpoint {
+            epoch: 0,
+            weights: normalization.normalize_all(&w),
+            log_m: vec![0.0; v],
+        },
         Start::Resume(ck) => ck,
     };
 
     on_event(Event::Stage(Stage::Training));
     let scale = normalization.scale;
-    let trained = train::train(&dome, &points, &params.train, start, cancel, progress_interval, &mut |ev| match ev {
-        train::Event::Progress(mut p) => {
-            p.mean_winner_distance *= scale;
-            on_event(Event::Progress(p));
-        }
-        train::Event::Snapshot { epoch, weights } => {
-            on_event(Event::Snapshot { epoch, weights: normalization.denormalize_all(weights) })
-        }
-        train::Event::EpochEnd(ck) => on_event(Event::Checkpoint(ck)),
-    })?;
+    let trained = train::train(
+        &dome,
+        &points,
+        &params.train,
+        start,
+        cancel,
+        progress_interval,
+        &mut |ev| match ev {
+            train::Event::Progress(mut p) => {
+                p.mean_winner_distance *= scale;
+                on_event(Event::Progress(p));
+            }
+            train::Event::Snapshot { epoch, weights } => on_event(Event::Snapshot {
+                epoch,
+                weights: normalization.denormalize_all(weights),
+            }),
+            train::Event::EpochEnd(ck) => on_event(Event::Checkpoint(ck)),
+        },
+    )?;
     let train_s = began.elapsed().as_secs_f64();
 
     let mut weights = trained.weights;
@@ -214,7 +249,13 @@ pub fn reconstruct(
     let t_measure = Instant::now();
     let vertices = normalization.denormalize_all(&weights);
     let measures = Measures {
-        paper: measures::paper_measures(&dome, &weights, &points, trained.final_alpha, trained.final_sigma),
+        paper: measures::paper_measures(
+            &dome,
+            &weights,
+            &points,
+            trained.final_alpha,
+            trained.final_sigma,
+        ),
         distortion: measures::distortion(&dome.positions, &vertices, &dome.triangles),
         angles: measures::angles(&dome.positions, &vertices, &dome.triangles),
         fit: measures::fit(cloud, &vertices, &dome.triangles),
@@ -228,6 +269,12 @@ pub fn reconstruct(
         weights_normalized: weights,
         log_m: trained.log_m,
         measures,
-        timing: Timing { train_s, refine_s, measures_s, total_s: began.elapsed().as_secs_f64(), steps: trained.steps },
+        timing: Timing {
+            train_s,
+            refine_s,
+            measures_s,
+            total_s: began.elapsed().as_secs_f64(),
+            steps: trained.steps,
+        },
     })
 }

@@ -31,8 +31,8 @@ use super::dome::Dome;
 use rayon::prelude::*;
 
 use super::fan::{closest_point_on_triangle, project_barycentric};
-use super::normals::vertex_normals;
 use super::measures::closest_on_mesh;
+use super::normals::vertex_normals;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RefineParams {
@@ -46,25 +46,47 @@ pub struct RefineParams {
 }
 
 impl RefineParams {
-    pub const OFF: RefineParams = RefineParams { iterations: 0, ..RefineParams::DEFAULT };
+    pub const OFF: RefineParams = RefineParams {
+        iterations: 0,
+        ..RefineParams::DEFAULT
+    };
     /// The default schedule's stage (measured on Igea at f = 16; see the README).
-    pub const DEFAULT: RefineParams = RefineParams { iterations: 30, step: 1.0, smoothing: (0.2, 0.0) };
+    pub const DEFAULT: RefineParams = RefineParams {
+        iterations: 30,
+        step: 1.0,
+        smoothing: (0.2, 0.0),
+    };
 }
 
 /// Runs the stage on normalized weights in place. Returns `false` if cancelled.
-pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &RefineParams, cancel: &AtomicBool, mut on_iteration: impl FnMut(u32)) -> bool {
+pub fn refine(
+    dome: &Dome,
+    points: &[DVec3],
+    weights: &mut [DVec3],
+    params: &RefineParams,
+    cancel: &AtomicBool,
+    mut on_iteration: impl FnMut(u32),
+) -> bool {
     let tris = &dome.triangles;
     let mut last: Vec<u32> = Vec::new();
     for it in 0..params.iterations {
         if cancel.load(Ordering::Relaxed) {
             return false;
         }
-        let frac = if params.iterations > 1 { it as f64 / (params.iterations - 1) as f64 } else { 1.0 };
+        let frac = if params.iterations > 1 {
+            it as f64 / (params.iterations - 1) as f64
+        } else {
+            1.0
+        };
         let smoothing = params.smoothing.0 + (params.smoothing.1 - params.smoothing.0) * frac;
         let normals = vertex_normals(weights, tris);
         let mut num = vec![DVec3::ZERO; weights.len()];
         let mut den = vec![0.0f64; weights.len()];
-        let nearest = if it == 0 { closest_on_mesh(points, weights, tris) } else { walk_to_closest(dome, points, weights, &last) };
+        let nearest = if it == 0 {
+            closest_on_mesh(points, weights, tris)
+        } else {
+            walk_to_closest(dome, points, weights, &last)
+        };
         last = nearest.iter().map(|&(t, _)| t).collect();
         for (&(t, q), p) in nearest.iter().zip(points) {
             if t == u32::MAX {
@@ -72,7 +94,9 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
             }
             let tri = tris[t as usize];
             let [a, b, c] = tri.map(|i| weights[i as usize]);
-            let bary = project_barycentric(a, b, c, q).map(|(l, _)| l.map(|x| x.clamp(0.0, 1.0))).unwrap_or([1.0 / 3.0; 3]);
+            let bary = project_barycentric(a, b, c, q)
+                .map(|(l, _)| l.map(|x| x.clamp(0.0, 1.0)))
+                .unwrap_or([1.0 / 3.0; 3]);
             for k in 0..3 {
                 let v = tri[k] as usize;
                 let weight = bary[k] * bary[k];
@@ -89,7 +113,12 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
             if den[v] > 1e-12 {
                 // No vertex moves more than a third of its mean ring edge per iteration:
                 // a longer step can carry it across a neighbour and fold the fan.
-                let reach = ring.iter().map(|&j| (old[j as usize] - old[v]).length()).sum::<f64>() / ring.len() as f64 / 3.0;
+                let reach = ring
+                    .iter()
+                    .map(|&j| (old[j as usize] - old[v]).length())
+                    .sum::<f64>()
+                    / ring.len() as f64
+                    / 3.0;
                 let data = (num[v] / den[v] * params.step).clamp_length_max(reach);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing;
                 weights[v] = old[v] + data + tangential;
@@ -109,7 +138,12 @@ pub fn refine(dome: &Dome, points: &[DVec3], weights: &mut [DVec3], params: &Ref
 /// iterations, so this is the exact answer almost always and costs ~20 point-triangle tests
 /// instead of a tree search; it is a heuristic used only by this stage (the reported fit is
 /// always measured exactly, by [`closest_on_mesh`]).
-fn walk_to_closest(dome: &Dome, points: &[DVec3], weights: &[DVec3], start: &[u32]) -> Vec<(u32, DVec3)> {
+fn walk_to_closest(
+    dome: &Dome,
+    points: &[DVec3],
+    weights: &[DVec3],
+    start: &[u32],
+) -> Vec<(u32, DVec3)> {
     let tris = &dome.triangles;
     points
         .par_iter()
@@ -186,9 +220,23 @@ mod tests {
         let dome = Dome::new(6);
         let points: Vec<DVec3> = Dome::new(30).positions;
         let mut w: Vec<DVec3> = dome.positions.iter().map(|p| *p * 0.9).collect();
-        let params = RefineParams { iterations: 10, step: 1.0, smoothing: (0.5, 0.5) };
-        assert!(refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {}));
-        let worst = w.iter().map(|p| (p.length() - 1.0).abs()).fold(0.0, f64::max);
+        let params = RefineParams {
+            iterations: 10,
+            step: 1.0,
+            smoothing: (0.5, 0.5),
+        };
+        assert!(refine(
+            &dome,
+            &points,
+            &mut w,
+            &params,
+            &AtomicBool::new(false),
+            |_| {}
+        ));
+        let worst = w
+            .iter()
+            .map(|p| (p.length() - 1.0).abs())
+            .fold(0.0, f64::max);
         // Flat triangles through a unit sphere: vertices settle slightly outside, by less than
         // the triangles' sagitta (edge ≈ 0.19 ⇒ sagitta ≈ edge²/8 ≈ 0.0045).
         assert!(worst < 0.006, "worst radial error {worst}");
@@ -198,10 +246,25 @@ mod tests {
     fn vertices_without_data_are_smoothed_not_left_behind() {
         let dome = Dome::new(5);
         // Only the upper hemisphere is sampled.
-        let points: Vec<DVec3> = Dome::new(25).positions.into_iter().filter(|p| p.z > 0.2).collect();
+        let points: Vec<DVec3> = Dome::new(25)
+            .positions
+            .into_iter()
+            .filter(|p| p.z > 0.2)
+            .collect();
         let mut w = dome.positions.clone();
-        let params = RefineParams { iterations: 5, step: 1.0, smoothing: (0.5, 0.5) };
-        refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {});
+        let params = RefineParams {
+            iterations: 5,
+            step: 1.0,
+            smoothing: (0.5, 0.5),
+        };
+        refine(
+            &dome,
+            &points,
+            &mut w,
+            &params,
+            &AtomicBool::new(false),
+            |_| {},
+        );
         assert!(w.iter().all(|p| p.is_finite()));
         assert!(w.iter().all(|p| p.length() < 1.1));
     }

@@ -1590,7 +1590,10 @@ mod tests {
             // finite difference. Conformality is measured where the image is resolvable.
             let w = m.map(z);
             let e3 = DVec2::new(0.5, 3f64.sqrt() / 2.0);
-            if ![DVec2::ZERO, DVec2::X, e3].iter().all(|v| (w - *v).length() > 1e-4) {
+            if ![DVec2::ZERO, DVec2::X, e3]
+                .iter()
+                .all(|v| (w - *v).length() > 1e-4)
+            {
                 continue;
             }
             let h = 1e-4 * size(p);
@@ -1639,4 +1642,3 @@ mod tests {
         println!("beta: {:?} per call {acc}", t.elapsed() / n as u32);
     }
 }
-

@@ -36,12 +36,18 @@ fn is_multipart(headers: &HeaderMap) -> bool {
 }
 
 fn content_type(headers: &HeaderMap) -> String {
-    headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_ascii_lowercase()
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_ascii_lowercase()
 }
 
 async fn multipart(req: Request, state: &AppState) -> ApiResult<Multipart> {
     use axum::extract::FromRequest;
-    Multipart::from_request(req, state).await.map_err(|e| Problem::bad_request(format!("malformed multipart request: {e}")))
+    Multipart::from_request(req, state)
+        .await
+        .map_err(|e| Problem::bad_request(format!("malformed multipart request: {e}")))
 }
 
 fn created(location: String, status: StatusCode, body: Value) -> Response {
@@ -53,13 +59,21 @@ fn created(location: String, status: StatusCode, body: Value) -> Response {
 }
 
 /// `POST /v1/clouds`: the body is the file, or a multipart form with a `file` field.
-pub async fn upload_cloud(State(state): State<AppState>, Query(q): Query<FormatQuery>, req: Request) -> ApiResult<Response> {
+pub async fn upload_cloud(
+    State(state): State<AppState>,
+    Query(q): Query<FormatQuery>,
+    req: Request,
+) -> ApiResult<Response> {
     let format = parse_format(q.format.as_deref())?;
     let headers = req.headers().clone();
     let (row, new) = if is_multipart(&headers) {
         let mut mp = multipart(req, &state).await?;
         let mut found = None;
-        while let Some(field) = mp.next_field().await.map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))? {
+        while let Some(field) = mp
+            .next_field()
+            .await
+            .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
+        {
             if field.name() == Some("file") {
                 found = Some(store_cloud(&state, field, format).await?);
                 break;
@@ -70,25 +84,57 @@ pub async fn upload_cloud(State(state): State<AppState>, Query(q): Query<FormatQ
         let ct = content_type(&headers);
         // curl's --data-binary labels the body application/x-www-form-urlencoded unless told
         // otherwise; the bytes are the file either way, so accept that too.
-        if !(ct.is_empty() || ct.starts_with("application/octet-stream") || ct.starts_with("application/x-www-form-urlencoded")) {
-            return Err(Problem::unsupported_media(format!("send the file as application/octet-stream or multipart/form-data, not {ct:?}")));
+        if !(ct.is_empty()
+            || ct.starts_with("application/octet-stream")
+            || ct.starts_with("application/x-www-form-urlencoded"))
+        {
+            return Err(Problem::unsupported_media(format!(
+                "send the file as application/octet-stream or multipart/form-data, not {ct:?}"
+            )));
         }
         store_cloud(&state, req.into_body().into_data_stream(), format).await?
     };
-    let status = if new { StatusCode::CREATED } else { StatusCode::OK };
-    Ok(created(format!("/v1/clouds/{}", row.id), status, json!(CloudView::from(&row))))
+    let status = if new {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    Ok(created(
+        format!("/v1/clouds/{}", row.id),
+        status,
+        json!(CloudView::from(&row)),
+    ))
 }
 
-pub async fn get_cloud(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    let row = state.jobs.db.cloud(&id).await?.ok_or_else(|| Problem::not_found("cloud", &id))?;
+pub async fn get_cloud(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<Value>> {
+    let row = state
+        .jobs
+        .db
+        .cloud(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found("cloud", &id))?;
     Ok(Json(json!(CloudView::from(&row))))
 }
 
-pub async fn delete_cloud(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<StatusCode> {
-    let row = state.jobs.db.cloud(&id).await?.ok_or_else(|| Problem::not_found("cloud", &id))?;
+pub async fn delete_cloud(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<StatusCode> {
+    let row = state
+        .jobs
+        .db
+        .cloud(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found("cloud", &id))?;
     match state.jobs.db.delete_cloud(&id).await? {
         None => Err(Problem::not_found("cloud", &id)),
-        Some(false) => Err(Problem::conflict("cloud-in-use", "a queued or running job uses this cloud")),
+        Some(false) => Err(Problem::conflict(
+            "cloud-in-use",
+            "a queued or running job uses this cloud",
+        )),
         Some(true) => {
             let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
             Ok(StatusCode::NO_CONTENT)
@@ -125,8 +171,14 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
         let field = e.path().to_string();
         let inner = e.into_inner();
         match inner.classify() {
-            serde_json::error::Category::Data if field == "." => Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", format!("invalid job parameters: {inner}")),
-            serde_json::error::Category::Data => Problem::invalid(&field, format!("{field}: {inner}")),
+            serde_json::error::Category::Data if field == "." => Problem::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid-parameter",
+                format!("invalid job parameters: {inner}"),
+            ),
+            serde_json::error::Category::Data => {
+                Problem::invalid(&field, format!("{field}: {inner}"))
+            }
             _ => Problem::bad_request(format!("the body is not valid JSON: {inner}")),
         }
     })
@@ -136,17 +188,32 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
 fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
     let mut p = Params::preset(r.preset.unwrap_or(Preset::Default));
     if r.frequency.is_some() && r.target_vertices.is_some() {
-        return Err(Problem::invalid("frequency", "give frequency or target_vertices, not both"));
+        return Err(Problem::invalid(
+            "frequency",
+            "give frequency or target_vertices, not both",
+        ));
     }
     if let Some(f) = r.frequency {
         p.frequency = f;
     }
     if let Some(n) = r.target_vertices {
-        p.frequency = dome::frequency_for_vertices(n).ok_or_else(|| Problem::invalid("target_vertices", format!("{n} vertices exceed the largest dome")))?;
+        p.frequency = dome::frequency_for_vertices(n).ok_or_else(|| {
+            Problem::invalid(
+                "target_vertices",
+                format!("{n} vertices exceed the largest dome"),
+            )
+        })?;
     }
     let cfg = &state.config;
     if p.frequency > cfg.max_frequency {
-        return Err(Problem::invalid("frequency", format!("frequency {} exceeds the limit of {}", p.frequency, cfg.max_frequency)).with_limit("max_frequency"));
+        return Err(Problem::invalid(
+            "frequency",
+            format!(
+                "frequency {} exceeds the limit of {}",
+                p.frequency, cfg.max_frequency
+            ),
+        )
+        .with_limit("max_frequency"));
     }
     if let Some(m) = r.method {
         p.train.method = m;
@@ -158,7 +225,14 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
         p.train.epochs = e;
     }
     if p.train.epochs > cfg.max_epochs {
-        return Err(Problem::invalid("epochs", format!("{} epochs exceed the limit of {}", p.train.epochs, cfg.max_epochs)).with_limit("max_epochs"));
+        return Err(Problem::invalid(
+            "epochs",
+            format!(
+                "{} epochs exceed the limit of {}",
+                p.train.epochs, cfg.max_epochs
+            ),
+        )
+        .with_limit("max_epochs"));
     }
     if p.train.epochs == 0 {
         return Err(Problem::invalid("epochs", "at least 1 epoch"));
@@ -179,11 +253,18 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
         p.train.snapshot_every = k;
     }
     if let Some(i) = r.refine_iterations {
-        p.refine = RefineParams { iterations: i, ..RefineParams::DEFAULT };
+        p.refine = RefineParams {
+            iterations: i,
+            ..RefineParams::DEFAULT
+        };
     }
     validate(&p).map_err(|e| match e {
-        crate::engine::reconstruct::ReconstructError::Invalid { field, message } => Problem::invalid(field, format!("{field}: {message}")),
-        crate::engine::reconstruct::ReconstructError::Frequency(f) => Problem::invalid("frequency", format!("frequency {f} is outside 1..=128")),
+        crate::engine::reconstruct::ReconstructError::Invalid { field, message } => {
+            Problem::invalid(field, format!("{field}: {message}"))
+        }
+        crate::engine::reconstruct::ReconstructError::Frequency(f) => {
+            Problem::invalid("frequency", format!("frequency {f} is outside 1..=128"))
+        }
         other => Problem::invalid("params", other.to_string()),
     })?;
     Ok(p)
@@ -191,7 +272,11 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
 
 /// The job resource as the API shows it.
 async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
-    let parse = |s: &Option<String>| s.as_deref().and_then(|t| serde_json::from_str::<Value>(t).ok()).unwrap_or(Value::Null);
+    let parse = |s: &Option<String>| {
+        s.as_deref()
+            .and_then(|t| serde_json::from_str::<Value>(t).ok())
+            .unwrap_or(Value::Null)
+    };
     let mut artifacts = serde_json::Map::new();
     for a in state.jobs.db.artifacts(&j.id).await? {
         artifacts.insert(a.name.clone(), json!({"url": format!("/v1/jobs/{}/{}", j.id, a.name), "bytes": a.bytes, "sha256": a.sha256, "content_type": a.content_type}));
@@ -223,19 +308,37 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
     if state.is_shutting_down() {
         return Err(Problem::unavailable("the server is shutting down"));
     }
-    let cloud_id = req.cloud_id.clone().ok_or_else(|| Problem::invalid("cloud_id", "cloud_id is required"))?;
+    let cloud_id = req
+        .cloud_id
+        .clone()
+        .ok_or_else(|| Problem::invalid("cloud_id", "cloud_id is required"))?;
     let params = resolve(state, &req)?;
     if state.jobs.db.cloud(&cloud_id).await?.is_none() {
-        return Err(Problem::invalid("cloud_id", format!("no cloud with id {cloud_id:?}")));
+        return Err(Problem::invalid(
+            "cloud_id",
+            format!("no cloud with id {cloud_id:?}"),
+        ));
     }
     if let Some(init) = &req.init_job_id {
-        let j = state.jobs.db.job(init).await?.ok_or_else(|| Problem::invalid("init_job_id", format!("no job with id {init:?}")))?;
+        let j =
+            state.jobs.db.job(init).await?.ok_or_else(|| {
+                Problem::invalid("init_job_id", format!("no job with id {init:?}"))
+            })?;
         if j.state != "succeeded" {
-            return Err(Problem::conflict("init-job-not-finished", format!("job {init} is {}, not succeeded", j.state)));
+            return Err(Problem::conflict(
+                "init-job-not-finished",
+                format!("job {init} is {}, not succeeded", j.state),
+            ));
         }
         let jp: Params = serde_json::from_str(&j.params).map_err(Problem::internal)?;
         if jp.frequency != params.frequency {
-            return Err(Problem::invalid("init_job_id", format!("job {init} has frequency {}, this job asks for {}", jp.frequency, params.frequency)));
+            return Err(Problem::invalid(
+                "init_job_id",
+                format!(
+                    "job {init} has frequency {}, this job asks for {}",
+                    jp.frequency, params.frequency
+                ),
+            ));
         }
     }
     let row = JobRow {
@@ -257,12 +360,30 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
         finished_at: None,
         version: 0,
     };
-    if !state.jobs.db.insert_job(&row, state.config.queue_capacity, &json!({"state": "queued"}).to_string()).await? {
+    if !state
+        .jobs
+        .db
+        .insert_job(
+            &row,
+            state.config.queue_capacity,
+            &json!({"state": "queued"}).to_string(),
+        )
+        .await?
+    {
         return Err(Problem::queue_full(5));
     }
     state.jobs.poke();
-    let stored = state.jobs.db.job(&row.id).await?.ok_or_else(|| Problem::internal("job vanished"))?;
-    Ok(created(format!("/v1/jobs/{}", row.id), StatusCode::ACCEPTED, job_view(state, &stored).await?))
+    let stored = state
+        .jobs
+        .db
+        .job(&row.id)
+        .await?
+        .ok_or_else(|| Problem::internal("job vanished"))?;
+    Ok(created(
+        format!("/v1/jobs/{}", row.id),
+        StatusCode::ACCEPTED,
+        job_view(state, &stored).await?,
+    ))
 }
 
 /// `POST /v1/jobs`: JSON parameters, or multipart with a `file` and a `params` part.
@@ -271,30 +392,49 @@ pub async fn create_job(State(state): State<AppState>, req: Request) -> ApiResul
     if is_multipart(&headers) {
         let mut mp = multipart(req, &state).await?;
         let (mut cloud, mut params) = (None, None);
-        while let Some(field) = mp.next_field().await.map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))? {
+        while let Some(field) = mp
+            .next_field()
+            .await
+            .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
+        {
             match field.name() {
                 Some("file") => cloud = Some(store_cloud(&state, field, None).await?.0),
                 Some("params") => {
-                    let bytes = field.bytes().await.map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?;
+                    let bytes = field.bytes().await.map_err(|e| {
+                        Problem::bad_request(format!("malformed multipart body: {e}"))
+                    })?;
                     params = Some(parse_job_request(&bytes)?);
                 }
-                Some(other) => return Err(Problem::invalid(other, format!("unknown form field {other:?}; expected `file` and `params`"))),
+                Some(other) => {
+                    return Err(Problem::invalid(
+                        other,
+                        format!("unknown form field {other:?}; expected `file` and `params`"),
+                    ))
+                }
                 None => return Err(Problem::bad_request("a form field has no name")),
             }
         }
-        let cloud = cloud.ok_or_else(|| Problem::invalid("file", "the multipart form has no `file` field"))?;
+        let cloud = cloud
+            .ok_or_else(|| Problem::invalid("file", "the multipart form has no `file` field"))?;
         let mut r = params.unwrap_or_default();
         if r.cloud_id.is_some() {
-            return Err(Problem::invalid("cloud_id", "give either a file or a cloud_id, not both"));
+            return Err(Problem::invalid(
+                "cloud_id",
+                "give either a file or a cloud_id, not both",
+            ));
         }
         r.cloud_id = Some(cloud.id);
         return create_job_from(&state, r).await;
     }
     let ct = content_type(&headers);
     if !ct.starts_with("application/json") {
-        return Err(Problem::unsupported_media(format!("send the job as application/json or multipart/form-data, not {ct:?}")));
+        return Err(Problem::unsupported_media(format!(
+            "send the job as application/json or multipart/form-data, not {ct:?}"
+        )));
     }
-    let bytes = axum::body::to_bytes(req.into_body(), 1 << 20).await.map_err(|_| Problem::too_large("json_body", "the JSON body exceeds 1 MiB"))?;
+    let bytes = axum::body::to_bytes(req.into_body(), 1 << 20)
+        .await
+        .map_err(|_| Problem::too_large("json_body", "the JSON body exceeds 1 MiB"))?;
     create_job_from(&state, parse_job_request(&bytes)?).await
 }
 
@@ -306,12 +446,26 @@ fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
     headers
         .get(header::IF_NONE_MATCH)
         .and_then(|v| v.to_str().ok())
-        .map(|v| v.split(',').any(|t| { let t = t.trim(); t == "*" || t == etag || t.strip_prefix("W/") == Some(etag) }))
+        .map(|v| {
+            v.split(',').any(|t| {
+                let t = t.trim();
+                t == "*" || t == etag || t.strip_prefix("W/") == Some(etag)
+            })
+        })
         .unwrap_or(false)
 }
 
-pub async fn get_job(State(state): State<AppState>, Path(id): Path<String>, headers: HeaderMap) -> ApiResult<Response> {
-    let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+pub async fn get_job(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    let j = state
+        .jobs
+        .db
+        .job(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found("job", &id))?;
     let etag = job_etag(&j);
     let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
     if etag_matches(&headers, &etag) {
@@ -321,7 +475,8 @@ pub async fn get_job(State(state): State<AppState>, Path(id): Path<String>, head
     }
     let mut resp = Json(job_view(&state, &j).await?).into_response();
     resp.headers_mut().insert(header::ETAG, tag);
-    resp.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    resp.headers_mut()
+        .insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
     Ok(resp)
 }
 
@@ -332,48 +487,101 @@ pub struct ListQuery {
     cursor: Option<String>,
 }
 
-pub async fn list_jobs(State(state): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<Json<Value>> {
+pub async fn list_jobs(
+    State(state): State<AppState>,
+    Query(q): Query<ListQuery>,
+) -> ApiResult<Json<Value>> {
     if let Some(s) = &q.state {
-        if !matches!(s.as_str(), "queued" | "running" | "succeeded" | "failed" | "cancelled") {
+        if !matches!(
+            s.as_str(),
+            "queued" | "running" | "succeeded" | "failed" | "cancelled"
+        ) {
             return Err(Problem::invalid("state", format!("unknown state {s:?}")));
         }
     }
     let limit: i64 = match &q.limit {
         None => 20,
-        Some(l) => l.parse().ok().filter(|n| (1..=100).contains(n)).ok_or_else(|| Problem::invalid("limit", "limit must be an integer in 1..=100"))?,
+        Some(l) => l
+            .parse()
+            .ok()
+            .filter(|n| (1..=100).contains(n))
+            .ok_or_else(|| Problem::invalid("limit", "limit must be an integer in 1..=100"))?,
     };
     let before: Option<i64> = match &q.cursor {
         None => None,
-        Some(c) => Some(c.parse().ok().filter(|n: &i64| *n > 0).ok_or_else(|| Problem::invalid("cursor", "not a cursor this server issued"))?),
+        Some(c) => Some(
+            c.parse()
+                .ok()
+                .filter(|n: &i64| *n > 0)
+                .ok_or_else(|| Problem::invalid("cursor", "not a cursor this server issued"))?,
+        ),
     };
-    let rows = state.jobs.db.list_jobs(q.state.as_deref(), before, limit + 1).await?;
+    let rows = state
+        .jobs
+        .db
+        .list_jobs(q.state.as_deref(), before, limit + 1)
+        .await?;
     let more = rows.len() as i64 > limit;
     let mut items = Vec::new();
     for j in rows.iter().take(limit as usize) {
         items.push(job_view(&state, j).await?);
     }
-    let next = if more { rows.get(limit as usize - 1).map(|j| j.seq.to_string()) } else { None };
+    let next = if more {
+        rows.get(limit as usize - 1).map(|j| j.seq.to_string())
+    } else {
+        None
+    };
     Ok(Json(json!({"items": items, "next_cursor": next})))
 }
 
-pub async fn cancel_job(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
-    let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+pub async fn cancel_job(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<Response> {
+    let j = state
+        .jobs
+        .db
+        .job(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found("job", &id))?;
     if j.is_finished() {
-        return Err(Problem::conflict("job-finished", format!("job {id} is already {}", j.state)));
+        return Err(Problem::conflict(
+            "job-finished",
+            format!("job {id} is already {}", j.state),
+        ));
     }
     match state.jobs.cancel(&j).await? {
-        None => Err(Problem::conflict("job-finished", format!("job {id} has already finished"))),
+        None => Err(Problem::conflict(
+            "job-finished",
+            format!("job {id} has already finished"),
+        )),
         Some(_) => {
-            let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+            let j = state
+                .jobs
+                .db
+                .job(&id)
+                .await?
+                .ok_or_else(|| Problem::not_found("job", &id))?;
             Ok((StatusCode::ACCEPTED, Json(job_view(&state, &j).await?)).into_response())
         }
     }
 }
 
-pub async fn delete_job(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<StatusCode> {
-    let j = state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+pub async fn delete_job(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<StatusCode> {
+    let j = state
+        .jobs
+        .db
+        .job(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found("job", &id))?;
     if !j.is_finished() {
-        return Err(Problem::conflict("job-not-finished", format!("job {id} is {}; cancel it first", j.state)));
+        return Err(Problem::conflict(
+            "job-not-finished",
+            format!("job {id} is {}; cancel it first", j.state),
+        ));
     }
     if state.jobs.db.delete_job(&id).await? {
         let _ = tokio::fs::remove_dir_all(state.jobs.store.job_dir(&id)).await;
@@ -385,11 +593,22 @@ pub async fn delete_job(State(state): State<AppState>, Path(id): Path<String>) -
 
 /// `GET /v1/jobs/{id}/events`: everything after `Last-Event-ID`, then live events, ending
 /// after the terminal `state` event.
-pub async fn job_events(State(state): State<AppState>, Path(id): Path<String>, headers: HeaderMap) -> ApiResult<Response> {
-    state.jobs.db.job(&id).await?.ok_or_else(|| Problem::not_found("job", &id))?;
+pub async fn job_events(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    state
+        .jobs
+        .db
+        .job(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found("job", &id))?;
     let last: i64 = match headers.get("last-event-id").and_then(|v| v.to_str().ok()) {
         None => 0,
-        Some(v) => v.trim().parse().map_err(|_| Problem::bad_request("Last-Event-ID must be an event id this server sent"))?,
+        Some(v) => v.trim().parse().map_err(|_| {
+            Problem::bad_request("Last-Event-ID must be an event id this server sent")
+        })?,
     };
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<SseEvent, Infallible>>(64);
     let jobs = state.jobs.clone();
@@ -399,17 +618,32 @@ pub async fn job_events(State(state): State<AppState>, Path(id): Path<String>, h
         follow(&jobs, &id, last, tx, &mut shutdown).await;
         jobs.hub.release_if_unused(&id);
     });
-    let sse = Sse::new(ReceiverStream::new(rx)).keep_alive(KeepAlive::new().interval(Duration::from_secs(10)).text("keep-alive"));
+    let sse = Sse::new(ReceiverStream::new(rx)).keep_alive(
+        KeepAlive::new()
+            .interval(Duration::from_secs(10))
+            .text("keep-alive"),
+    );
     Ok(sse.into_response())
 }
 
 /// Sends a job's events after `last` to `tx` until the terminal one, the client leaving, or
 /// the server shutting down.
-async fn follow(jobs: &super::jobs::Jobs, id: &str, last: i64, tx: tokio::sync::mpsc::Sender<Result<SseEvent, Infallible>>, shutdown: &mut tokio::sync::watch::Receiver<bool>) {
+async fn follow(
+    jobs: &super::jobs::Jobs,
+    id: &str,
+    last: i64,
+    tx: tokio::sync::mpsc::Sender<Result<SseEvent, Infallible>>,
+    shutdown: &mut tokio::sync::watch::Receiver<bool>,
+) {
     {
         let mut live = jobs.hub.subscribe(id);
         let mut sent = last;
-        let to_sse = |seq: i64, kind: &str, data: &str| SseEvent::default().id(seq.to_string()).event(kind).data(data);
+        let to_sse = |seq: i64, kind: &str, data: &str| {
+            SseEvent::default()
+                .id(seq.to_string())
+                .event(kind)
+                .data(data)
+        };
         // Backlog from the database, then live; on lag, back to the database.
         let mut from_db = true;
         loop {
@@ -419,7 +653,12 @@ async fn follow(jobs: &super::jobs::Jobs, id: &str, last: i64, tx: tokio::sync::
                     Err(_) => return,
                 };
                 for r in rows {
-                    let terminal = super::hub::JobEvent { seq: r.seq, kind: r.kind.clone(), data: r.data.clone() }.is_terminal();
+                    let terminal = super::hub::JobEvent {
+                        seq: r.seq,
+                        kind: r.kind.clone(),
+                        data: r.data.clone(),
+                    }
+                    .is_terminal();
                     if tx.send(Ok(to_sse(r.seq, &r.kind, &r.data))).await.is_err() {
                         return;
                     }
@@ -498,45 +737,90 @@ fn parse_range(h: &str, len: u64) -> Option<Result<(u64, u64), ()>> {
     Some(Ok(r))
 }
 
-pub async fn artifact(State(state): State<AppState>, Path((id, name)): Path<(String, String)>, headers: HeaderMap) -> ApiResult<Response> {
+pub async fn artifact(
+    State(state): State<AppState>,
+    Path((id, name)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
     serve_artifact(&state, &id, &name, &headers).await
 }
 
-pub async fn snapshot(State(state): State<AppState>, Path((id, file)): Path<(String, String)>, headers: HeaderMap) -> ApiResult<Response> {
+pub async fn snapshot(
+    State(state): State<AppState>,
+    Path((id, file)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
     serve_artifact(&state, &id, &format!("snapshots/{file}"), &headers).await
 }
 
-async fn serve_artifact(state: &AppState, id: &str, name: &str, headers: &HeaderMap) -> ApiResult<Response> {
-    let j = state.jobs.db.job(id).await?.ok_or_else(|| Problem::not_found("job", id))?;
+async fn serve_artifact(
+    state: &AppState,
+    id: &str,
+    name: &str,
+    headers: &HeaderMap,
+) -> ApiResult<Response> {
+    let j = state
+        .jobs
+        .db
+        .job(id)
+        .await?
+        .ok_or_else(|| Problem::not_found("job", id))?;
     let a = match state.jobs.db.artifact(id, name).await? {
         Some(a) => a,
         None if !j.is_finished() && !name.starts_with("snapshots/") => {
-            return Err(Problem::conflict("job-not-finished", format!("job {id} is {}; {name} exists once it has succeeded", j.state)))
+            return Err(Problem::conflict(
+                "job-not-finished",
+                format!(
+                    "job {id} is {}; {name} exists once it has succeeded",
+                    j.state
+                ),
+            ))
         }
         None => return Err(Problem::not_found("artifact", &format!("{id}/{name}"))),
     };
     let etag = format!("\"{}\"", a.sha256);
     let mut base = HeaderMap::new();
-    base.insert(header::ETAG, HeaderValue::from_str(&etag).map_err(Problem::internal)?);
+    base.insert(
+        header::ETAG,
+        HeaderValue::from_str(&etag).map_err(Problem::internal)?,
+    );
     base.insert(header::ACCEPT_RANGES, HeaderValue::from_static("bytes"));
-    base.insert(header::CONTENT_TYPE, HeaderValue::from_str(&a.content_type).map_err(Problem::internal)?);
+    base.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_str(&a.content_type).map_err(Problem::internal)?,
+    );
     if etag_matches(headers, &etag) {
         return Ok((StatusCode::NOT_MODIFIED, base).into_response());
     }
     let len = a.bytes as u64;
-    let range = headers.get(header::RANGE).and_then(|v| v.to_str().ok()).and_then(|h| parse_range(h, len));
+    let range = headers
+        .get(header::RANGE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|h| parse_range(h, len));
     let mut file = tokio::fs::File::open(&a.path).await?;
     match range {
         Some(Err(())) => {
-            let mut resp = Problem::new(StatusCode::RANGE_NOT_SATISFIABLE, "range-not-satisfiable", format!("the artifact has {len} bytes")).into_response();
-            resp.headers_mut().insert(header::CONTENT_RANGE, HeaderValue::from_str(&format!("bytes */{len}")).map_err(Problem::internal)?);
+            let mut resp = Problem::new(
+                StatusCode::RANGE_NOT_SATISFIABLE,
+                "range-not-satisfiable",
+                format!("the artifact has {len} bytes"),
+            )
+            .into_response();
+            resp.headers_mut().insert(
+                header::CONTENT_RANGE,
+                HeaderValue::from_str(&format!("bytes */{len}")).map_err(Problem::internal)?,
+            );
             Ok(resp)
         }
         Some(Ok((s, e))) => {
             file.seek(std::io::SeekFrom::Start(s)).await?;
             let mut buf = vec![0u8; (e - s + 1) as usize];
             file.read_exact(&mut buf).await?;
-            base.insert(header::CONTENT_RANGE, HeaderValue::from_str(&format!("bytes {s}-{e}/{len}")).map_err(Problem::internal)?);
+            base.insert(
+                header::CONTENT_RANGE,
+                HeaderValue::from_str(&format!("bytes {s}-{e}/{len}"))
+                    .map_err(Problem::internal)?,
+            );
             Ok((StatusCode::PARTIAL_CONTENT, base, Bytes::from(buf)).into_response())
         }
         None => {
@@ -547,7 +831,9 @@ async fn serve_artifact(state: &AppState, id: &str, name: &str, headers: &Header
 }
 
 /// A file as a stream of chunks.
-fn tokio_util_stream(file: tokio::fs::File) -> impl futures_util::Stream<Item = std::io::Result<Bytes>> {
+fn tokio_util_stream(
+    file: tokio::fs::File,
+) -> impl futures_util::Stream<Item = std::io::Result<Bytes>> {
     futures_util::stream::unfold(file, |mut f| async move {
         let mut buf = vec![0u8; 64 * 1024];
         match f.read(&mut buf).await {
@@ -571,9 +857,19 @@ pub async fn healthz() -> Json<Value> {
 pub async fn readyz(State(state): State<AppState>) -> Response {
     let db = state.jobs.db.ping().await;
     let workers = state.jobs.is_alive();
-    let body = Json(json!({"database": db, "workers": workers, "shutting_down": state.is_shutting_down()}));
+    let body = Json(
+        json!({"database": db, "workers": workers, "shutting_down": state.is_shutting_down()}),
+    );
     let ok = db && workers && !state.is_shutting_down();
-    (if ok { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE }, body).into_response()
+    (
+        if ok {
+            StatusCode::OK
+        } else {
+            StatusCode::SERVICE_UNAVAILABLE
+        },
+        body,
+    )
+        .into_response()
 }
 
 pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
@@ -583,19 +879,43 @@ pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
     let mut s = String::new();
     let _ = writeln!(s, "# HELP cssm_jobs Jobs by state.\n# TYPE cssm_jobs gauge");
     for st in ["queued", "running", "succeeded", "failed", "cancelled"] {
-        let n = counts.iter().find(|(k, _)| k == st).map(|(_, n)| *n).unwrap_or(0);
+        let n = counts
+            .iter()
+            .find(|(k, _)| k == st)
+            .map(|(_, n)| *n)
+            .unwrap_or(0);
         let _ = writeln!(s, "cssm_jobs{{state=\"{st}\"}} {n}");
     }
-    let queued = counts.iter().find(|(k, _)| k == "queued").map(|(_, n)| *n).unwrap_or(0);
+    let queued = counts
+        .iter()
+        .find(|(k, _)| k == "queued")
+        .map(|(_, n)| *n)
+        .unwrap_or(0);
     let _ = writeln!(s, "# HELP cssm_queue_depth Jobs waiting for a worker.\n# TYPE cssm_queue_depth gauge\ncssm_queue_depth {queued}");
     let c = &state.jobs.counters;
     let _ = writeln!(s, "# HELP cssm_points_processed_total Points presented to the network (points × epochs) by finished jobs.\n# TYPE cssm_points_processed_total counter\ncssm_points_processed_total {}", c.points_processed.load(Ordering::Relaxed));
     let _ = writeln!(s, "# HELP cssm_job_duration_seconds Wall time of finished jobs since this process started.\n# TYPE cssm_job_duration_seconds histogram");
     for (i, ub) in super::jobs::DURATION_BUCKETS.iter().enumerate() {
-        let le = if ub.is_infinite() { "+Inf".to_string() } else { ub.to_string() };
-        let _ = writeln!(s, "cssm_job_duration_seconds_bucket{{le=\"{le}\"}} {}", c.duration_buckets[i].load(Ordering::Relaxed));
+        let le = if ub.is_infinite() {
+            "+Inf".to_string()
+        } else {
+            ub.to_string()
+        };
+        let _ = writeln!(
+            s,
+            "cssm_job_duration_seconds_bucket{{le=\"{le}\"}} {}",
+            c.duration_buckets[i].load(Ordering::Relaxed)
+        );
     }
-    let _ = writeln!(s, "cssm_job_duration_seconds_sum {}", c.duration_ms_sum.load(Ordering::Relaxed) as f64 / 1000.0);
-    let _ = writeln!(s, "cssm_job_duration_seconds_count {}", c.jobs_finished.load(Ordering::Relaxed));
+    let _ = writeln!(
+        s,
+        "cssm_job_duration_seconds_sum {}",
+        c.duration_ms_sum.load(Ordering::Relaxed) as f64 / 1000.0
+    );
+    let _ = writeln!(
+        s,
+        "cssm_job_duration_seconds_count {}",
+        c.jobs_finished.load(Ordering::Relaxed)
+    );
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s).into_response())
 }

@@ -42,7 +42,11 @@ pub struct ServeArgs {
 
 /// Half the cores (at least one): each job also uses the shared pool for its parallel stages.
 fn default_workers() -> usize {
-    (std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) / 2).max(1)
+    (std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        / 2)
+    .max(1)
 }
 
 impl Default for ServeArgs {

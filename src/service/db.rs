@@ -12,7 +12,9 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{FromRow, SqlitePool};
 
 pub fn now() -> String {
-    time::OffsetDateTime::now_utc().format(&time::format_description::well_known::Rfc3339).unwrap_or_default()
+    time::OffsetDateTime::now_utc()
+        .format(&time::format_description::well_known::Rfc3339)
+        .unwrap_or_default()
 }
 
 #[derive(Debug, Clone)]
@@ -83,7 +85,10 @@ impl Db {
             .synchronous(SqliteSynchronous::Full)
             .foreign_keys(true)
             .busy_timeout(Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new().max_connections(8).connect_with(opts).await?;
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(opts)
+            .await?;
         sqlx::migrate!("./migrations").run(&pool).await?;
         Ok(Db { pool })
     }
@@ -95,11 +100,17 @@ impl Db {
     // ---- clouds ----
 
     pub async fn cloud(&self, id: &str) -> Result<Option<CloudRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM clouds WHERE id = ?").bind(id).fetch_optional(&self.pool).await
+        sqlx::query_as("SELECT * FROM clouds WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
     }
 
     pub async fn cloud_by_sha(&self, sha: &str) -> Result<Option<CloudRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM clouds WHERE sha256 = ?").bind(sha).fetch_optional(&self.pool).await
+        sqlx::query_as("SELECT * FROM clouds WHERE sha256 = ?")
+            .bind(sha)
+            .fetch_optional(&self.pool)
+            .await
     }
 
     /// Inserts a cloud unless one with the same hash exists; returns the row that is stored
@@ -115,7 +126,10 @@ impl Db {
             .bind(&row.created_at)
             .execute(&self.pool)
             .await?;
-        let stored = self.cloud_by_sha(&row.sha256).await?.ok_or(sqlx::Error::RowNotFound)?;
+        let stored = self
+            .cloud_by_sha(&row.sha256)
+            .await?
+            .ok_or(sqlx::Error::RowNotFound)?;
         Ok((stored, done.rows_affected() == 1))
     }
 
@@ -123,44 +137,73 @@ impl Db {
     /// `Ok(Some(false))` when in use.
     pub async fn delete_cloud(&self, id: &str) -> Result<Option<bool>, sqlx::Error> {
         let mut tx = self.pool.begin().await?;
-        let exists: Option<(String,)> = sqlx::query_as("SELECT id FROM clouds WHERE id = ?").bind(id).fetch_optional(&mut *tx).await?;
+        let exists: Option<(String,)> = sqlx::query_as("SELECT id FROM clouds WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
         if exists.is_none() {
             return Ok(None);
         }
-        let (busy,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE cloud_id = ? AND state IN ('queued', 'running')").bind(id).fetch_one(&mut *tx).await?;
+        let (busy,): (i64,) = sqlx::query_as(
+            "SELECT COUNT(*) FROM jobs WHERE cloud_id = ? AND state IN ('queued', 'running')",
+        )
+        .bind(id)
+        .fetch_one(&mut *tx)
+        .await?;
         if busy > 0 {
             return Ok(Some(false));
         }
-        sqlx::query("DELETE FROM clouds WHERE id = ?").bind(id).execute(&mut *tx).await?;
+        sqlx::query("DELETE FROM clouds WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
         Ok(Some(true))
     }
 
     pub async fn cloud_in_use_by_sha(&self, sha: &str) -> Result<bool, sqlx::Error> {
-        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM clouds WHERE sha256 = ?").bind(sha).fetch_one(&self.pool).await?;
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM clouds WHERE sha256 = ?")
+            .bind(sha)
+            .fetch_one(&self.pool)
+            .await?;
         Ok(n > 0)
     }
 
     // ---- jobs ----
 
     pub async fn job(&self, id: &str) -> Result<Option<JobRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM jobs WHERE id = ?").bind(id).fetch_optional(&self.pool).await
+        sqlx::query_as("SELECT * FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
     }
 
     pub async fn count_state(&self, state: &str) -> Result<i64, sqlx::Error> {
-        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE state = ?").bind(state).fetch_one(&self.pool).await?;
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE state = ?")
+            .bind(state)
+            .fetch_one(&self.pool)
+            .await?;
         Ok(n)
     }
 
     pub async fn counts_by_state(&self) -> Result<Vec<(String, i64)>, sqlx::Error> {
-        sqlx::query_as("SELECT state, COUNT(*) FROM jobs GROUP BY state").fetch_all(&self.pool).await
+        sqlx::query_as("SELECT state, COUNT(*) FROM jobs GROUP BY state")
+            .fetch_all(&self.pool)
+            .await
     }
 
     /// Inserts a queued job with its first `state` event, unless `capacity` jobs are already
     /// queued (`Ok(false)`). One transaction, so the check and the insert cannot race.
-    pub async fn insert_job(&self, row: &JobRow, capacity: usize, first_event: &str) -> Result<bool, sqlx::Error> {
+    pub async fn insert_job(
+        &self,
+        row: &JobRow,
+        capacity: usize,
+        first_event: &str,
+    ) -> Result<bool, sqlx::Error> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let (queued,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetch_one(&mut *tx).await?;
+        let (queued,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE state = 'queued'")
+            .fetch_one(&mut *tx)
+            .await?;
         if queued as usize >= capacity {
             return Ok(false);
         }
@@ -176,13 +219,22 @@ impl Db {
         .bind(&row.created_at)
         .execute(&mut *tx)
         .await?;
-        sqlx::query("INSERT INTO job_events (job_id, seq, kind, data) VALUES (?, 1, 'state', ?)").bind(&row.id).bind(first_event).execute(&mut *tx).await?;
+        sqlx::query("INSERT INTO job_events (job_id, seq, kind, data) VALUES (?, 1, 'state', ?)")
+            .bind(&row.id)
+            .bind(first_event)
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
         Ok(true)
     }
 
     /// Newest first; `before` is the `seq` cursor of the previous page.
-    pub async fn list_jobs(&self, state: Option<&str>, before: Option<i64>, limit: i64) -> Result<Vec<JobRow>, sqlx::Error> {
+    pub async fn list_jobs(
+        &self,
+        state: Option<&str>,
+        before: Option<i64>,
+        limit: i64,
+    ) -> Result<Vec<JobRow>, sqlx::Error> {
         sqlx::query_as("SELECT * FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR seq < ?2) ORDER BY seq DESC LIMIT ?3")
             .bind(state)
             .bind(before)
@@ -209,41 +261,80 @@ impl Db {
     }
 
     pub async fn set_progress(&self, id: &str, progress: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE jobs SET progress = ?, version = version + 1 WHERE id = ?").bind(progress).bind(id).execute(&self.pool).await?;
+        sqlx::query("UPDATE jobs SET progress = ?, version = version + 1 WHERE id = ?")
+            .bind(progress)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 
     pub async fn set_resumed(&self, id: &str, epoch: i64) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE jobs SET resumed_from_epoch = ?, version = version + 1 WHERE id = ?").bind(epoch).bind(id).execute(&self.pool).await?;
+        sqlx::query("UPDATE jobs SET resumed_from_epoch = ?, version = version + 1 WHERE id = ?")
+            .bind(epoch)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 
     /// Moves a job to a new state (only from the states listed in `from`); returns whether it moved.
-    pub async fn transition(&self, id: &str, from: &[&str], to: &str, error: Option<&str>, result: Option<&str>) -> Result<bool, sqlx::Error> {
+    pub async fn transition(
+        &self,
+        id: &str,
+        from: &[&str],
+        to: &str,
+        error: Option<&str>,
+        result: Option<&str>,
+    ) -> Result<bool, sqlx::Error> {
         let finished = matches!(to, "succeeded" | "failed" | "cancelled").then(now);
-        let from_list = from.iter().map(|s| format!("'{s}'")).collect::<Vec<_>>().join(", ");
+        let from_list = from
+            .iter()
+            .map(|s| format!("'{s}'"))
+            .collect::<Vec<_>>()
+            .join(", ");
         let sql = format!(
             "UPDATE jobs SET state = ?, error = COALESCE(?, error), result = COALESCE(?, result), finished_at = COALESCE(?, finished_at), version = version + 1 \
              WHERE id = ? AND state IN ({from_list})"
         );
-        let done = sqlx::query(&sql).bind(to).bind(error).bind(result).bind(finished).bind(id).execute(&self.pool).await?;
+        let done = sqlx::query(&sql)
+            .bind(to)
+            .bind(error)
+            .bind(result)
+            .bind(finished)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
         Ok(done.rows_affected() == 1)
     }
 
     pub async fn request_cancel(&self, id: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE jobs SET cancel_requested = 1, version = version + 1 WHERE id = ?").bind(id).execute(&self.pool).await?;
+        sqlx::query("UPDATE jobs SET cancel_requested = 1, version = version + 1 WHERE id = ?")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 
     pub async fn delete_job(&self, id: &str) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM jobs WHERE id = ? AND state IN ('succeeded', 'failed', 'cancelled')").bind(id).execute(&self.pool).await?;
+        let done = sqlx::query(
+            "DELETE FROM jobs WHERE id = ? AND state IN ('succeeded', 'failed', 'cancelled')",
+        )
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(done.rows_affected() == 1)
     }
 
     // ---- events ----
 
     /// Appends an event; returns its id (1, 2, … per job).
-    pub async fn append_event(&self, job_id: &str, kind: &str, data: &str) -> Result<i64, sqlx::Error> {
+    pub async fn append_event(
+        &self,
+        job_id: &str,
+        kind: &str,
+        data: &str,
+    ) -> Result<i64, sqlx::Error> {
         let (seq,): (i64,) = sqlx::query_as(
             "INSERT INTO job_events (job_id, seq, kind, data) VALUES (?1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = ?1), ?2, ?3) RETURNING seq",
         )
@@ -255,8 +346,18 @@ impl Db {
         Ok(seq)
     }
 
-    pub async fn events_after(&self, job_id: &str, after: i64) -> Result<Vec<EventRow>, sqlx::Error> {
-        sqlx::query_as("SELECT seq, kind, data FROM job_events WHERE job_id = ? AND seq > ? ORDER BY seq").bind(job_id).bind(after).fetch_all(&self.pool).await
+    pub async fn events_after(
+        &self,
+        job_id: &str,
+        after: i64,
+    ) -> Result<Vec<EventRow>, sqlx::Error> {
+        sqlx::query_as(
+            "SELECT seq, kind, data FROM job_events WHERE job_id = ? AND seq > ? ORDER BY seq",
+        )
+        .bind(job_id)
+        .bind(after)
+        .fetch_all(&self.pool)
+        .await
     }
 
     // ---- artifacts ----
@@ -274,7 +375,11 @@ impl Db {
         Ok(())
     }
 
-    pub async fn artifact(&self, job_id: &str, name: &str) -> Result<Option<ArtifactRow>, sqlx::Error> {
+    pub async fn artifact(
+        &self,
+        job_id: &str,
+        name: &str,
+    ) -> Result<Option<ArtifactRow>, sqlx::Error> {
         sqlx::query_as("SELECT name, path, sha256, bytes, content_type FROM artifacts WHERE job_id = ? AND name = ?").bind(job_id).bind(name).fetch_optional(&self.pool).await
     }
 

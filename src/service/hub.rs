@@ -21,7 +21,11 @@ impl JobEvent {
         self.kind == "state"
             && serde_json::from_str::<serde_json::Value>(&self.data)
                 .ok()
-                .and_then(|v| v.get("state").and_then(|s| s.as_str()).map(|s| matches!(s, "succeeded" | "failed" | "cancelled")))
+                .and_then(|v| {
+                    v.get("state")
+                        .and_then(|s| s.as_str())
+                        .map(|s| matches!(s, "succeeded" | "failed" | "cancelled"))
+                })
                 .unwrap_or(false)
     }
 }
@@ -34,7 +38,9 @@ pub struct Hub {
 impl Hub {
     pub fn subscribe(&self, job_id: &str) -> broadcast::Receiver<JobEvent> {
         let mut map = self.channels.lock().expect("hub lock");
-        map.entry(job_id.to_string()).or_insert_with(|| broadcast::channel(1024).0).subscribe()
+        map.entry(job_id.to_string())
+            .or_insert_with(|| broadcast::channel(1024).0)
+            .subscribe()
     }
 
     /// Forgets a job's channel once nobody follows it (called when a follower leaves).

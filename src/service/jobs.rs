@@ -36,8 +36,14 @@ enum Msg {
     Progress(Value),
     Stage(&'static str),
     Resumed(u32),
-    Snapshot { epoch: u32, artifact: ArtifactRow },
-    Succeeded { artifacts: Vec<ArtifactRow>, summary: Value },
+    Snapshot {
+        epoch: u32,
+        artifact: ArtifactRow,
+    },
+    Succeeded {
+        artifacts: Vec<ArtifactRow>,
+        summary: Value,
+    },
     Failed(Value),
     Cancelled,
     /// Stopped by a server shutdown: back to the queue, resumes from the checkpoint.
@@ -79,9 +85,20 @@ pub struct Jobs {
 
 impl Jobs {
     /// Starts the dispatcher and the sink; re-queues jobs a crash left running.
-    pub async fn start(db: Db, store: Store, workers: usize, progress_interval: Duration) -> anyhow::Result<Arc<Jobs>> {
-        let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).max(workers);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("cssm-worker-{i}")).build()?;
+    pub async fn start(
+        db: Db,
+        store: Store,
+        workers: usize,
+        progress_interval: Duration,
+    ) -> anyhow::Result<Arc<Jobs>> {
+        let threads = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+            .max(workers);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("cssm-worker-{i}"))
+            .build()?;
         let (tx, rx) = mpsc::unbounded_channel();
         let jobs = Arc::new(Jobs {
             db,
@@ -123,7 +140,14 @@ impl Jobs {
     pub async fn emit(&self, job_id: &str, kind: &str, data: Value) {
         let data = data.to_string();
         match self.db.append_event(job_id, kind, &data).await {
-            Ok(seq) => self.hub.publish(job_id, JobEvent { seq, kind: kind.to_string(), data }),
+            Ok(seq) => self.hub.publish(
+                job_id,
+                JobEvent {
+                    seq,
+                    kind: kind.to_string(),
+                    data,
+                },
+            ),
             Err(e) => tracing::error!(job = %job_id, error = %e, "cannot store event"),
         }
     }
@@ -131,11 +155,22 @@ impl Jobs {
     /// Cancels a job: a queued one at once, a running one at its next check (≤ 1024 steps).
     /// Returns the state the job is in afterwards, or `None` if it was already finished.
     pub async fn cancel(&self, job: &JobRow) -> Result<Option<&'static str>, sqlx::Error> {
-        if self.db.transition(&job.id, &["queued"], "cancelled", None, None).await? {
-            self.emit(&job.id, "state", json!({"state": "cancelled"})).await;
+        if self
+            .db
+            .transition(&job.id, &["queued"], "cancelled", None, None)
+            .await?
+        {
+            self.emit(&job.id, "state", json!({"state": "cancelled"}))
+                .await;
             return Ok(Some("cancelled"));
         }
-        if job.state == "running" || self.running.lock().expect("running lock").contains_key(&job.id) {
+        if job.state == "running"
+            || self
+                .running
+                .lock()
+                .expect("running lock")
+                .contains_key(&job.id)
+        {
             self.db.request_cancel(&job.id).await?;
             if let Some(c) = self.running.lock().expect("running lock").get(&job.id) {
                 c.cancel.store(true, Ordering::Relaxed);
@@ -165,7 +200,8 @@ impl Jobs {
             if self.shutting_down.load(Ordering::SeqCst) {
                 break;
             }
-            while self.running_count() < self.workers && !self.shutting_down.load(Ordering::SeqCst) {
+            while self.running_count() < self.workers && !self.shutting_down.load(Ordering::SeqCst)
+            {
                 match self.db.claim_next().await {
                     Ok(Some(job)) => self.launch(job).await,
                     Ok(None) => break,
@@ -182,11 +218,27 @@ impl Jobs {
     }
 
     async fn launch(self: &Arc<Jobs>, job: JobRow) {
-        let control = Arc::new(Control { cancel: AtomicBool::new(job.cancel_requested != 0) });
-        self.running.lock().expect("running lock").insert(job.id.clone(), control.clone());
-        self.emit(&job.id, "state", json!({"state": "running", "attempt": job.attempts})).await;
+        let control = Arc::new(Control {
+            cancel: AtomicBool::new(job.cancel_requested != 0),
+        });
+        self.running
+            .lock()
+            .expect("running lock")
+            .insert(job.id.clone(), control.clone());
+        self.emit(
+            &job.id,
+            "state",
+            json!({"state": "running", "attempt": job.attempts}),
+        )
+        .await;
         tracing::info!(job = %job.id, attempt = job.attempts, "job started");
-        let cloud_sha = self.db.cloud(&job.cloud_id).await.ok().flatten().map(|c| c.sha256);
+        let cloud_sha = self
+            .db
+            .cloud(&job.cloud_id)
+            .await
+            .ok()
+            .flatten()
+            .map(|c| c.sha256);
         let me = self.clone();
         self.pool.spawn(move || {
             let tx = me.tx.clone();
@@ -200,11 +252,21 @@ impl Jobs {
     }
 
     /// The body of a job, on a rayon thread.
-    fn run(&self, job: &JobRow, cloud_sha: Option<String>, control: &Control, tx: &mpsc::UnboundedSender<(String, Msg)>) -> Msg {
+    fn run(
+        &self,
+        job: &JobRow,
+        cloud_sha: Option<String>,
+        control: &Control,
+        tx: &mpsc::UnboundedSender<(String, Msg)>,
+    ) -> Msg {
         let send = |m: Msg| {
             let _ = tx.send((job.id.clone(), m));
         };
-        let fail = |kind: &str, detail: String| Msg::Failed(json!({"type": format!("https://cssm.dev/problems/{kind}"), "title": "Job failed", "detail": detail}));
+        let fail = |kind: &str, detail: String| {
+            Msg::Failed(
+                json!({"type": format!("https://cssm.dev/problems/{kind}"), "title": "Job failed", "detail": detail}),
+            )
+        };
         let params: Params = match serde_json::from_str(&job.params) {
             Ok(p) => p,
             Err(e) => return fail("internal", format!("stored parameters unreadable: {e}")),
@@ -215,9 +277,17 @@ impl Jobs {
         }
         let cloud_path = match cloud_sha {
             Some(sha) => self.store.cloud_path(&sha),
-            None => return fail("cloud-missing", format!("cloud {} no longer exists", job.cloud_id)),
+            None => {
+                return fail(
+                    "cloud-missing",
+                    format!("cloud {} no longer exists", job.cloud_id),
+                )
+            }
         };
-        let points = match std::fs::read(&cloud_path).map_err(|e| e.to_string()).and_then(|b| read::read_cloud(&b, None).map_err(|e| e.to_string())) {
+        let points = match std::fs::read(&cloud_path)
+            .map_err(|e| e.to_string())
+            .and_then(|b| read::read_cloud(&b, None).map_err(|e| e.to_string()))
+        {
             Ok((c, _)) => c.points,
             Err(e) => return fail("unreadable-cloud", e),
         };
@@ -230,7 +300,12 @@ impl Jobs {
             None => match &job.init_job_id {
                 Some(init) => match read_weights(&self.store.job_dir(init).join("weights.bin")) {
                     Some(w) => Start::Weights(w),
-                    None => return fail("init-missing", format!("the weights of job {init} are gone")),
+                    None => {
+                        return fail(
+                            "init-missing",
+                            format!("the weights of job {init} are gone"),
+                        )
+                    }
                 },
                 None => Start::Sphere,
             },
@@ -238,37 +313,71 @@ impl Jobs {
 
         let began = Instant::now();
         let mut snapshot_err = None;
-        let result = crate::engine::reconstruct(&points, &params, start, &control.cancel, self.progress_interval, &mut |ev| match ev {
-            Event::Progress(p) => {
-                let eta = if p.fraction > 0.0 { p.elapsed_s / p.fraction * (1.0 - p.fraction) } else { f64::NAN };
-                send(Msg::Progress(json!({
-                    "stage": "training", "epoch": p.epoch, "epochs": p.epochs, "fraction": p.fraction,
-                    "alpha": p.alpha, "sigma": p.sigma, "mean_winner_distance": p.mean_winner_distance,
-                    "elapsed_s": began.elapsed().as_secs_f64(), "eta_s": if eta.is_finite() { json!(eta) } else { Value::Null },
-                })))
-            }
-            Event::Stage(s) => send(Msg::Stage(match s {
-                crate::engine::reconstruct::Stage::Training => "training",
-                crate::engine::reconstruct::Stage::Refining => "refining",
-                crate::engine::reconstruct::Stage::Measuring => "measuring",
-            })),
-            Event::Snapshot { epoch, weights } => {
-                let dome = crate::engine::dome::Dome::new(params.frequency);
-                let mesh = write::ExportMesh { positions: &weights, triangles: &dome.triangles, sphere: &dome.positions, log_m: &[], qc: &[], extras: json!({"epoch": epoch}) };
-                match write::glb_bytes(&mesh).map_err(|e| e.to_string()).and_then(|b| self.put(&dir, &format!("snapshots/{epoch}.glb"), "model/gltf-binary", &b).map_err(|e| e.to_string())) {
-                    Ok(artifact) => send(Msg::Snapshot { epoch, artifact }),
-                    Err(e) => snapshot_err = Some(e),
+        let result = crate::engine::reconstruct(
+            &points,
+            &params,
+            start,
+            &control.cancel,
+            self.progress_interval,
+            &mut |ev| match ev {
+                Event::Progress(p) => {
+                    let eta = if p.fraction > 0.0 {
+                        p.elapsed_s / p.fraction * (1.0 - p.fraction)
+                    } else {
+                        f64::NAN
+                    };
+                    send(Msg::Progress(json!({
+                        "stage": "training", "epoch": p.epoch, "epochs": p.epochs, "fraction": p.fraction,
+                        "alpha": p.alpha, "sigma": p.sigma, "mean_winner_distance": p.mean_winner_distance,
+                        "elapsed_s": began.elapsed().as_secs_f64(), "eta_s": if eta.is_finite() { json!(eta) } else { Value::Null },
+                    })))
                 }
-            }
-            Event::Checkpoint(ck) => {
-                if let Err(e) = self.store.write_atomic(&checkpoint_path, &encode_checkpoint(ck)) {
-                    tracing::warn!(job = %job.id, error = %e, "cannot write checkpoint");
+                Event::Stage(s) => send(Msg::Stage(match s {
+                    crate::engine::reconstruct::Stage::Training => "training",
+                    crate::engine::reconstruct::Stage::Refining => "refining",
+                    crate::engine::reconstruct::Stage::Measuring => "measuring",
+                })),
+                Event::Snapshot { epoch, weights } => {
+                    let dome = crate::engine::dome::Dome::new(params.frequency);
+                    let mesh = write::ExportMesh {
+                        positions: &weights,
+                        triangles: &dome.triangles,
+                        sphere: &dome.positions,
+                        log_m: &[],
+                        qc: &[],
+                        extras: json!({"epoch": epoch}),
+                    };
+                    match write::glb_bytes(&mesh)
+                        .map_err(|e| e.to_string())
+                        .and_then(|b| {
+                            self.put(
+                                &dir,
+                                &format!("snapshots/{epoch}.glb"),
+                                "model/gltf-binary",
+                                &b,
+                            )
+                            .map_err(|e| e.to_string())
+                        }) {
+                        Ok(artifact) => send(Msg::Snapshot { epoch, artifact }),
+                        Err(e) => snapshot_err = Some(e),
+                    }
                 }
-            }
-        });
+                Event::Checkpoint(ck) => {
+                    if let Err(e) = self
+                        .store
+                        .write_atomic(&checkpoint_path, &encode_checkpoint(ck))
+                    {
+                        tracing::warn!(job = %job.id, error = %e, "cannot write checkpoint");
+                    }
+                }
+            },
+        );
         match result {
             Ok(rec) => {
-                self.counters.points_processed.fetch_add(points.len() as u64 * params.train.epochs as u64, Ordering::Relaxed);
+                self.counters.points_processed.fetch_add(
+                    points.len() as u64 * params.train.epochs as u64,
+                    Ordering::Relaxed,
+                );
                 match self.write_artifacts(&dir, &params, job, &rec) {
                     Ok(artifacts) => {
                         let _ = std::fs::remove_file(&checkpoint_path);
@@ -282,19 +391,41 @@ impl Jobs {
                     Err(e) => fail("storage", format!("cannot write the results: {e}")),
                 }
             }
-            Err(ReconstructError::Train(TrainError::Cancelled)) if self.shutting_down.load(Ordering::SeqCst) => Msg::Interrupted,
+            Err(ReconstructError::Train(TrainError::Cancelled))
+                if self.shutting_down.load(Ordering::SeqCst) =>
+            {
+                Msg::Interrupted
+            }
             Err(ReconstructError::Train(TrainError::Cancelled)) => Msg::Cancelled,
             Err(e) => fail("invalid-job", e.to_string()),
         }
     }
 
-    fn put(&self, dir: &Path, name: &str, content_type: &str, bytes: &[u8]) -> std::io::Result<ArtifactRow> {
+    fn put(
+        &self,
+        dir: &Path,
+        name: &str,
+        content_type: &str,
+        bytes: &[u8],
+    ) -> std::io::Result<ArtifactRow> {
         let path = dir.join(name);
         let sha256 = self.store.write_atomic(&path, bytes)?;
-        Ok(ArtifactRow { name: name.to_string(), path: path.display().to_string(), sha256, bytes: bytes.len() as i64, content_type: content_type.to_string() })
+        Ok(ArtifactRow {
+            name: name.to_string(),
+            path: path.display().to_string(),
+            sha256,
+            bytes: bytes.len() as i64,
+            content_type: content_type.to_string(),
+        })
     }
 
-    fn write_artifacts(&self, dir: &Path, params: &Params, job: &JobRow, rec: &crate::engine::Reconstruction) -> anyhow::Result<Vec<ArtifactRow>> {
+    fn write_artifacts(
+        &self,
+        dir: &Path,
+        params: &Params,
+        job: &JobRow,
+        rec: &crate::engine::Reconstruction,
+    ) -> anyhow::Result<Vec<ArtifactRow>> {
         let extras = report::mesh_extras(params, rec);
         let mesh = report::export_mesh(rec, extras);
         let mut glb = Vec::new();
@@ -303,10 +434,23 @@ impl Jobs {
         write::write_ply(&mesh, &mut ply)?;
         let mut obj = Vec::new();
         write::write_obj(&mesh, &mut obj)?;
-        let input = report::InputInfo { name: job.cloud_id.clone(), format: "cloud".into(), points: 0, bbox_min: [0.0; 3], bbox_max: [0.0; 3] };
+        let input = report::InputInfo {
+            name: job.cloud_id.clone(),
+            format: "cloud".into(),
+            points: 0,
+            bbox_min: [0.0; 3],
+            bbox_max: [0.0; 3],
+        };
         let report_json = serde_json::to_vec_pretty(&report::report_json(params, &input, rec))?;
-        let svg = report::report_svg(&format!("job {} — {:?}, f = {}", job.id, params.train.method, params.frequency), rec);
-        self.store.write_atomic(&dir.join("weights.bin"), &encode_points(&rec.vertices))?;
+        let svg = report::report_svg(
+            &format!(
+                "job {} — {:?}, f = {}",
+                job.id, params.train.method, params.frequency
+            ),
+            rec,
+        );
+        self.store
+            .write_atomic(&dir.join("weights.bin"), &encode_points(&rec.vertices))?;
         Ok(vec![
             self.put(dir, "mesh.glb", "model/gltf-binary", &glb)?,
             self.put(dir, "mesh.ply", "application/x-ply", &ply)?,
@@ -347,12 +491,18 @@ impl Jobs {
                     for a in &artifacts {
                         ok &= self.db.insert_artifact(&id, a).await.is_ok();
                     }
-                    let (state, err) = if ok { ("succeeded", None) } else { ("failed", Some(json!({"type": "https://cssm.dev/problems/storage", "title": "Job failed", "detail": "cannot record the artifacts"}).to_string())) };
-                    self.finish(&id, state, err.as_deref(), Some(&summary.to_string())).await;
+                    let (state, err) = if ok {
+                        ("succeeded", None)
+                    } else {
+                        ("failed", Some(json!({"type": "https://cssm.dev/problems/storage", "title": "Job failed", "detail": "cannot record the artifacts"}).to_string()))
+                    };
+                    self.finish(&id, state, err.as_deref(), Some(&summary.to_string()))
+                        .await;
                     last_progress.remove(&id);
                 }
                 Msg::Failed(problem) => {
-                    self.finish(&id, "failed", Some(&problem.to_string()), None).await;
+                    self.finish(&id, "failed", Some(&problem.to_string()), None)
+                        .await;
                     last_progress.remove(&id);
                 }
                 Msg::Cancelled => {
@@ -360,7 +510,10 @@ impl Jobs {
                     last_progress.remove(&id);
                 }
                 Msg::Interrupted => {
-                    let _ = self.db.transition(&id, &["running"], "queued", None, None).await;
+                    let _ = self
+                        .db
+                        .transition(&id, &["running"], "queued", None, None)
+                        .await;
                     self.emit(&id, "state", json!({"state": "queued", "reason": "server shutting down; the job resumes from its last checkpoint"})).await;
                     self.release(&id);
                 }
@@ -369,7 +522,11 @@ impl Jobs {
     }
 
     async fn finish(&self, id: &str, state: &str, error: Option<&str>, result: Option<&str>) {
-        match self.db.transition(id, &["running"], state, error, result).await {
+        match self
+            .db
+            .transition(id, &["running"], state, error, result)
+            .await
+        {
             Ok(true) => {
                 let mut data = json!({"state": state});
                 if let Some(r) = result {
@@ -396,11 +553,17 @@ impl Jobs {
     }
 
     fn record_duration(&self, job: &JobRow) {
-        let parse = |s: &Option<String>| s.as_deref().and_then(|t| time::OffsetDateTime::parse(t, &time::format_description::well_known::Rfc3339).ok());
+        let parse = |s: &Option<String>| {
+            s.as_deref().and_then(|t| {
+                time::OffsetDateTime::parse(t, &time::format_description::well_known::Rfc3339).ok()
+            })
+        };
         if let (Some(a), Some(b)) = (parse(&job.started_at), parse(&job.finished_at)) {
             let secs = (b - a).as_seconds_f64().max(0.0);
             self.counters.jobs_finished.fetch_add(1, Ordering::Relaxed);
-            self.counters.duration_ms_sum.fetch_add((secs * 1000.0) as u64, Ordering::Relaxed);
+            self.counters
+                .duration_ms_sum
+                .fetch_add((secs * 1000.0) as u64, Ordering::Relaxed);
             for (i, &ub) in DURATION_BUCKETS.iter().enumerate() {
                 if secs <= ub {
                     self.counters.duration_buckets[i].fetch_add(1, Ordering::Relaxed);
@@ -459,8 +622,15 @@ pub fn decode_checkpoint(bytes: &[u8]) -> Option<Checkpoint> {
     if rest.len() != weights.len() * 8 {
         return None;
     }
-    let log_m = rest.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect();
-    Some(Checkpoint { epoch, weights, log_m })
+    let log_m = rest
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect();
+    Some(Checkpoint {
+        epoch,
+        weights,
+        log_m,
+    })
 }
 
 fn read_checkpoint(path: &Path, frequency: u32) -> Option<Checkpoint> {
@@ -474,7 +644,14 @@ mod tests {
 
     #[test]
     fn checkpoints_round_trip_bit_exactly_and_reject_damage() {
-        let ck = Checkpoint { epoch: 7, weights: vec![DVec3::new(1.0, -2.5, f64::MIN_POSITIVE), DVec3::new(0.1, 0.2, 0.3)], log_m: vec![1e-9, 3.5] };
+        let ck = Checkpoint {
+            epoch: 7,
+            weights: vec![
+                DVec3::new(1.0, -2.5, f64::MIN_POSITIVE),
+                DVec3::new(0.1, 0.2, 0.3),
+            ],
+            log_m: vec![1e-9, 3.5],
+        };
         let bytes = encode_checkpoint(&ck);
         assert_eq!(decode_checkpoint(&bytes), Some(ck));
         assert_eq!(decode_checkpoint(&bytes[..bytes.len() - 1]), None);

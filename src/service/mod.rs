@@ -87,23 +87,39 @@ pub fn router(state: AppState) -> Router {
 
 /// Sets up logging once per process.
 pub fn init_logging(json: bool) {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("CSSM_LOG").unwrap_or_else(|_| "info,sqlx=warn,tower_http=info".into());
+    let filter = tracing_subscriber::EnvFilter::try_from_env("CSSM_LOG")
+        .unwrap_or_else(|_| "info,sqlx=warn,tower_http=info".into());
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi);
-    let _ = if json { builder.json().try_init() } else { builder.try_init() };
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(ansi);
+    let _ = if json {
+        builder.json().try_init()
+    } else {
+        builder.try_init()
+    };
 }
 
 /// Runs the service until SIGTERM or SIGINT.
 pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     init_logging(args.log_json);
-    let store = store::Store::open(&args.data_dir).map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
+    let store = store::Store::open(&args.data_dir)
+        .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
     let db = db::Db::open(&store.database_path()).await?;
     let interval = Duration::from_secs_f64(args.progress_interval_s.clamp(0.05, 1.0));
     let jobs = jobs::Jobs::start(db, store, args.workers, interval).await?;
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
     let shutting_down = Arc::new(AtomicBool::new(false));
-    let state = AppState { jobs: jobs.clone(), config: Arc::new(args.clone()), shutdown: shutdown_rx, shutting_down: shutting_down.clone() };
-    let listener = tokio::net::TcpListener::bind(args.addr).await.map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", args.addr))?;
+    let state = AppState {
+        jobs: jobs.clone(),
+        config: Arc::new(args.clone()),
+        shutdown: shutdown_rx,
+        shutting_down: shutting_down.clone(),
+    };
+    let listener = tokio::net::TcpListener::bind(args.addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", args.addr))?;
     tracing::info!(addr = %listener.local_addr()?, data_dir = %args.data_dir.display(), workers = args.workers, "cssm service listening");
     let signal = async move {
         shutdown_signal().await;
@@ -111,7 +127,9 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         shutting_down.store(true, Ordering::SeqCst);
         let _ = shutdown_tx.send(true);
     };
-    axum::serve(listener, router(state)).with_graceful_shutdown(signal).await?;
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(signal)
+        .await?;
     jobs.shutdown(Duration::from_secs(30)).await;
     tracing::info!("stopped");
     Ok(())

@@ -54,7 +54,11 @@ impl Problem {
     }
 
     pub fn not_found(what: &str, id: &str) -> Problem {
-        Problem::new(StatusCode::NOT_FOUND, "not-found", format!("no {what} with id {id:?}"))
+        Problem::new(
+            StatusCode::NOT_FOUND,
+            "not-found",
+            format!("no {what} with id {id:?}"),
+        )
     }
 
     pub fn conflict(kind: &str, detail: impl Into<String>) -> Problem {
@@ -64,8 +68,17 @@ impl Problem {
     /// 422 for a parameter; the detail always names the field.
     pub fn invalid(field: &str, detail: impl Into<String>) -> Problem {
         let detail = detail.into();
-        let detail = if detail.contains(field) { detail } else { format!("{field}: {detail}") };
-        Problem::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-parameter", detail).with_field(field)
+        let detail = if detail.contains(field) {
+            detail
+        } else {
+            format!("{field}: {detail}")
+        };
+        Problem::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid-parameter",
+            detail,
+        )
+        .with_field(field)
     }
 
     pub fn too_large(limit: &str, detail: impl Into<String>) -> Problem {
@@ -73,11 +86,20 @@ impl Problem {
     }
 
     pub fn unsupported_media(detail: impl Into<String>) -> Problem {
-        Problem::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported-media-type", detail)
+        Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported-media-type",
+            detail,
+        )
     }
 
     pub fn queue_full(retry_after_s: u64) -> Problem {
-        let mut p = Problem::new(StatusCode::TOO_MANY_REQUESTS, "queue-full", "the job queue is full; try again later").with_limit("queue_capacity");
+        let mut p = Problem::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "queue-full",
+            "the job queue is full; try again later",
+        )
+        .with_limit("queue_capacity");
         p.retry_after_s = Some(retry_after_s);
         p
     }
@@ -89,12 +111,20 @@ impl Problem {
     /// A failure of ours (database, disk), never caused by the request's content.
     pub fn internal(detail: impl std::fmt::Display) -> Problem {
         tracing::error!(error = %detail, "internal error");
-        Problem::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the server failed to complete the request; it has been logged")
+        Problem::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            "the server failed to complete the request; it has been logged",
+        )
     }
 
     /// An unreadable or invalid cloud: 422 with the reader's own kind and position.
     pub fn unreadable_cloud(e: &ReadError) -> Problem {
-        Problem::new(StatusCode::UNPROCESSABLE_ENTITY, &format!("unreadable-cloud/{}", e.kind()), e.to_string())
+        Problem::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            &format!("unreadable-cloud/{}", e.kind()),
+            e.to_string(),
+        )
     }
 }
 
@@ -103,9 +133,13 @@ impl IntoResponse for Problem {
         let status = StatusCode::from_u16(self.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
         let body = serde_json::to_vec(&self).unwrap_or_default();
         let mut resp = (status, body).into_response();
-        resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/problem+json"));
+        resp.headers_mut().insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/problem+json"),
+        );
         if let Some(s) = self.retry_after_s {
-            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+            resp.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(s));
         }
         resp
     }

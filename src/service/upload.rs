@@ -44,13 +44,22 @@ impl From<&CloudRow> for CloudView {
 pub fn parse_format(s: Option<&str>) -> ApiResult<Option<Format>> {
     match s {
         None | Some("") => Ok(None),
-        Some(f) => f.parse::<Format>().map(Some).map_err(|_| Problem::invalid("format", format!("unknown format {f:?}; use ply, obj, xyz or glb"))),
+        Some(f) => f.parse::<Format>().map(Some).map_err(|_| {
+            Problem::invalid(
+                "format",
+                format!("unknown format {f:?}; use ply, obj, xyz or glb"),
+            )
+        }),
     }
 }
 
 /// Streams `body` into the store, parses it and records the cloud. Returns the stored row
 /// and whether it is new (an identical upload returns the existing cloud).
-pub async fn store_cloud<S, E>(state: &AppState, mut body: S, format: Option<Format>) -> ApiResult<(CloudRow, bool)>
+pub async fn store_cloud<S, E>(
+    state: &AppState,
+    mut body: S,
+    format: Option<Format>,
+) -> ApiResult<(CloudRow, bool)>
 where
     S: Stream<Item = Result<Bytes, E>> + Unpin,
     E: std::fmt::Display,
@@ -63,20 +72,30 @@ where
         let chunk = chunk.map_err(|e| {
             let msg = e.to_string();
             if msg.contains("length limit") {
-                Problem::too_large("max_upload_bytes", format!("the upload exceeds the limit of {limit} bytes"))
+                Problem::too_large(
+                    "max_upload_bytes",
+                    format!("the upload exceeds the limit of {limit} bytes"),
+                )
             } else {
                 Problem::bad_request(format!("the upload was interrupted: {msg}"))
             }
         })?;
         size += chunk.len() as u64;
         if size > limit {
-            return Err(Problem::too_large("max_upload_bytes", format!("the upload exceeds the limit of {limit} bytes")));
+            return Err(Problem::too_large(
+                "max_upload_bytes",
+                format!("the upload exceeds the limit of {limit} bytes"),
+            ));
         }
         hasher.update(&chunk);
         tmp.write_all(&chunk)?;
     }
     if size == 0 {
-        return Err(Problem::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, "unreadable-cloud/empty", "the upload is empty"));
+        return Err(Problem::new(
+            axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+            "unreadable-cloud/empty",
+            "the upload is empty",
+        ));
     }
     let sha = hex::encode(hasher.finalize());
     if let Some(existing) = state.jobs.db.cloud_by_sha(&sha).await? {
@@ -85,19 +104,35 @@ where
     let max_points = state.config.max_points;
     let store = state.jobs.store.clone();
     let dest = store.cloud_path(&sha);
-    let parsed = tokio::task::spawn_blocking(move || -> ApiResult<(usize, [f64; 3], [f64; 3], Format)> {
-        let bytes = std::fs::read(tmp.path())?;
-        let (cloud, fmt) = read::read_cloud(&bytes, format).map_err(|e| Problem::unreadable_cloud(&e))?;
-        if cloud.points.len() > max_points {
-            return Err(Problem::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, "too-many-points", format!("the cloud has {} points; the limit is {max_points}", cloud.points.len())).with_limit("max_points"));
-        }
-        let lo = cloud.points.iter().fold(glam::DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
-        let hi = cloud.points.iter().fold(glam::DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
-        store.persist(tmp, &dest)?;
-        Ok((cloud.points.len(), lo.to_array(), hi.to_array(), fmt))
-    })
-    .await
-    .map_err(Problem::internal)??;
+    let parsed =
+        tokio::task::spawn_blocking(move || -> ApiResult<(usize, [f64; 3], [f64; 3], Format)> {
+            let bytes = std::fs::read(tmp.path())?;
+            let (cloud, fmt) =
+                read::read_cloud(&bytes, format).map_err(|e| Problem::unreadable_cloud(&e))?;
+            if cloud.points.len() > max_points {
+                return Err(Problem::new(
+                    axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+                    "too-many-points",
+                    format!(
+                        "the cloud has {} points; the limit is {max_points}",
+                        cloud.points.len()
+                    ),
+                )
+                .with_limit("max_points"));
+            }
+            let lo = cloud
+                .points
+                .iter()
+                .fold(glam::DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
+            let hi = cloud
+                .points
+                .iter()
+                .fold(glam::DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+            store.persist(tmp, &dest)?;
+            Ok((cloud.points.len(), lo.to_array(), hi.to_array(), fmt))
+        })
+        .await
+        .map_err(Problem::internal)??;
     let (points, lo, hi, fmt) = parsed;
     let row = CloudRow {
         id: uuid::Uuid::now_v7().to_string(),
