@@ -164,10 +164,12 @@ fn reconstruct_reports_in_original_coordinates_and_is_deterministic() {
     assert!(a.measures.fit.two_sided_mean_rel < 0.01);
 }
 
+type Mutation = Box<dyn Fn(&mut Params)>;
+
 #[test]
 fn invalid_parameters_are_rejected_before_any_work() {
     let cloud: Vec<DVec3> = Dome::new(3).positions;
-    let cases: Vec<(Box<dyn Fn(&mut Params)>, &str)> = vec![
+    let cases: Vec<(Mutation, &str)> = vec![
         (Box::new(|p| p.frequency = 0), "frequency"),
         (Box::new(|p| p.frequency = 129), "frequency"),
         (Box::new(|p| p.train.alpha = (0.0, 0.1)), "alpha"),

@@ -153,6 +153,8 @@ impl Mul for C {
 }
 impl Div for C {
     type Output = C;
+    // a / b = a · (1/b): one reciprocal, then a product.
+    #[allow(clippy::suspicious_arithmetic_impl)]
     fn div(self, o: C) -> C {
         self * o.recip()
     }
@@ -1398,11 +1400,10 @@ mod tests {
                 let a1 = min + t * (1.0 - a0 - 2.0 * min);
                 let p = tri_from_angles(a0, a1);
                 let (s, co) = rot.sin_cos();
-                let p = p.map(|v| {
+                p.map(|v| {
                     let v = if flip { DVec2::new(v.x, -v.y) } else { v };
                     DVec2::new(x, y) + scale * DVec2::new(co * v.x - s * v.y, s * v.x + co * v.y)
-                });
-                p
+                })
             })
     }
 

@@ -8,6 +8,10 @@
 //! from its last epoch checkpoint at the next start; SIGTERM/SIGINT stop accepting requests,
 //! send running jobs back to the queue with their checkpoints, and exit 0.
 
+// `Problem` (the error of every handler) carries several strings; it is built once per failed
+// request, so boxing it would only add noise.
+#![allow(clippy::result_large_err)]
+
 pub mod api;
 pub mod config;
 pub mod db;
