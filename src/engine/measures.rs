@@ -73,7 +73,9 @@ pub fn paper_measures(
     sigma: f64,
 ) -> PaperMeasures {
     let index = WinnerIndex::new(weights);
-    let (q, k, e, outside) = points
+    // Per-point terms in parallel, summed in point order: a parallel float reduction would
+    // add in an order that depends on scheduling, and the totals must be bit-reproducible.
+    let terms: Vec<(f64, f64, f64, u64)> = points
         .par_iter()
         .map(|&x| {
             let c = index.winner(weights, x);
@@ -84,10 +86,10 @@ pub fn paper_measures(
             let m2 = step_measures(xr, weights[ch.tri[2] as usize] - wc, alpha, sigma);
             (m1.q + m2.q, m1.k + m2.k, m1.e + m2.e, (!ch.inside) as u64)
         })
-        .reduce(
-            || (0.0, 0.0, 0.0, 0),
-            |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
-        );
+        .collect();
+    let (q, k, e, outside) = terms.iter().fold((0.0, 0.0, 0.0, 0), |a, b| {
+        (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+    });
     let n = (2 * points.len()).max(1) as f64;
     PaperMeasures {
         Q_total: q / n,
