@@ -1,0 +1,1674 @@
+openapi: 3.1.0
+jsonSchemaDialect: https://json-schema.org/draft/2020-12/schema
+info:
+  title: cssm reconstruction service
+  version: 0.1.0
+  license:
+    name: MIT OR Apache-2.0
+    identifier: MIT OR Apache-2.0
+  summary: Point cloud in, closed regular triangle mesh and conformal sphere map out.
+  description: |
+    The HTTP API of `cssm serve` (SPEC §7). Upload a point cloud once (content-addressed by
+    its SHA-256), start reconstruction jobs on it, follow them by polling (with `ETag`) or by
+    server-sent events, and download the mesh in glTF binary, PLY or OBJ, the report as JSON
+    or SVG, and training snapshots.
+
+    ```sh
+    # upload a cloud, start a job, follow it, download the mesh
+    curl -sS --data-binary @igea.ply -H 'Content-Type: application/octet-stream' http://127.0.0.1:8080/v1/clouds
+    curl -sS -H 'Content-Type: application/json' -d '{"cloud_id": "<id>", "frequency": 16}' http://127.0.0.1:8080/v1/jobs
+    curl -sS -N http://127.0.0.1:8080/v1/jobs/<job>/events
+    curl -sS -o mesh.glb http://127.0.0.1:8080/v1/jobs/<job>/mesh.glb
+    # or all in one: the file and the parameters together
+    curl -sS -F file=@igea.ply -F 'params={"frequency": 16}' http://127.0.0.1:8080/v1/jobs
+    ```
+
+    Conventions that hold for every operation:
+
+    * Every error is `application/problem+json` (RFC 9457, schema `Problem`) with a stable
+      `type` URI `https://cssm.dev/problems/<kind>`; `field` names the offending parameter
+      and `limit` the server limit that was exceeded, where there is one. The one exception
+      is `GET /readyz`, whose `503` carries the same JSON body as its `200`.
+    * A path this document does not list answers `404` (`NotFound`); a listed path asked
+      with a method it does not list answers `405` (`MethodNotAllowed`), see
+      `x-cssm-fallback-responses`. `HEAD` is served wherever `GET` is (same headers, no body).
+    * Any operation may answer `500` (`InternalError`) when the server's database or disk
+      fails, or a handler panics.
+    * Every response carries `X-Request-Id`: the request's own `X-Request-Id` if it sent one,
+      otherwise a fresh UUID.
+    * Ids are UUIDv7 strings. Timestamps are RFC 3339 in UTC.
+servers:
+  - url: http://127.0.0.1:8080
+    description: the default of `cargo run --release` (flag `--addr`, variable `CSSM_ADDR`)
+tags:
+  - name: clouds
+    description: Uploaded point clouds (PLY, OBJ, XYZ/CSV, glTF binary), stored once per content.
+  - name: jobs
+    description: Reconstruction jobs, their state machine `queued → running → succeeded | failed | cancelled`, and their progress.
+  - name: artifacts
+    description: |
+      Files of a job. Each download has `ETag` (the quoted SHA-256 of the file),
+      `Accept-Ranges: bytes`, answers `If-None-Match` with `304`, and a single
+      `Range: bytes=a-b`, `bytes=a-` or `bytes=-n` with `206` (or `416` when it starts past
+      the end, is inverted or empty). A `Range` with several ranges, or one that does not
+      parse, is ignored (`200`). The body is sent chunked, without `Content-Length`; the
+      job's `artifacts` give each file's size.
+      A name that is not one of these files answers `404` once the job has finished and
+      `409` (job-not-finished) before.
+  - name: operations
+    description: Health, readiness and Prometheus metrics.
+
+x-cssm-fallback-responses:
+  description: What the router answers outside the operations listed under `paths`.
+  unknown-path:
+    $ref: '#/components/responses/NotFound'
+  unlisted-method:
+    $ref: '#/components/responses/MethodNotAllowed'
+
+paths:
+  /v1/clouds:
+    post:
+      tags: [clouds]
+      operationId: uploadCloud
+      summary: Upload a point cloud
+      description: |
+        The body is the file itself (`application/octet-stream`; no `Content-Type` and curl's
+        `--data-binary` default `application/x-www-form-urlencoded` are taken as the same), or
+        a `multipart/form-data` form whose `file` field is the file (fields before it are
+        ignored, fields after it are not read). The upload streams to disk while it is hashed
+        and held to `max_upload_bytes`; then it is parsed and checked (enough distinct,
+        non-coplanar, finite points; at most `max_points`).
+
+        The format is detected from the content unless `format` names it. An upload whose
+        bytes are identical to a stored cloud is not parsed again: it answers `200` with the
+        stored cloud (whatever `format` says this time).
+
+        ```sh
+        curl -sS --data-binary @igea.ply -H 'Content-Type: application/octet-stream' 'http://127.0.0.1:8080/v1/clouds?format=ply'
+        curl -sS -F file=@igea.ply http://127.0.0.1:8080/v1/clouds
+        ```
+      parameters:
+        - name: format
+          in: query
+          required: false
+          description: |
+            The file's format, case-insensitive, with or without a leading dot: `ply`, `obj`,
+            `xyz` (also `csv`, `txt`), `glb` (also `gltf`; glTF binary). Empty or absent:
+            detect from the content. The cloud's `format` reports the canonical name
+            (`ply`, `obj`, `xyz`, `gltf`).
+          schema:
+            type: string
+            enum: [ply, obj, xyz, csv, txt, glb, gltf, '']
+          example: ply
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              contentMediaType: application/octet-stream
+          application/x-www-form-urlencoded:
+            schema:
+              description: Taken as the raw file (what `curl --data-binary @file` sends by default).
+              type: string
+              contentMediaType: application/octet-stream
+          multipart/form-data:
+            schema:
+              type: object
+              required: [file]
+              properties:
+                file:
+                  type: string
+                  contentMediaType: application/octet-stream
+                  description: The point cloud file.
+      responses:
+        '201':
+          description: Stored as a new cloud.
+          headers:
+            Location:
+              $ref: '#/components/headers/Location'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Cloud'
+        '200':
+          description: The same bytes were uploaded before; this is that cloud.
+          headers:
+            Location:
+              $ref: '#/components/headers/Location'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Cloud'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/UnprocessableContent'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/clouds/{id}:
+    parameters:
+      - $ref: '#/components/parameters/CloudId'
+    get:
+      tags: [clouds]
+      operationId: getCloud
+      summary: A cloud's summary
+      responses:
+        '200':
+          description: The cloud.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Cloud'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '500':
+          $ref: '#/components/responses/InternalError'
+    delete:
+      tags: [clouds]
+      operationId: deleteCloud
+      summary: Delete a cloud
+      description: Refused (`409`, cloud-in-use) while a queued or running job uses it. Finished jobs keep their `cloud_id`.
+      responses:
+        '204':
+          description: Deleted.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs:
+    post:
+      tags: [jobs]
+      operationId: createJob
+      summary: Start a reconstruction job
+      description: |
+        Either JSON parameters naming a stored cloud (`cloud_id`), or the one-shot form: a
+        `multipart/form-data` body with the cloud as `file` and, optionally, the parameters
+        as a `params` field (the same JSON, without `cloud_id`). In the one-shot form the
+        cloud is stored (as by `POST /v1/clouds`, format detected from the content) before
+        the parameters are checked.
+
+        Parameters not given come from the `preset` (default `default`). Unknown fields are
+        an error (`422`). The job is in the database, `queued`, when the `202` is sent; more
+        than `queue_capacity` queued jobs answer `429` with `Retry-After`.
+
+        ```sh
+        curl -sS -H 'Content-Type: application/json' -d '{"cloud_id": "0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10", "frequency": 16, "epochs": 80}' http://127.0.0.1:8080/v1/jobs
+        curl -sS -F file=@igea.ply -F 'params={"frequency": 8, "epochs": 20}' http://127.0.0.1:8080/v1/jobs
+        ```
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/JobRequest'
+            examples:
+              small:
+                summary: A quick job
+                value: {cloud_id: 0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10, frequency: 8, epochs: 20, refine_iterations: 5}
+              paper:
+                summary: The paper's schedule exactly
+                value: {cloud_id: 0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10, preset: paper}
+              explicit:
+                summary: Every training parameter
+                value:
+                  cloud_id: 0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10
+                  method: cssm
+                  mapping: conformal
+                  target_vertices: 2562
+                  epochs: 80
+                  alpha: [0.01, 0.001]
+                  sigma: [0.3, 0.03]
+                  seed: 7
+                  cutoff: 0.000001
+                  snapshot_every: 10
+                  refine_iterations: 30
+          multipart/form-data:
+            schema:
+              type: object
+              required: [file]
+              additionalProperties: false
+              properties:
+                file:
+                  type: string
+                  contentMediaType: application/octet-stream
+                  description: The point cloud file.
+                params:
+                  description: A `JobRequest` without `cloud_id`, as a JSON text.
+                  type: string
+                  contentMediaType: application/json
+                  contentSchema:
+                    $ref: '#/components/schemas/JobRequest'
+            encoding:
+              params:
+                contentType: application/json, text/plain
+      responses:
+        '202':
+          description: Accepted and queued; `Location` is the job.
+          headers:
+            Location:
+              $ref: '#/components/headers/Location'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Job'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/UnprocessableContent'
+        '429':
+          $ref: '#/components/responses/TooManyRequests'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/ServiceUnavailable'
+    get:
+      tags: [jobs]
+      operationId: listJobs
+      summary: List jobs, newest first
+      description: |
+        Pages of at most `limit` jobs, newest first. Pass `next_cursor` back as `cursor` for
+        the next page; `next_cursor` is `null` on the last page.
+
+        ```sh
+        curl -sS 'http://127.0.0.1:8080/v1/jobs?state=running&limit=10'
+        ```
+      parameters:
+        - name: state
+          in: query
+          required: false
+          schema:
+            $ref: '#/components/schemas/JobState'
+        - name: limit
+          in: query
+          required: false
+          schema:
+            type: integer
+            minimum: 1
+            maximum: 100
+            default: 20
+        - name: cursor
+          in: query
+          required: false
+          description: The `next_cursor` of the previous page.
+          schema:
+            type: string
+            pattern: '^[1-9][0-9]*$'
+      responses:
+        '200':
+          description: A page of jobs.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobList'
+        '422':
+          $ref: '#/components/responses/UnprocessableContent'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJob
+      summary: A job's state, progress and result
+      description: |
+        Poll with `If-None-Match` set to the last `ETag`: `304` while nothing changed.
+
+        ```sh
+        curl -sS -i -H 'If-None-Match: "<etag>"' http://127.0.0.1:8080/v1/jobs/<id>
+        ```
+      parameters:
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The job.
+          headers:
+            ETag:
+              $ref: '#/components/headers/JobETag'
+            Cache-Control:
+              description: Always `no-cache`.
+              required: true
+              schema:
+                type: string
+                const: no-cache
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Job'
+        '304':
+          description: Unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/JobETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '500':
+          $ref: '#/components/responses/InternalError'
+    delete:
+      tags: [jobs]
+      operationId: deleteJob
+      summary: Delete a finished job with its events and files
+      description: Only a finished (`succeeded`, `failed` or `cancelled`) job can be deleted; cancel it first.
+      responses:
+        '204':
+          description: Deleted.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/cancel:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    post:
+      tags: [jobs]
+      operationId: cancelJob
+      summary: Cancel a job
+      description: |
+        A queued job is `cancelled` at once. A running one gets `cancel_requested: true` and
+        stops at its next check (within about a thousand training steps); the body shows it
+        still `running` then. A job that finishes in between ends in the state it reached.
+      responses:
+        '202':
+          description: Cancelled, or cancellation requested.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Job'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/events:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobEvents
+      summary: Follow a job as server-sent events
+      description: |
+        Every event the job emitted after `Last-Event-ID` (all of them without it), then live
+        ones; the stream ends after the event `state` with a terminal state. Event ids are
+        `1, 2, 3, …` per job without gaps, and every event is stored, so reconnecting with
+        the last id seen loses and repeats nothing, across server restarts too. A comment
+        line `: keep-alive` is sent every 10 s of silence. Every `data` is one JSON object;
+        `x-sse-events` gives the schema of each event name:
+
+        * `state`: a state change (`queued`, `running` with its `attempt`, a terminal state
+          with the `result` or `error`, `queued` again with a `reason` after a restart).
+        * `progress`: at least once a second while training (`--progress-interval-s`), and
+          at each stage change (`training`, `refining`, `measuring`; the last two send
+          nothing in between): epoch, fraction done, α, σ, mean distance to the winner, ETA.
+        * `snapshot`: a snapshot mesh is ready (`snapshot_every`).
+        * `resumed`: the job resumed from the checkpoint of this epoch.
+
+        ```sh
+        curl -sS -N -H 'Last-Event-ID: 12' http://127.0.0.1:8080/v1/jobs/<id>/events
+        ```
+      parameters:
+        - name: Last-Event-ID
+          in: header
+          required: false
+          description: The id of the last event received; the stream starts after it.
+          schema:
+            type: string
+            pattern: '^\s*[0-9]+\s*$'
+      responses:
+        '200':
+          description: The event stream.
+          headers:
+            Cache-Control:
+              required: true
+              schema:
+                type: string
+                const: no-cache
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/event-stream:
+              schema:
+                type: string
+                description: 'Lines `id: <n>`, `event: <name>`, `data: <json>`, then a blank line, per event.'
+              example: |
+                id: 1
+                event: state
+                data: {"state":"queued"}
+
+                id: 2
+                event: state
+                data: {"attempt":1,"state":"running"}
+
+                id: 3
+                event: progress
+                data: {"stage":"training"}
+
+                id: 4
+                event: progress
+                data: {"alpha":0.0031,"elapsed_s":0.5,"epoch":0,"epochs":20,"eta_s":9.5,"fraction":0.05,"mean_winner_distance":0.0042,"sigma":0.16,"stage":"training"}
+          x-sse-events:
+            state:
+              $ref: '#/components/schemas/StateEvent'
+            progress:
+              $ref: '#/components/schemas/Progress'
+            snapshot:
+              $ref: '#/components/schemas/SnapshotEvent'
+            resumed:
+              $ref: '#/components/schemas/ResumedEvent'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/mesh.glb:
+    x-router-route: /v1/jobs/{id}/{name}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [artifacts]
+      operationId: getMeshGlb
+      summary: The mesh as glTF binary
+      description: |
+        Positions in the cloud's coordinates, the sphere map as a vertex attribute, and the
+        run's parameters and summary in the asset's `extras`.
+
+        ```sh
+        curl -sS -o mesh.glb http://127.0.0.1:8080/v1/jobs/<id>/mesh.glb
+        curl -sS -r 0-1023 http://127.0.0.1:8080/v1/jobs/<id>/mesh.glb | xxd | head
+        ```
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            model/gltf-binary:
+              schema:
+                type: string
+                contentMediaType: model/gltf-binary
+        '206':
+          $ref: '#/components/responses/PartialGlb'
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/mesh.ply:
+    x-router-route: /v1/jobs/{id}/{name}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [artifacts]
+      operationId: getMeshPly
+      summary: The mesh as binary PLY
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/x-ply:
+              schema:
+                type: string
+                contentMediaType: application/x-ply
+        '206':
+          description: The requested byte range.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            Content-Range:
+              $ref: '#/components/headers/ContentRange'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/x-ply:
+              schema:
+                type: string
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/mesh.obj:
+    x-router-route: /v1/jobs/{id}/{name}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [artifacts]
+      operationId: getMeshObj
+      summary: The mesh as Wavefront OBJ
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            model/obj:
+              schema:
+                type: string
+        '206':
+          description: The requested byte range.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            Content-Range:
+              $ref: '#/components/headers/ContentRange'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            model/obj:
+              schema:
+                type: string
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/report.json:
+    x-router-route: /v1/jobs/{id}/{name}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [artifacts]
+      operationId: getReportJson
+      summary: The run report (SPEC §6)
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole report.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Report'
+        '206':
+          description: The requested byte range (not JSON on its own).
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            Content-Range:
+              $ref: '#/components/headers/ContentRange'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                type: string
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/report.svg:
+    x-router-route: /v1/jobs/{id}/{name}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [artifacts]
+      operationId: getReportSvg
+      summary: The run report as a figure (angle histogram, distortion, fit)
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole figure.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            image/svg+xml:
+              schema:
+                type: string
+        '206':
+          description: The requested byte range.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            Content-Range:
+              $ref: '#/components/headers/ContentRange'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            image/svg+xml:
+              schema:
+                type: string
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/snapshots/{epoch}.glb:
+    x-router-route: /v1/jobs/{id}/snapshots/{file}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+      - name: epoch
+        in: path
+        required: true
+        description: An epoch at which a snapshot was taken (a multiple of `snapshot_every`); see the `snapshot` events and the job's `artifacts`.
+        schema:
+          type: integer
+          minimum: 1
+    get:
+      tags: [artifacts]
+      operationId: getSnapshot
+      summary: The network at an epoch, as glTF binary
+      description: |
+        Available while the job runs, as soon as the `snapshot` event names it. A snapshot
+        that does not exist is `404`, before the job has finished too.
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            model/gltf-binary:
+              schema:
+                type: string
+        '206':
+          $ref: '#/components/responses/PartialGlb'
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: healthz
+      summary: Liveness
+      responses:
+        '200':
+          description: The process serves requests.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [status]
+                additionalProperties: false
+                properties:
+                  status:
+                    const: ok
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: readyz
+      summary: Readiness
+      description: '`200` when the database answers, the job dispatcher runs and the server is not shutting down; `503` (same body) otherwise.'
+      responses:
+        '200':
+          description: Ready.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
+              example: {database: true, workers: true, shutting_down: false}
+        '503':
+          description: Not ready. Not a problem document; the body says which check failed.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
+              example: {database: true, workers: true, shutting_down: true}
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics
+      description: |
+        Text exposition format 0.0.4: `cssm_jobs{state}` (gauge), `cssm_queue_depth` (gauge),
+        `cssm_points_processed_total` (counter), `cssm_job_duration_seconds` (histogram of the
+        wall time of jobs finished since the process started).
+      responses:
+        '200':
+          description: The metrics.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/plain; version=0.0.4:
+              schema:
+                type: string
+              example: |
+                # HELP cssm_jobs Jobs by state.
+                # TYPE cssm_jobs gauge
+                cssm_jobs{state="queued"} 0
+                cssm_jobs{state="running"} 1
+                cssm_jobs{state="succeeded"} 3
+                cssm_jobs{state="failed"} 0
+                cssm_jobs{state="cancelled"} 0
+                # HELP cssm_queue_depth Jobs waiting for a worker.
+                # TYPE cssm_queue_depth gauge
+                cssm_queue_depth 0
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+components:
+  parameters:
+    CloudId:
+      name: id
+      in: path
+      required: true
+      description: The cloud's id.
+      schema:
+        type: string
+      example: 0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10
+    JobId:
+      name: id
+      in: path
+      required: true
+      description: The job's id.
+      schema:
+        type: string
+      example: 0193b5c3-01d2-7f00-8c1b-2b9e3c4d5e6f
+    IfNoneMatch:
+      name: If-None-Match
+      in: header
+      required: false
+      description: '`ETag`s (or `*`), comma-separated; weak ones (`W/"…"`) match too. A match answers `304`.'
+      schema:
+        type: string
+    Range:
+      name: Range
+      in: header
+      required: false
+      description: One byte range, `bytes=a-b`, `bytes=a-` or `bytes=-n`.
+      schema:
+        type: string
+      example: bytes=0-1023
+
+  headers:
+    Location:
+      description: The path of the resource.
+      required: true
+      schema:
+        type: string
+        format: uri-reference
+        pattern: '^/v1/(clouds|jobs)/[^/]+$'
+    RequestId:
+      description: The request's `X-Request-Id`, or a fresh UUID.
+      required: true
+      schema:
+        type: string
+    JobETag:
+      description: Changes whenever the job's representation may have changed.
+      required: true
+      schema:
+        type: string
+        pattern: '^"[^"]+-[0-9]+"$'
+    ArtifactETag:
+      description: The quoted SHA-256 of the file.
+      required: true
+      schema:
+        type: string
+        pattern: '^"[0-9a-f]{64}"$'
+    AcceptRanges:
+      required: true
+      schema:
+        type: string
+        const: bytes
+    RetryAfter:
+      description: Seconds to wait before trying again.
+      required: true
+      schema:
+        type: integer
+        minimum: 1
+    ContentRange:
+      description: The range sent and the file's length.
+      required: true
+      schema:
+        type: string
+        pattern: '^bytes [0-9]+-[0-9]+/[0-9]+$'
+      example: bytes 0-1023/245760
+    UnsatisfiedContentRange:
+      description: '`bytes */<length>`: the length of the file.'
+      required: true
+      schema:
+        type: string
+        pattern: '^bytes \*/[0-9]+$'
+
+  responses:
+    PartialGlb:
+      description: The requested byte range.
+      headers:
+        ETag:
+          $ref: '#/components/headers/ArtifactETag'
+        Accept-Ranges:
+          $ref: '#/components/headers/AcceptRanges'
+        Content-Range:
+          $ref: '#/components/headers/ContentRange'
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        model/gltf-binary:
+          schema:
+            type: string
+    ArtifactNotModified:
+      description: Unchanged since the `ETag` given in `If-None-Match`.
+      headers:
+        ETag:
+          $ref: '#/components/headers/ArtifactETag'
+        Accept-Ranges:
+          $ref: '#/components/headers/AcceptRanges'
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+    BadRequest:
+      description: Malformed request (type `malformed-request`) — JSON that does not parse, a broken multipart body, an interrupted upload, an unusable `Last-Event-ID`.
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 400}
+                  type: {const: 'https://cssm.dev/problems/malformed-request'}
+          example: {type: 'https://cssm.dev/problems/malformed-request', title: Bad Request, status: 400, detail: 'the body is not valid JSON: key must be a string at line 1 column 2'}
+    NotFound:
+      description: No such cloud, job, artifact or route (type `not-found`).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 404}
+                  type: {const: 'https://cssm.dev/problems/not-found'}
+          example: {type: 'https://cssm.dev/problems/not-found', title: Not Found, status: 404, detail: 'no job with id "nope"'}
+    MethodNotAllowed:
+      description: The path exists but not with this method (type `method-not-allowed`).
+      headers:
+        Allow:
+          description: The methods the path serves (`HEAD` wherever `GET`).
+          required: true
+          schema:
+            type: string
+            pattern: '^(GET|HEAD|POST|DELETE)(,(GET|HEAD|POST|DELETE))*$'
+          example: POST,GET,HEAD
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 405}
+                  type: {const: 'https://cssm.dev/problems/method-not-allowed'}
+          example: {type: 'https://cssm.dev/problems/method-not-allowed', title: Method Not Allowed, status: 405, detail: PUT is not allowed on /v1/jobs}
+    Conflict:
+      description: |
+        The resource is not in a state that allows this: `cloud-in-use` (a queued or running
+        job uses the cloud), `job-finished` (cancel after the end), `job-not-finished`
+        (delete, or download an artifact, before the end), `init-job-not-finished`
+        (`init_job_id` names a job that has not succeeded).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 409}
+                  type:
+                    enum:
+                      - https://cssm.dev/problems/cloud-in-use
+                      - https://cssm.dev/problems/job-finished
+                      - https://cssm.dev/problems/job-not-finished
+                      - https://cssm.dev/problems/init-job-not-finished
+          example: {type: 'https://cssm.dev/problems/job-finished', title: Conflict, status: 409, detail: job 0193b5c3-01d2-7f00-8c1b-2b9e3c4d5e6f is already succeeded}
+    PayloadTooLarge:
+      description: An upload over `max_upload_bytes`, or a JSON job body over 1 MiB (type `too-large`; `limit` names which).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 413}
+                  type: {const: 'https://cssm.dev/problems/too-large'}
+                  limit: {enum: [max_upload_bytes, json_body]}
+          example: {type: 'https://cssm.dev/problems/too-large', title: Payload Too Large, status: 413, detail: the upload exceeds the limit of 268435456 bytes, limit: max_upload_bytes}
+    UnsupportedMediaType:
+      description: A `Content-Type` the operation does not take (type `unsupported-media-type`).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 415}
+                  type: {const: 'https://cssm.dev/problems/unsupported-media-type'}
+    RangeNotSatisfiable:
+      description: The `Range` lies outside the file (type `range-not-satisfiable`).
+      headers:
+        Content-Range:
+          $ref: '#/components/headers/UnsatisfiedContentRange'
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 416}
+                  type: {const: 'https://cssm.dev/problems/range-not-satisfiable'}
+    UnprocessableContent:
+      description: |
+        Well-formed but invalid: a parameter out of range, of the wrong type, unknown or
+        over a limit (type `invalid-parameter`, with `field`, and `limit` for
+        `max_frequency` and `max_epochs`); a cloud that cannot be read (type
+        `unreadable-cloud/<reader kind>`, e.g. `unreadable-cloud/truncated`,
+        `unreadable-cloud/too_few_distinct_points`, `unreadable-cloud/empty`); a cloud with
+        more than `max_points` points (type `too-many-points`, `limit: max_points`).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 422}
+                  type:
+                    anyOf:
+                      - enum: ['https://cssm.dev/problems/invalid-parameter', 'https://cssm.dev/problems/too-many-points']
+                      - pattern: '^https://cssm\.dev/problems/unreadable-cloud/[a-z_]+$'
+                  limit: {enum: [max_frequency, max_epochs, max_points]}
+          example: {type: 'https://cssm.dev/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}
+    TooManyRequests:
+      description: 'The queue holds `queue_capacity` jobs (type `queue-full`, `limit` is `queue_capacity`).'
+      headers:
+        Retry-After:
+          $ref: '#/components/headers/RetryAfter'
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 429}
+                  type: {const: 'https://cssm.dev/problems/queue-full'}
+                  limit: {const: queue_capacity}
+    ServiceUnavailable:
+      description: The server is shutting down and takes no new jobs (type `unavailable`).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 503}
+                  type: {const: 'https://cssm.dev/problems/unavailable'}
+    InternalError:
+      description: A failure of the server's database or disk, or a bug (type `internal`); the detail is generic, the log has the cause.
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 500}
+                  type: {const: 'https://cssm.dev/problems/internal'}
+
+  schemas:
+    Problem:
+      description: RFC 9457 problem details.
+      type: object
+      required: [type, title, status, detail]
+      additionalProperties: false
+      properties:
+        type:
+          description: Stable per kind of error; match on this.
+          type: string
+          format: uri
+          pattern: '^https://cssm\.dev/problems/[a-z0-9-]+(/[a-z0-9_]+)?$'
+        title:
+          description: The HTTP reason phrase of `status`.
+          type: string
+        status:
+          type: integer
+          minimum: 400
+          maximum: 599
+        detail:
+          description: What was wrong, for people; names the field or limit where there is one.
+          type: string
+        field:
+          description: The request parameter or form field at fault (a JSON path such as `alpha[0]` for a value of the wrong type).
+          type: string
+        limit:
+          description: The server limit that was exceeded (its flag is `--max-…` / `--queue-capacity`).
+          type: string
+
+    Uuid:
+      type: string
+      pattern: '^[0-9a-f]{8}-[0-9a-f]{4}-7[0-9a-f]{3}-[89ab][0-9a-f]{3}-[0-9a-f]{12}$'
+
+    Timestamp:
+      type: string
+      format: date-time
+
+    Vec3:
+      type: array
+      items: {type: number}
+      minItems: 3
+      maxItems: 3
+
+    Pair:
+      description: Start and end values of a schedule.
+      type: array
+      items: {type: number}
+      minItems: 2
+      maxItems: 2
+
+    Cloud:
+      type: object
+      required: [id, points, bbox, sha256, format, bytes, created_at]
+      additionalProperties: false
+      properties:
+        id:
+          $ref: '#/components/schemas/Uuid'
+        points:
+          type: integer
+          minimum: 4
+        bbox:
+          type: object
+          required: [min, max]
+          additionalProperties: false
+          properties:
+            min: {$ref: '#/components/schemas/Vec3'}
+            max: {$ref: '#/components/schemas/Vec3'}
+        sha256:
+          description: SHA-256 of the uploaded bytes; identical uploads give the same cloud.
+          type: string
+          pattern: '^[0-9a-f]{64}$'
+        format:
+          description: The format it was read as.
+          type: string
+          enum: [ply, obj, xyz, gltf]
+        bytes:
+          type: integer
+          minimum: 1
+        created_at:
+          $ref: '#/components/schemas/Timestamp'
+      example:
+        id: 0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10
+        points: 50000
+        bbox: {min: [-0.41, -0.55, -0.38], max: [0.42, 0.57, 0.36]}
+        sha256: 3f1c0b6a9d0f7e2c4b5a69788a1d2e3f4a5b6c7d8e9f00112233445566778899
+        format: ply
+        bytes: 600243
+        created_at: '2026-12-13T19:59:37Z'
+
+    Method:
+      description: '`cssm`: the conformal spherical SOM (the paper''s method); `ssom`: the plain spherical SOM baseline.'
+      type: string
+      enum: [cssm, ssom]
+    Mapping:
+      description: '`conformal`: the Schwarz–Christoffel map of SPEC §4; `barycentric`: the ablation.'
+      type: string
+      enum: [conformal, barycentric]
+    Preset:
+      description: '`paper`: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage; `default`: the same down to σ 0.03, then 30 fitting iterations.'
+      type: string
+      enum: [paper, default]
+    JobState:
+      type: string
+      enum: [queued, running, succeeded, failed, cancelled]
+
+    JobRequest:
+      description: |
+        Parameters of a job. Every field may be left out (or `null`); what is left out comes
+        from the `preset`. Unknown fields are an error.
+      type: object
+      additionalProperties: false
+      properties:
+        cloud_id:
+          description: A stored cloud (required for a JSON body; not allowed in the one-shot form).
+          type: [string, 'null']
+        method:
+          oneOf:
+            - $ref: '#/components/schemas/Method'
+            - type: 'null'
+        frequency:
+          description: Dome frequency f (10 f² + 2 vertices), at most `max_frequency` (default 64). Not together with `target_vertices`.
+          type: [integer, 'null']
+          minimum: 1
+          maximum: 128
+        target_vertices:
+          description: The smallest dome with at least this many vertices. Not together with `frequency`.
+          type: [integer, 'null']
+          minimum: 0
+        epochs:
+          description: At most `max_epochs` (default 1000).
+          type: [integer, 'null']
+          minimum: 1
+        alpha:
+          description: Learning rate (α0, α1), each in (0, 1).
+          oneOf:
+            - type: 'null'
+            - type: array
+              minItems: 2
+              maxItems: 2
+              items:
+                type: number
+                exclusiveMinimum: 0
+                exclusiveMaximum: 1
+        sigma:
+          description: Neighbourhood width in radians (σ0, σ1), each in (0, 10].
+          oneOf:
+            - type: 'null'
+            - type: array
+              minItems: 2
+              maxItems: 2
+              items:
+                type: number
+                exclusiveMinimum: 0
+                maximum: 10
+        mapping:
+          oneOf:
+            - $ref: '#/components/schemas/Mapping'
+            - type: 'null'
+        seed:
+          type: [integer, 'null']
+          minimum: 0
+          maximum: 18446744073709551615
+        preset:
+          oneOf:
+            - $ref: '#/components/schemas/Preset'
+            - type: 'null'
+        init_job_id:
+          description: Start from the weights of this succeeded job (same frequency).
+          type: [string, 'null']
+        snapshot_every:
+          description: A snapshot every this many epochs; 0 for none.
+          type: [integer, 'null']
+          minimum: 0
+        cutoff:
+          description: Neurons whose neighbourhood weight is below this are skipped; in [0, 1).
+          type: [number, 'null']
+          minimum: 0
+          exclusiveMaximum: 1
+        refine_iterations:
+          description: Iterations of the fitting stage (0 turns it off), at most 1000.
+          type: [integer, 'null']
+          minimum: 0
+          maximum: 1000
+
+    JobRequestEcho:
+      description: The request as the server stored it, every field present (`null` where not given; `cloud_id` filled in for the one-shot form).
+      allOf:
+        - $ref: '#/components/schemas/JobRequest'
+        - required: [cloud_id, method, frequency, target_vertices, epochs, alpha, sigma, mapping, seed, preset, init_job_id, snapshot_every, cutoff, refine_iterations]
+
+    Params:
+      description: The resolved engine parameters the job runs with.
+      type: object
+      required: [frequency, train, refine]
+      additionalProperties: false
+      properties:
+        frequency:
+          type: integer
+          minimum: 1
+          maximum: 128
+        train:
+          type: object
+          required: [method, mapping, epochs, alpha, sigma, seed, cutoff, snapshot_every]
+          additionalProperties: false
+          properties:
+            method: {$ref: '#/components/schemas/Method'}
+            mapping: {$ref: '#/components/schemas/Mapping'}
+            epochs: {type: integer, minimum: 1}
+            alpha: {$ref: '#/components/schemas/Pair'}
+            sigma: {$ref: '#/components/schemas/Pair'}
+            seed: {type: integer, minimum: 0}
+            cutoff: {type: number, minimum: 0, exclusiveMaximum: 1}
+            snapshot_every: {type: integer, minimum: 0}
+        refine:
+          type: object
+          required: [iterations, step, smoothing]
+          additionalProperties: false
+          properties:
+            iterations: {type: integer, minimum: 0, maximum: 1000}
+            step: {type: number, minimum: 0, maximum: 1}
+            smoothing: {$ref: '#/components/schemas/Pair'}
+
+    Progress:
+      description: |
+        The latest progress. `stage` is always there; the training figures appear with the
+        first progress report (a stage change right after a restart may carry `stage` alone).
+        `epoch` counts completed epochs; `fraction` is the share of all training steps done;
+        `mean_winner_distance` is in the cloud's units; `eta_s` is `null` until it can be
+        estimated.
+      type: object
+      required: [stage]
+      additionalProperties: false
+      properties:
+        stage:
+          type: string
+          enum: [training, refining, measuring]
+        epoch: {type: integer, minimum: 0}
+        epochs: {type: integer, minimum: 1}
+        fraction: {type: number, minimum: 0, maximum: 1}
+        alpha: {type: number}
+        sigma: {type: number}
+        mean_winner_distance: {type: [number, 'null']}
+        elapsed_s: {type: number, minimum: 0}
+        eta_s: {type: [number, 'null']}
+
+    JobError:
+      description: Why a job failed. Problem-like, without `status` (the job's failure is not an HTTP status).
+      type: object
+      required: [type, title, detail]
+      additionalProperties: false
+      properties:
+        type:
+          type: string
+          pattern: '^https://cssm\.dev/problems/[a-z0-9-]+$'
+        title: {type: string}
+        detail: {type: string}
+
+    Timing:
+      type: object
+      required: [train_s, refine_s, measures_s, total_s, steps]
+      additionalProperties: false
+      properties:
+        train_s: {type: number, minimum: 0}
+        refine_s: {type: number, minimum: 0}
+        measures_s: {type: number, minimum: 0}
+        total_s: {type: number, minimum: 0}
+        steps: {type: integer, minimum: 0}
+
+    MaybeNumber:
+      description: A number, or `null` where it is not finite.
+      type: [number, 'null']
+
+    JobResult:
+      description: Summary of a succeeded job (the full measures are in `report.json`).
+      type: object
+      required: [Q_total, K_total, E_total, quasi_conformal_mean, angles_below_30_share, mean_abs_dev_from_60_deg, fit_two_sided_mean_rel, closed, genus, self_intersecting_pairs, timing]
+      additionalProperties: false
+      properties:
+        Q_total: {$ref: '#/components/schemas/MaybeNumber'}
+        K_total: {$ref: '#/components/schemas/MaybeNumber'}
+        E_total: {$ref: '#/components/schemas/MaybeNumber'}
+        quasi_conformal_mean: {$ref: '#/components/schemas/MaybeNumber'}
+        angles_below_30_share: {$ref: '#/components/schemas/MaybeNumber'}
+        mean_abs_dev_from_60_deg: {$ref: '#/components/schemas/MaybeNumber'}
+        fit_two_sided_mean_rel: {$ref: '#/components/schemas/MaybeNumber'}
+        closed: {type: boolean}
+        genus: {type: [integer, 'null']}
+        self_intersecting_pairs: {type: integer, minimum: 0}
+        timing: {$ref: '#/components/schemas/Timing'}
+        snapshot_error:
+          description: Present when a snapshot could not be written (the job still succeeded).
+          type: string
+
+    ArtifactName:
+      type: string
+      pattern: '^(mesh\.(glb|ply|obj)|report\.(json|svg)|snapshots/[1-9][0-9]*\.glb)$'
+
+    Artifact:
+      type: object
+      required: [url, bytes, sha256, content_type]
+      additionalProperties: false
+      properties:
+        url:
+          type: string
+          format: uri-reference
+          pattern: '^/v1/jobs/[^/]+/(mesh\.(glb|ply|obj)|report\.(json|svg)|snapshots/[1-9][0-9]*\.glb)$'
+        bytes: {type: integer, minimum: 1}
+        sha256: {type: string, pattern: '^[0-9a-f]{64}$'}
+        content_type:
+          type: string
+          enum: [model/gltf-binary, application/x-ply, model/obj, application/json, image/svg+xml]
+
+    Job:
+      type: object
+      required: [id, state, cloud_id, init_job_id, params, request, progress, error, result, cancel_requested, attempts, resumed_from_epoch, timings, artifacts, links]
+      additionalProperties: false
+      properties:
+        id: {$ref: '#/components/schemas/Uuid'}
+        state: {$ref: '#/components/schemas/JobState'}
+        cloud_id: {type: string}
+        init_job_id: {type: [string, 'null']}
+        params: {$ref: '#/components/schemas/Params'}
+        request: {$ref: '#/components/schemas/JobRequestEcho'}
+        progress:
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Progress'
+        error:
+          description: Set when `state` is `failed`.
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/JobError'
+        result:
+          description: Set when `state` is `succeeded`.
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/JobResult'
+        cancel_requested: {type: boolean}
+        attempts:
+          description: How many times a worker started it (more than 1 after a restart).
+          type: integer
+          minimum: 0
+        resumed_from_epoch:
+          description: The checkpoint epoch of the last resumption, if any.
+          type: [integer, 'null']
+          minimum: 0
+        timings:
+          type: object
+          required: [created_at, started_at, finished_at]
+          additionalProperties: false
+          properties:
+            created_at: {$ref: '#/components/schemas/Timestamp'}
+            started_at:
+              oneOf:
+                - type: 'null'
+                - $ref: '#/components/schemas/Timestamp'
+            finished_at:
+              oneOf:
+                - type: 'null'
+                - $ref: '#/components/schemas/Timestamp'
+        artifacts:
+          description: The files that exist so far, by name (snapshots appear while the job runs).
+          type: object
+          propertyNames: {$ref: '#/components/schemas/ArtifactName'}
+          additionalProperties: {$ref: '#/components/schemas/Artifact'}
+        links:
+          type: object
+          required: [self, events, cancel]
+          additionalProperties: false
+          properties:
+            self: {type: string, pattern: '^/v1/jobs/[^/]+$'}
+            events: {type: string, pattern: '^/v1/jobs/[^/]+/events$'}
+            cancel: {type: string, pattern: '^/v1/jobs/[^/]+/cancel$'}
+      allOf:
+        - if: {properties: {state: {const: succeeded}}}
+          then: {properties: {result: {type: object}}}
+        - if: {properties: {state: {const: failed}}}
+          then: {properties: {error: {type: object}}}
+        - if: {properties: {state: {const: queued}}}
+          then: {properties: {timings: {properties: {finished_at: {type: 'null'}}}}}
+
+    JobList:
+      type: object
+      required: [items, next_cursor]
+      additionalProperties: false
+      properties:
+        items:
+          type: array
+          maxItems: 100
+          items: {$ref: '#/components/schemas/Job'}
+        next_cursor:
+          description: '`cursor` for the next page; `null` on the last page.'
+          type: [string, 'null']
+          pattern: '^[1-9][0-9]*$'
+
+    StateEvent:
+      description: Data of the `state` event.
+      type: object
+      required: [state]
+      additionalProperties: false
+      properties:
+        state: {$ref: '#/components/schemas/JobState'}
+        attempt:
+          description: With `running`.
+          type: integer
+          minimum: 1
+        reason:
+          description: With `queued` after a restart or a shutdown.
+          type: string
+        result:
+          description: With `succeeded`.
+          $ref: '#/components/schemas/JobResult'
+        error:
+          description: With `failed`.
+          $ref: '#/components/schemas/JobError'
+      allOf:
+        - if: {properties: {state: {const: running}}}
+          then: {required: [attempt]}
+        - if: {properties: {state: {const: succeeded}}}
+          then: {required: [result]}
+        - if: {properties: {state: {const: failed}}}
+          then: {required: [error]}
+    SnapshotEvent:
+      description: Data of the `snapshot` event.
+      type: object
+      required: [epoch, url]
+      additionalProperties: false
+      properties:
+        epoch: {type: integer, minimum: 1}
+        url: {type: string, pattern: '^/v1/jobs/[^/]+/snapshots/[1-9][0-9]*\.glb$'}
+    ResumedEvent:
+      description: Data of the `resumed` event.
+      type: object
+      required: [epoch]
+      additionalProperties: false
+      properties:
+        epoch: {type: integer, minimum: 0}
+
+    Readiness:
+      type: object
+      required: [database, workers, shutting_down]
+      additionalProperties: false
+      properties:
+        database: {type: boolean}
+        workers: {type: boolean}
+        shutting_down: {type: boolean}
+
+    Report:
+      description: The run report (SPEC §6). Only the top level and `params`, `timing` and `topology` are pinned down here.
+      type: object
+      required: [params, paper, distortion, angles, fit, topology, timing, input, normalization, generator]
+      additionalProperties: false
+      properties:
+        params: {$ref: '#/components/schemas/Params'}
+        paper:
+          type: object
+          required: [Q_total, K_total, E_total, alpha, sigma, outside_fan_share, units]
+        distortion:
+          type: object
+          required: [quasi_conformal, log_area_ratio, degenerate_triangles]
+        angles:
+          type: object
+          required: [histogram_5deg, below_30_share, min_deg, mean_abs_dev_from_60_deg, angle_distortion_deg, units]
+        fit:
+          type: object
+          required: [cloud_to_mesh, mesh_to_cloud, two_sided_mean_rel]
+        topology:
+          type: object
+          required: [vertices, edges, faces, euler_characteristic, closed, genus, self_intersecting_pairs, folded_edges]
+          properties:
+            vertices: {type: integer, minimum: 12}
+            edges: {type: integer}
+            faces: {type: integer}
+            euler_characteristic: {type: integer}
+            closed: {type: boolean}
+            genus: {type: [integer, 'null']}
+            self_intersecting_pairs: {type: integer, minimum: 0}
+            folded_edges: {type: integer, minimum: 0}
+        timing: {$ref: '#/components/schemas/Timing'}
+        input:
+          type: object
+          required: [name, format, points, bbox_min, bbox_max]
+        normalization:
+          type: object
+          required: [centroid, scale]
+        generator:
+          type: string
+          pattern: '^cssm '
