@@ -1412,7 +1412,7 @@ components:
         first progress report (a stage change right after a restart may carry `stage` alone).
         `epoch` counts completed epochs; `fraction` is the share of all training steps done;
         `mean_winner_distance` is in the cloud's units; `eta_s` is `null` until it can be
-        estimated.
+        estimated. During the fitting stage, `refine` counts its iterations.
       type: object
       required: [stage]
       additionalProperties: false
@@ -1428,17 +1428,27 @@ components:
         mean_winner_distance: {type: [number, 'null']}
         elapsed_s: {type: number, minimum: 0}
         eta_s: {type: [number, 'null']}
+        refine:
+          type: object
+          required: [iteration, iterations]
+          additionalProperties: false
+          properties:
+            iteration: {type: integer, minimum: 1}
+            iterations: {type: integer, minimum: 1}
 
     JobError:
-      description: Why a job failed. Problem-like, without `status` (the job's failure is not an HTTP status).
+      description: |
+        Why a job failed, as a problem document: `status` is 422 when the job's input or
+        parameters were at fault and 500 when the server was.
       type: object
-      required: [type, title, detail]
+      required: [type, title, status, detail]
       additionalProperties: false
       properties:
         type:
           type: string
           pattern: '^https://cssm\.dev/problems/[a-z0-9-]+$'
         title: {type: string}
+        status: {type: integer, enum: [422, 500]}
         detail: {type: string}
 
     Timing:

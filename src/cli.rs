@@ -311,6 +311,14 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
             }
             Event::Snapshot { epoch, weights } => snapshots.push((epoch, weights)),
             Event::Checkpoint(_) => {}
+            Event::Refine {
+                iteration,
+                iterations,
+            } => {
+                if let Some(b) = &bar {
+                    b.set_message(format!("fitting {iteration}/{iterations}"));
+                }
+            }
         },
     )?;
     if let Some(b) = &bar {

@@ -29,7 +29,9 @@ use serde_json::{json, Value};
 const IGEA: &str = "../shared/data/igea-50k.ply";
 const SPEC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml");
 const ROUTER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/src/service/mod.rs");
-const METHODS: [&str; 8] = ["get", "put", "post", "delete", "options", "head", "patch", "trace"];
+const METHODS: [&str; 8] = [
+    "get", "put", "post", "delete", "options", "head", "patch", "trace",
+];
 
 /// Documented (path, method, status) that this test does not provoke: `500` needs a broken
 /// disk or database, and `/readyz` answers `503` only to a request that arrives after the
@@ -70,8 +72,13 @@ impl Server {
                 }
             }
         });
-        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("the server reports its address");
-        Server { child, base: format!("http://{addr}") }
+        let addr = rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the server reports its address");
+        Server {
+            child,
+            base: format!("http://{addr}"),
+        }
     }
 
     fn url(&self, path: &str) -> String {
@@ -79,7 +86,10 @@ impl Server {
     }
 
     fn sigterm(&self) {
-        Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().unwrap();
+        Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
     }
 
     fn wait_exit(&mut self) -> std::process::ExitStatus {
@@ -88,7 +98,10 @@ impl Server {
             if let Some(s) = self.child.try_wait().unwrap() {
                 return s;
             }
-            assert!(Instant::now() < deadline, "server did not stop after SIGTERM");
+            assert!(
+                Instant::now() < deadline,
+                "server did not stop after SIGTERM"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -120,7 +133,10 @@ struct Got {
 
 impl Got {
     fn header(&self, name: &str) -> &str {
-        self.headers.get(name).and_then(|v| v.to_str().ok()).unwrap_or_else(|| panic!("no {name} header"))
+        self.headers
+            .get(name)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_else(|| panic!("no {name} header"))
     }
     fn json(&self) -> &Value {
         self.json.as_ref().expect("a JSON body")
@@ -135,7 +151,12 @@ fn load_spec() -> Value {
 /// Media type `key` (from the document) matches the `Content-Type` header `value`: the same
 /// type/subtype, and the same parameters when the document names any.
 fn media_matches(key: &str, value: &str) -> bool {
-    let norm = |s: &str| s.split(';').map(|p| p.trim().to_ascii_lowercase()).filter(|p| !p.is_empty()).collect::<Vec<_>>();
+    let norm = |s: &str| {
+        s.split(';')
+            .map(|p| p.trim().to_ascii_lowercase())
+            .filter(|p| !p.is_empty())
+            .collect::<Vec<_>>()
+    };
     let (k, v) = (norm(key), norm(value));
     if k.len() > 1 {
         k == v
@@ -153,7 +174,11 @@ impl Contract {
     fn load() -> Contract {
         let doc = load_spec();
         assert_eq!(doc["openapi"], "3.1.0");
-        Contract { doc, validators: Mutex::new(HashMap::new()), seen: Mutex::new(BTreeSet::new()) }
+        Contract {
+            doc,
+            validators: Mutex::new(HashMap::new()),
+            seen: Mutex::new(BTreeSet::new()),
+        }
     }
 
     /// Follows OpenAPI `$ref`s (responses, headers, parameters) to the object itself.
@@ -162,8 +187,14 @@ impl Contract {
         for _ in 0..16 {
             match v.get("$ref").and_then(Value::as_str) {
                 Some(r) => {
-                    let p = r.strip_prefix('#').unwrap_or_else(|| panic!("only local $refs: {r}"));
-                    v = self.doc.pointer(p).unwrap_or_else(|| panic!("dangling $ref {r}")).clone();
+                    let p = r
+                        .strip_prefix('#')
+                        .unwrap_or_else(|| panic!("only local $refs: {r}"));
+                    v = self
+                        .doc
+                        .pointer(p)
+                        .unwrap_or_else(|| panic!("dangling $ref {r}"))
+                        .clone();
                 }
                 None => return v,
             }
@@ -198,8 +229,15 @@ impl Contract {
     /// Panics with every error when `instance` does not validate against `schema`.
     fn validate(&self, schema: &Value, instance: &Value, what: &str) {
         let v = self.validator(schema);
-        let errors: Vec<String> = v.iter_errors(instance).map(|e| format!("{e} (at {})", e.instance_path())).collect();
-        assert!(errors.is_empty(), "{what}: does not match the documented schema:\n  {}\ninstance: {instance}", errors.join("\n  "));
+        let errors: Vec<String> = v
+            .iter_errors(instance)
+            .map(|e| format!("{e} (at {})", e.instance_path()))
+            .collect();
+        assert!(
+            errors.is_empty(),
+            "{what}: does not match the documented schema:\n  {}\ninstance: {instance}",
+            errors.join("\n  ")
+        );
     }
 
     fn is_valid(&self, schema: &Value, instance: &Value) -> bool {
@@ -208,7 +246,11 @@ impl Contract {
 
     fn operation(&self, path: &str, method: &str) -> &Value {
         let op = &self.doc["paths"][path][method];
-        assert!(op.is_object(), "{} {path} is not in openapi.yaml", method.to_uppercase());
+        assert!(
+            op.is_object(),
+            "{} {path} is not in openapi.yaml",
+            method.to_uppercase()
+        );
         op
     }
 
@@ -217,10 +259,19 @@ impl Contract {
         let op = self.operation(path, method);
         let code = status.as_u16().to_string();
         let r = op["responses"].get(&code).unwrap_or_else(|| {
-            let documented: Vec<&String> = op["responses"].as_object().map(|m| m.keys().collect()).unwrap_or_default();
-            panic!("{} {path} answered {status}, which is not documented (documented: {documented:?})", method.to_uppercase())
+            let documented: Vec<&String> = op["responses"]
+                .as_object()
+                .map(|m| m.keys().collect())
+                .unwrap_or_default();
+            panic!(
+                "{} {path} answered {status}, which is not documented (documented: {documented:?})",
+                method.to_uppercase()
+            )
         });
-        self.seen.lock().unwrap().insert((path.to_string(), method.to_string(), code));
+        self.seen
+            .lock()
+            .unwrap()
+            .insert((path.to_string(), method.to_string(), code));
         self.deref(r)
     }
 
@@ -239,12 +290,19 @@ impl Contract {
                 }
                 let h = self.deref(h);
                 match headers.get(name.as_str()) {
-                    None => assert!(!h["required"].as_bool().unwrap_or(false), "{what}: the documented header {name} is missing; headers: {headers:?}"),
+                    None => assert!(
+                        !h["required"].as_bool().unwrap_or(false),
+                        "{what}: the documented header {name} is missing; headers: {headers:?}"
+                    ),
                     Some(v) => {
-                        let s = v.to_str().unwrap_or_else(|_| panic!("{what}: header {name} is not text"));
+                        let s = v
+                            .to_str()
+                            .unwrap_or_else(|_| panic!("{what}: header {name} is not text"));
                         let schema = &h["schema"];
                         let instance = if self.deref(schema)["type"] == "integer" {
-                            json!(s.trim().parse::<i64>().unwrap_or_else(|_| panic!("{what}: header {name}: {s:?} is not an integer")))
+                            json!(s.trim().parse::<i64>().unwrap_or_else(|_| panic!(
+                                "{what}: header {name}: {s:?} is not an integer"
+                            )))
                         } else {
                             json!(s)
                         };
@@ -254,17 +312,39 @@ impl Contract {
             }
         }
         let content = spec["content"].as_object()?;
-        let ct = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or_else(|| panic!("{what}: no Content-Type"));
-        let media = content.keys().find(|k| media_matches(k, ct)).unwrap_or_else(|| panic!("{what}: Content-Type {ct:?} is not documented (documented: {:?})", content.keys().collect::<Vec<_>>()));
+        let ct = headers
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_else(|| panic!("{what}: no Content-Type"));
+        let media = content
+            .keys()
+            .find(|k| media_matches(k, ct))
+            .unwrap_or_else(|| {
+                panic!(
+                    "{what}: Content-Type {ct:?} is not documented (documented: {:?})",
+                    content.keys().collect::<Vec<_>>()
+                )
+            });
         Some(media.clone())
     }
 
     /// Checks a whole answer against the documented response `spec`.
-    fn check_answer(&self, what: &str, spec: &Value, status: StatusCode, headers: HeaderMap, body: bytes::Bytes) -> Got {
+    fn check_answer(
+        &self,
+        what: &str,
+        spec: &Value,
+        status: StatusCode,
+        headers: HeaderMap,
+        body: bytes::Bytes,
+    ) -> Got {
         let media = self.check_head(what, spec, &headers);
         let mut json = None;
         match &media {
-            None => assert!(body.is_empty(), "{what}: documented without content, yet has {} bytes", body.len()),
+            None => assert!(
+                body.is_empty(),
+                "{what}: documented without content, yet has {} bytes",
+                body.len()
+            ),
             Some(m) => {
                 if status == StatusCode::PARTIAL_CONTENT {
                     let cr = headers[header::CONTENT_RANGE].to_str().unwrap();
@@ -273,7 +353,12 @@ impl Contract {
                     let n = b.parse::<usize>().unwrap() - a.parse::<usize>().unwrap() + 1;
                     assert_eq!(body.len(), n, "{what}: {cr} but {} bytes", body.len());
                 } else if is_json(m) {
-                    let v: Value = serde_json::from_slice(&body).unwrap_or_else(|e| panic!("{what}: {m} body is not JSON: {e}: {}", String::from_utf8_lossy(&body)));
+                    let v: Value = serde_json::from_slice(&body).unwrap_or_else(|e| {
+                        panic!(
+                            "{what}: {m} body is not JSON: {e}: {}",
+                            String::from_utf8_lossy(&body)
+                        )
+                    });
                     let schema = &spec["content"][m.as_str()]["schema"];
                     if !schema.is_null() {
                         self.validate(schema, &v, what);
@@ -286,12 +371,20 @@ impl Contract {
                 }
             }
         }
-        Got { status, headers, body, json }
+        Got {
+            status,
+            headers,
+            body,
+            json,
+        }
     }
 
     /// Sends `req` to the documented operation `method path` and checks the answer.
     async fn call(&self, path: &str, method: &str, req: RequestBuilder) -> Got {
-        let resp = req.send().await.unwrap_or_else(|e| panic!("{method} {path}: {e}"));
+        let resp = req
+            .send()
+            .await
+            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
         let (status, headers) = (resp.status(), resp.headers().clone());
         let spec = self.response(path, method, status);
         let what = format!("{} {path} → {status}", method.to_uppercase());
@@ -302,7 +395,13 @@ impl Contract {
     /// Like [`Contract::call`], and the status must be `want`.
     async fn expect(&self, path: &str, method: &str, want: u16, req: RequestBuilder) -> Got {
         let got = self.call(path, method, req).await;
-        assert_eq!(got.status.as_u16(), want, "{} {path}: {}", method.to_uppercase(), String::from_utf8_lossy(&got.body));
+        assert_eq!(
+            got.status.as_u16(),
+            want,
+            "{} {path}: {}",
+            method.to_uppercase(),
+            String::from_utf8_lossy(&got.body)
+        );
         got
     }
 
@@ -313,15 +412,35 @@ impl Contract {
         let spec = self.deref(&self.doc["x-cssm-fallback-responses"][kind]);
         assert!(spec.is_object(), "x-cssm-fallback-responses has no {kind}");
         let body = resp.bytes().await.unwrap();
-        let got = self.check_answer(&format!("fallback {kind} → {status}"), &spec, status, headers, body);
-        assert_eq!(got.status.as_u16(), want, "{kind}: {}", String::from_utf8_lossy(&got.body));
-        self.seen.lock().unwrap().insert(("*".into(), kind.into(), want.to_string()));
+        let got = self.check_answer(
+            &format!("fallback {kind} → {status}"),
+            &spec,
+            status,
+            headers,
+            body,
+        );
+        assert_eq!(
+            got.status.as_u16(),
+            want,
+            "{kind}: {}",
+            String::from_utf8_lossy(&got.body)
+        );
+        self.seen
+            .lock()
+            .unwrap()
+            .insert(("*".into(), kind.into(), want.to_string()));
         got
     }
 
     /// Reads `GET /v1/jobs/{id}/events` to its end, checking every event's data against
     /// the schema `x-sse-events` gives for its name. Returns (id, event, data).
-    async fn events(&self, c: &Client, s: &Server, job: &str, last_id: Option<&str>) -> Vec<(i64, String, Value)> {
+    async fn events(
+        &self,
+        c: &Client,
+        s: &Server,
+        job: &str,
+        last_id: Option<&str>,
+    ) -> Vec<(i64, String, Value)> {
         let path = "/v1/jobs/{id}/events";
         let mut req = c.get(s.url(&format!("/v1/jobs/{job}/events")));
         if let Some(id) = last_id {
@@ -331,18 +450,38 @@ impl Contract {
         let status = resp.status();
         assert_eq!(status, StatusCode::OK);
         let spec = self.response(path, "get", status);
-        let media = self.check_head("GET events", &spec, resp.headers()).expect("content");
+        let media = self
+            .check_head("GET events", &spec, resp.headers())
+            .expect("content");
         assert_eq!(media, "text/event-stream");
-        let schemas = spec["x-sse-events"].as_object().expect("x-sse-events").clone();
+        let schemas = spec["x-sse-events"]
+            .as_object()
+            .expect("x-sse-events")
+            .clone();
         let mut out = Vec::new();
         let mut stream = resp.bytes_stream().eventsource();
-        while let Some(ev) = tokio::time::timeout(Duration::from_secs(60), stream.next()).await.expect("an event within 60 s") {
+        while let Some(ev) = tokio::time::timeout(Duration::from_secs(60), stream.next())
+            .await
+            .expect("an event within 60 s")
+        {
             let ev = ev.expect("well-formed SSE");
-            let schema = schemas.get(&ev.event).unwrap_or_else(|| panic!("event {:?} is not in x-sse-events", ev.event));
-            let data: Value = serde_json::from_str(&ev.data).unwrap_or_else(|e| panic!("event {} data is not JSON: {e}", ev.event));
+            let schema = schemas
+                .get(&ev.event)
+                .unwrap_or_else(|| panic!("event {:?} is not in x-sse-events", ev.event));
+            let data: Value = serde_json::from_str(&ev.data)
+                .unwrap_or_else(|e| panic!("event {} data is not JSON: {e}", ev.event));
             self.validate(schema, &data, &format!("event {} ({})", ev.event, ev.id));
-            self.seen.lock().unwrap().insert(("sse".into(), ev.event.clone(), "data".into()));
-            out.push((ev.id.parse().unwrap_or_else(|_| panic!("event id {:?} is not an integer", ev.id)), ev.event, data));
+            self.seen
+                .lock()
+                .unwrap()
+                .insert(("sse".into(), ev.event.clone(), "data".into()));
+            out.push((
+                ev.id
+                    .parse()
+                    .unwrap_or_else(|_| panic!("event id {:?} is not an integer", ev.id)),
+                ev.event,
+                data,
+            ));
         }
         out
     }
@@ -368,7 +507,10 @@ impl Contract {
         }
         for (kind, r) in self.doc["x-cssm-fallback-responses"].as_object().unwrap() {
             if r.get("$ref").is_some() {
-                let code = match self.deref(r)["content"]["application/problem+json"]["example"]["status"].as_u64() {
+                let code = match self.deref(r)["content"]["application/problem+json"]["example"]
+                    ["status"]
+                    .as_u64()
+                {
                     Some(c) => c.to_string(),
                     None => panic!("fallback {kind} needs an example with its status"),
                 };
@@ -382,7 +524,10 @@ impl Contract {
 // ---------------------------------------------------------------- helpers
 
 fn client() -> Client {
-    Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
+    Client::builder()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .unwrap()
 }
 
 fn id_of(got: &Got) -> String {
@@ -392,11 +537,24 @@ fn id_of(got: &Got) -> String {
 async fn wait_state(k: &Contract, c: &Client, s: &Server, job: &str, want: &[&str]) -> Value {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        let j = k.expect("/v1/jobs/{id}", "get", 200, c.get(s.url(&format!("/v1/jobs/{job}")))).await.json().clone();
+        let j = k
+            .expect(
+                "/v1/jobs/{id}",
+                "get",
+                200,
+                c.get(s.url(&format!("/v1/jobs/{job}"))),
+            )
+            .await
+            .json()
+            .clone();
         if want.contains(&j["state"].as_str().unwrap()) {
             return j;
         }
-        assert!(Instant::now() < deadline, "job {job} stuck in {}", j["state"]);
+        assert!(
+            Instant::now() < deadline,
+            "job {job} stuck in {}",
+            j["state"]
+        );
         tokio::time::sleep(Duration::from_millis(40)).await;
     }
 }
@@ -408,14 +566,23 @@ fn xyz_cloud() -> String {
         let t = i as f64 * 0.61803398875 * std::f64::consts::TAU;
         let z = 1.0 - 2.0 * (i as f64 + 0.5) / 400.0;
         let r = (1.0 - z * z).sqrt();
-        s.push_str(&format!("{} {} {}\n", 2.0 * r * t.cos(), r * t.sin(), 0.5 * z));
+        s.push_str(&format!(
+            "{} {} {}\n",
+            2.0 * r * t.cos(),
+            r * t.sin(),
+            0.5 * z
+        ));
     }
     s
 }
 
 /// Replaces `{…}` path templates with real values.
 fn fill(path: &str, job: &str, cloud: &str) -> String {
-    let out = if path.starts_with("/v1/clouds/") { path.replace("{id}", cloud) } else { path.replace("{id}", job) };
+    let out = if path.starts_with("/v1/clouds/") {
+        path.replace("{id}", cloud)
+    } else {
+        path.replace("{id}", job)
+    };
     out.replace("{epoch}", "1")
 }
 
@@ -427,204 +594,674 @@ async fn the_running_server_matches_openapi_yaml() {
     let k = Contract::load();
     let c = client();
     let dir = tempfile::tempdir().unwrap();
-    let s = Server::start(dir.path(), &["--workers", "1", "--queue-capacity", "2", "--progress-interval-s", "0.05"]);
+    let s = Server::start(
+        dir.path(),
+        &[
+            "--workers",
+            "1",
+            "--queue-capacity",
+            "2",
+            "--progress-interval-s",
+            "0.05",
+        ],
+    );
     let igea = std::fs::read(IGEA).unwrap();
 
     // ---- operations
-    k.expect("/healthz", "get", 200, c.get(s.url("/healthz"))).await;
-    let got = k.expect("/readyz", "get", 200, c.get(s.url("/readyz")).header("X-Request-Id", "openapi-test-1")).await;
-    assert_eq!(got.header("x-request-id"), "openapi-test-1", "X-Request-Id is echoed");
-    let got = k.expect("/metrics", "get", 200, c.get(s.url("/metrics"))).await;
+    k.expect("/healthz", "get", 200, c.get(s.url("/healthz")))
+        .await;
+    let got = k
+        .expect(
+            "/readyz",
+            "get",
+            200,
+            c.get(s.url("/readyz"))
+                .header("X-Request-Id", "openapi-test-1"),
+        )
+        .await;
+    assert_eq!(
+        got.header("x-request-id"),
+        "openapi-test-1",
+        "X-Request-Id is echoed"
+    );
+    let got = k
+        .expect("/metrics", "get", 200, c.get(s.url("/metrics")))
+        .await;
     assert!(String::from_utf8_lossy(&got.body).contains("cssm_queue_depth 0"));
 
     // ---- clouds
     let post_clouds = || c.post(s.url("/v1/clouds"));
-    let got = k.expect("/v1/clouds", "post", 201, post_clouds().header(header::CONTENT_TYPE, "application/octet-stream").body(igea.clone())).await;
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            201,
+            post_clouds()
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(igea.clone()),
+        )
+        .await;
     let cloud = id_of(&got);
     assert_eq!(got.header("location"), format!("/v1/clouds/{cloud}"));
     assert_eq!(got.json()["points"], 50_000);
-    let form = reqwest::multipart::Form::new().part("file", reqwest::multipart::Part::bytes(igea.clone()).file_name("igea-50k.ply"));
-    let got = k.expect("/v1/clouds", "post", 200, post_clouds().multipart(form)).await;
+    let form = reqwest::multipart::Form::new().part(
+        "file",
+        reqwest::multipart::Part::bytes(igea.clone()).file_name("igea-50k.ply"),
+    );
+    let got = k
+        .expect("/v1/clouds", "post", 200, post_clouds().multipart(form))
+        .await;
     assert_eq!(id_of(&got), cloud, "identical bytes give the stored cloud");
-    let got = k.expect("/v1/clouds", "post", 201, c.post(s.url("/v1/clouds?format=xyz")).body(xyz_cloud())).await;
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            201,
+            c.post(s.url("/v1/clouds?format=xyz")).body(xyz_cloud()),
+        )
+        .await;
     let spare_cloud = id_of(&got);
     assert_eq!(got.json()["format"], "xyz");
-    k.expect("/v1/clouds/{id}", "get", 200, c.get(s.url(&format!("/v1/clouds/{cloud}")))).await;
-    k.expect("/v1/clouds/{id}", "get", 404, c.get(s.url("/v1/clouds/nope"))).await;
-    k.expect("/v1/clouds", "post", 415, post_clouds().header(header::CONTENT_TYPE, "text/html").body("<p>")).await;
-    k.expect("/v1/clouds", "post", 400, post_clouds().header(header::CONTENT_TYPE, "multipart/form-data").body("no boundary")).await;
-    k.expect("/v1/clouds", "post", 422, post_clouds().header(header::CONTENT_TYPE, "application/octet-stream").body("")).await;
-    k.expect("/v1/clouds", "post", 422, post_clouds().header(header::CONTENT_TYPE, "application/octet-stream").body("1 2 3\n4 5 6\n")).await;
-    let got = k.expect("/v1/clouds", "post", 422, c.post(s.url("/v1/clouds?format=stl")).body("x")).await;
+    k.expect(
+        "/v1/clouds/{id}",
+        "get",
+        200,
+        c.get(s.url(&format!("/v1/clouds/{cloud}"))),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds/{id}",
+        "get",
+        404,
+        c.get(s.url("/v1/clouds/nope")),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds",
+        "post",
+        415,
+        post_clouds()
+            .header(header::CONTENT_TYPE, "text/html")
+            .body("<p>"),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds",
+        "post",
+        400,
+        post_clouds()
+            .header(header::CONTENT_TYPE, "multipart/form-data")
+            .body("no boundary"),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds",
+        "post",
+        422,
+        post_clouds()
+            .header(header::CONTENT_TYPE, "application/octet-stream")
+            .body(""),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds",
+        "post",
+        422,
+        post_clouds()
+            .header(header::CONTENT_TYPE, "application/octet-stream")
+            .body("1 2 3\n4 5 6\n"),
+    )
+    .await;
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            422,
+            c.post(s.url("/v1/clouds?format=stl")).body("x"),
+        )
+        .await;
     assert_eq!(got.json()["field"], "format");
 
     // ---- a small job, followed to its end
     let job_schema = k.request_schema("/v1/jobs", "post", "application/json");
     let small = json!({"cloud_id": cloud, "frequency": 3, "epochs": 1, "refine_iterations": 1, "snapshot_every": 1, "seed": 1});
     k.validate(&job_schema, &small, "the test's own request");
-    let got = k.expect("/v1/jobs", "post", 202, c.post(s.url("/v1/jobs")).json(&small)).await;
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            202,
+            c.post(s.url("/v1/jobs")).json(&small),
+        )
+        .await;
     let job = id_of(&got);
     assert_eq!(got.header("location"), format!("/v1/jobs/{job}"));
     let events = k.events(&c, &s, &job, None).await;
     let ids: Vec<i64> = events.iter().map(|e| e.0).collect();
-    assert_eq!(ids, (1..=ids.len() as i64).collect::<Vec<_>>(), "event ids 1, 2, 3, …");
-    let states: Vec<&str> = events.iter().filter(|e| e.1 == "state").map(|e| e.2["state"].as_str().unwrap()).collect();
+    assert_eq!(
+        ids,
+        (1..=ids.len() as i64).collect::<Vec<_>>(),
+        "event ids 1, 2, 3, …"
+    );
+    let states: Vec<&str> = events
+        .iter()
+        .filter(|e| e.1 == "state")
+        .map(|e| e.2["state"].as_str().unwrap())
+        .collect();
     assert_eq!(states, ["queued", "running", "succeeded"]);
     assert!(events.iter().any(|e| e.1 == "snapshot") && events.iter().any(|e| e.1 == "progress"));
-    let tail = k.events(&c, &s, &job, Some(&(ids.len() as i64 - 1).to_string())).await;
-    assert_eq!(tail.iter().map(|e| e.0).collect::<Vec<_>>(), [ids.len() as i64], "Last-Event-ID resumes after it");
-    k.expect("/v1/jobs/{id}/events", "get", 400, c.get(s.url(&format!("/v1/jobs/{job}/events"))).header("Last-Event-ID", "abc")).await;
-    k.expect("/v1/jobs/{id}/events", "get", 404, c.get(s.url("/v1/jobs/nope/events"))).await;
+    let tail = k
+        .events(&c, &s, &job, Some(&(ids.len() as i64 - 1).to_string()))
+        .await;
+    assert_eq!(
+        tail.iter().map(|e| e.0).collect::<Vec<_>>(),
+        [ids.len() as i64],
+        "Last-Event-ID resumes after it"
+    );
+    k.expect(
+        "/v1/jobs/{id}/events",
+        "get",
+        400,
+        c.get(s.url(&format!("/v1/jobs/{job}/events")))
+            .header("Last-Event-ID", "abc"),
+    )
+    .await;
+    k.expect(
+        "/v1/jobs/{id}/events",
+        "get",
+        404,
+        c.get(s.url("/v1/jobs/nope/events")),
+    )
+    .await;
 
-    let got = k.expect("/v1/jobs/{id}", "get", 200, c.get(s.url(&format!("/v1/jobs/{job}")))).await;
+    let got = k
+        .expect(
+            "/v1/jobs/{id}",
+            "get",
+            200,
+            c.get(s.url(&format!("/v1/jobs/{job}"))),
+        )
+        .await;
     assert_eq!(got.json()["state"], "succeeded");
     let etag = got.header("etag").to_string();
-    k.expect("/v1/jobs/{id}", "get", 304, c.get(s.url(&format!("/v1/jobs/{job}"))).header(header::IF_NONE_MATCH, &etag)).await;
-    k.expect("/v1/jobs/{id}", "get", 404, c.get(s.url("/v1/jobs/nope"))).await;
+    k.expect(
+        "/v1/jobs/{id}",
+        "get",
+        304,
+        c.get(s.url(&format!("/v1/jobs/{job}")))
+            .header(header::IF_NONE_MATCH, &etag),
+    )
+    .await;
+    k.expect("/v1/jobs/{id}", "get", 404, c.get(s.url("/v1/jobs/nope")))
+        .await;
 
     // ---- artifacts of the finished job
-    let artifacts = ["/v1/jobs/{id}/mesh.glb", "/v1/jobs/{id}/mesh.ply", "/v1/jobs/{id}/mesh.obj", "/v1/jobs/{id}/report.json", "/v1/jobs/{id}/report.svg", "/v1/jobs/{id}/snapshots/{epoch}.glb"];
+    let artifacts = [
+        "/v1/jobs/{id}/mesh.glb",
+        "/v1/jobs/{id}/mesh.ply",
+        "/v1/jobs/{id}/mesh.obj",
+        "/v1/jobs/{id}/report.json",
+        "/v1/jobs/{id}/report.svg",
+        "/v1/jobs/{id}/snapshots/{epoch}.glb",
+    ];
     for path in artifacts {
         let url = s.url(&fill(path, &job, &cloud));
         let got = k.expect(path, "get", 200, c.get(&url)).await;
         let (len, etag) = (got.body.len(), got.header("etag").to_string());
-        let part = k.expect(path, "get", 206, c.get(&url).header(header::RANGE, "bytes=2-9")).await;
+        let part = k
+            .expect(
+                path,
+                "get",
+                206,
+                c.get(&url).header(header::RANGE, "bytes=2-9"),
+            )
+            .await;
         assert_eq!(part.header("content-range"), format!("bytes 2-9/{len}"));
         assert_eq!(&part.body[..], &got.body[2..10]);
-        k.expect(path, "get", 304, c.get(&url).header(header::IF_NONE_MATCH, &etag)).await;
-        let got = k.expect(path, "get", 416, c.get(&url).header(header::RANGE, format!("bytes={}-", len + 10))).await;
+        k.expect(
+            path,
+            "get",
+            304,
+            c.get(&url).header(header::IF_NONE_MATCH, &etag),
+        )
+        .await;
+        let got = k
+            .expect(
+                path,
+                "get",
+                416,
+                c.get(&url)
+                    .header(header::RANGE, format!("bytes={}-", len + 10)),
+            )
+            .await;
         assert_eq!(got.header("content-range"), format!("bytes */{len}"));
-        k.expect(path, "get", 404, c.get(s.url(&fill(path, "nope", &cloud)))).await;
+        k.expect(path, "get", 404, c.get(s.url(&fill(path, "nope", &cloud))))
+            .await;
     }
-    k.expect("/v1/jobs/{id}/snapshots/{epoch}.glb", "get", 404, c.get(s.url(&format!("/v1/jobs/{job}/snapshots/99.glb")))).await;
+    k.expect(
+        "/v1/jobs/{id}/snapshots/{epoch}.glb",
+        "get",
+        404,
+        c.get(s.url(&format!("/v1/jobs/{job}/snapshots/99.glb"))),
+    )
+    .await;
 
     // ---- the one-shot form
     let form = reqwest::multipart::Form::new()
-        .part("file", reqwest::multipart::Part::bytes(igea.clone()).file_name("igea-50k.ply"))
-        .text("params", json!({"frequency": 2, "epochs": 1, "refine_iterations": 0}).to_string());
-    let got = k.expect("/v1/jobs", "post", 202, c.post(s.url("/v1/jobs")).multipart(form)).await;
-    assert_eq!(got.json()["cloud_id"], cloud.as_str(), "the same bytes: the stored cloud");
+        .part(
+            "file",
+            reqwest::multipart::Part::bytes(igea.clone()).file_name("igea-50k.ply"),
+        )
+        .text(
+            "params",
+            json!({"frequency": 2, "epochs": 1, "refine_iterations": 0}).to_string(),
+        );
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            202,
+            c.post(s.url("/v1/jobs")).multipart(form),
+        )
+        .await;
+    assert_eq!(
+        got.json()["cloud_id"],
+        cloud.as_str(),
+        "the same bytes: the stored cloud"
+    );
     let one_shot = id_of(&got);
     wait_state(&k, &c, &s, &one_shot, &["succeeded"]).await;
 
     // ---- listing
-    let got = k.expect("/v1/jobs", "get", 200, c.get(s.url("/v1/jobs?limit=1"))).await;
-    assert_eq!(got.json()["items"][0]["id"], one_shot.as_str(), "newest first");
-    let cursor = got.json()["next_cursor"].as_str().expect("a next page").to_string();
-    let got = k.expect("/v1/jobs", "get", 200, c.get(s.url(&format!("/v1/jobs?limit=1&cursor={cursor}")))).await;
+    let got = k
+        .expect("/v1/jobs", "get", 200, c.get(s.url("/v1/jobs?limit=1")))
+        .await;
+    assert_eq!(
+        got.json()["items"][0]["id"],
+        one_shot.as_str(),
+        "newest first"
+    );
+    let cursor = got.json()["next_cursor"]
+        .as_str()
+        .expect("a next page")
+        .to_string();
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "get",
+            200,
+            c.get(s.url(&format!("/v1/jobs?limit=1&cursor={cursor}"))),
+        )
+        .await;
     assert_eq!(got.json()["items"][0]["id"], job.as_str());
-    let got = k.expect("/v1/jobs", "get", 200, c.get(s.url("/v1/jobs?state=succeeded"))).await;
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "get",
+            200,
+            c.get(s.url("/v1/jobs?state=succeeded")),
+        )
+        .await;
     assert_eq!(got.json()["items"].as_array().unwrap().len(), 2);
     assert!(got.json()["next_cursor"].is_null());
     for q in ["limit=0", "limit=x", "state=done", "cursor=abc"] {
-        k.expect("/v1/jobs", "get", 422, c.get(s.url(&format!("/v1/jobs?{q}")))).await;
+        k.expect(
+            "/v1/jobs",
+            "get",
+            422,
+            c.get(s.url(&format!("/v1/jobs?{q}"))),
+        )
+        .await;
     }
 
     // ---- a long job: conflicts while it runs, a full queue, cancellation
     let long = json!({"cloud_id": cloud, "frequency": 16, "epochs": 500});
-    let got = k.expect("/v1/jobs", "post", 202, c.post(s.url("/v1/jobs")).json(&long)).await;
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            202,
+            c.post(s.url("/v1/jobs")).json(&long),
+        )
+        .await;
     let running = id_of(&got);
     wait_state(&k, &c, &s, &running, &["running"]).await;
     for path in &artifacts[..5] {
-        let got = k.expect(path, "get", 409, c.get(s.url(&fill(path, &running, &cloud)))).await;
-        assert_eq!(got.json()["type"], "https://cssm.dev/problems/job-not-finished");
+        let got = k
+            .expect(
+                path,
+                "get",
+                409,
+                c.get(s.url(&fill(path, &running, &cloud))),
+            )
+            .await;
+        assert_eq!(
+            got.json()["type"],
+            "https://cssm.dev/problems/job-not-finished"
+        );
     }
-    let got = k.expect("/v1/jobs/{id}/snapshots/{epoch}.glb", "get", 404, c.get(s.url(&format!("/v1/jobs/{running}/snapshots/1.glb")))).await;
+    let got = k
+        .expect(
+            "/v1/jobs/{id}/snapshots/{epoch}.glb",
+            "get",
+            404,
+            c.get(s.url(&format!("/v1/jobs/{running}/snapshots/1.glb"))),
+        )
+        .await;
     assert_eq!(got.json()["type"], "https://cssm.dev/problems/not-found");
-    k.expect("/v1/jobs/{id}", "delete", 409, c.delete(s.url(&format!("/v1/jobs/{running}")))).await;
-    k.expect("/v1/clouds/{id}", "delete", 409, c.delete(s.url(&format!("/v1/clouds/{cloud}")))).await;
+    k.expect(
+        "/v1/jobs/{id}",
+        "delete",
+        409,
+        c.delete(s.url(&format!("/v1/jobs/{running}"))),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds/{id}",
+        "delete",
+        409,
+        c.delete(s.url(&format!("/v1/clouds/{cloud}"))),
+    )
+    .await;
     let init = json!({"cloud_id": cloud, "frequency": 16, "init_job_id": running});
-    let got = k.expect("/v1/jobs", "post", 409, c.post(s.url("/v1/jobs")).json(&init)).await;
-    assert_eq!(got.json()["type"], "https://cssm.dev/problems/init-job-not-finished");
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            409,
+            c.post(s.url("/v1/jobs")).json(&init),
+        )
+        .await;
+    assert_eq!(
+        got.json()["type"],
+        "https://cssm.dev/problems/init-job-not-finished"
+    );
     let quick = json!({"cloud_id": cloud, "frequency": 2, "epochs": 1, "refine_iterations": 0});
-    let queued_a = id_of(&k.expect("/v1/jobs", "post", 202, c.post(s.url("/v1/jobs")).json(&quick)).await);
-    let queued_b = id_of(&k.expect("/v1/jobs", "post", 202, c.post(s.url("/v1/jobs")).json(&quick)).await);
-    let got = k.expect("/v1/jobs", "post", 429, c.post(s.url("/v1/jobs")).json(&quick)).await;
+    let queued_a = id_of(
+        &k.expect(
+            "/v1/jobs",
+            "post",
+            202,
+            c.post(s.url("/v1/jobs")).json(&quick),
+        )
+        .await,
+    );
+    let queued_b = id_of(
+        &k.expect(
+            "/v1/jobs",
+            "post",
+            202,
+            c.post(s.url("/v1/jobs")).json(&quick),
+        )
+        .await,
+    );
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            429,
+            c.post(s.url("/v1/jobs")).json(&quick),
+        )
+        .await;
     assert_eq!(got.json()["limit"], "queue_capacity");
-    let got = k.expect("/v1/jobs/{id}/cancel", "post", 202, c.post(s.url(&format!("/v1/jobs/{queued_a}/cancel")))).await;
-    assert_eq!(got.json()["state"], "cancelled", "a queued job is cancelled at once");
-    let got = k.expect("/v1/jobs/{id}/cancel", "post", 202, c.post(s.url(&format!("/v1/jobs/{running}/cancel")))).await;
+    let got = k
+        .expect(
+            "/v1/jobs/{id}/cancel",
+            "post",
+            202,
+            c.post(s.url(&format!("/v1/jobs/{queued_a}/cancel"))),
+        )
+        .await;
+    assert_eq!(
+        got.json()["state"],
+        "cancelled",
+        "a queued job is cancelled at once"
+    );
+    let got = k
+        .expect(
+            "/v1/jobs/{id}/cancel",
+            "post",
+            202,
+            c.post(s.url(&format!("/v1/jobs/{running}/cancel"))),
+        )
+        .await;
     assert_eq!(got.json()["cancel_requested"], true);
     wait_state(&k, &c, &s, &running, &["cancelled"]).await;
-    k.expect("/v1/jobs/{id}/cancel", "post", 409, c.post(s.url(&format!("/v1/jobs/{running}/cancel")))).await;
-    k.expect("/v1/jobs/{id}/cancel", "post", 404, c.post(s.url("/v1/jobs/nope/cancel"))).await;
+    k.expect(
+        "/v1/jobs/{id}/cancel",
+        "post",
+        409,
+        c.post(s.url(&format!("/v1/jobs/{running}/cancel"))),
+    )
+    .await;
+    k.expect(
+        "/v1/jobs/{id}/cancel",
+        "post",
+        404,
+        c.post(s.url("/v1/jobs/nope/cancel")),
+    )
+    .await;
     let events = k.events(&c, &s, &running, None).await;
     assert_eq!(events.last().unwrap().2["state"], "cancelled");
     wait_state(&k, &c, &s, &queued_b, &["succeeded"]).await;
-    k.expect("/v1/jobs/{id}", "delete", 204, c.delete(s.url(&format!("/v1/jobs/{running}")))).await;
-    k.expect("/v1/jobs/{id}", "get", 404, c.get(s.url(&format!("/v1/jobs/{running}")))).await;
-    k.expect("/v1/jobs/{id}", "delete", 404, c.delete(s.url(&format!("/v1/jobs/{running}")))).await;
+    k.expect(
+        "/v1/jobs/{id}",
+        "delete",
+        204,
+        c.delete(s.url(&format!("/v1/jobs/{running}"))),
+    )
+    .await;
+    k.expect(
+        "/v1/jobs/{id}",
+        "get",
+        404,
+        c.get(s.url(&format!("/v1/jobs/{running}"))),
+    )
+    .await;
+    k.expect(
+        "/v1/jobs/{id}",
+        "delete",
+        404,
+        c.delete(s.url(&format!("/v1/jobs/{running}"))),
+    )
+    .await;
 
     // ---- bad job requests
     let post_jobs = || c.post(s.url("/v1/jobs"));
-    k.expect("/v1/jobs", "post", 415, post_jobs().header(header::CONTENT_TYPE, "text/plain").body("{}")).await;
-    k.expect("/v1/jobs", "post", 400, post_jobs().header(header::CONTENT_TYPE, "application/json").body("{not json")).await;
+    k.expect(
+        "/v1/jobs",
+        "post",
+        415,
+        post_jobs()
+            .header(header::CONTENT_TYPE, "text/plain")
+            .body("{}"),
+    )
+    .await;
+    k.expect(
+        "/v1/jobs",
+        "post",
+        400,
+        post_jobs()
+            .header(header::CONTENT_TYPE, "application/json")
+            .body("{not json"),
+    )
+    .await;
     let huge = json!({"cloud_id": "x".repeat(1 << 20)});
-    let got = k.expect("/v1/jobs", "post", 413, post_jobs().json(&huge)).await;
+    let got = k
+        .expect("/v1/jobs", "post", 413, post_jobs().json(&huge))
+        .await;
     assert_eq!(got.json()["limit"], "json_body");
     for (body, field) in [
         (json!({"cloud_id": cloud, "colour": "red"}), None),
-        (json!({"cloud_id": cloud, "alpha": [2.0, 0.1]}), Some("alpha")),
+        (
+            json!({"cloud_id": cloud, "alpha": [2.0, 0.1]}),
+            Some("alpha"),
+        ),
         (json!({"cloud_id": cloud, "epochs": -3}), Some("epochs")),
-        (json!({"cloud_id": cloud, "method": "kohonen"}), Some("method")),
+        (
+            json!({"cloud_id": cloud, "method": "kohonen"}),
+            Some("method"),
+        ),
         // `field` is "refine.iterations" here (the engine's name, not the request's): not pinned.
         (json!({"cloud_id": cloud, "refine_iterations": 5000}), None),
         (json!({"cloud_id": cloud, "sigma": [0.3]}), Some("sigma")),
     ] {
-        assert!(!k.is_valid(&job_schema, &body), "the schema should reject {body}");
-        let got = k.expect("/v1/jobs", "post", 422, post_jobs().json(&body)).await;
+        assert!(
+            !k.is_valid(&job_schema, &body),
+            "the schema should reject {body}"
+        );
+        let got = k
+            .expect("/v1/jobs", "post", 422, post_jobs().json(&body))
+            .await;
         if let Some(f) = field {
             assert_eq!(got.json()["field"], f, "{body}");
         }
     }
     // Valid by the schema, refused by the server's state or limits.
-    for (body, field) in [(json!({}), "cloud_id"), (json!({"cloud_id": "nope"}), "cloud_id"), (json!({"cloud_id": cloud, "frequency": 100}), "frequency")] {
+    for (body, field) in [
+        (json!({}), "cloud_id"),
+        (json!({"cloud_id": "nope"}), "cloud_id"),
+        (json!({"cloud_id": cloud, "frequency": 100}), "frequency"),
+    ] {
         assert!(k.is_valid(&job_schema, &body), "{body}");
-        let got = k.expect("/v1/jobs", "post", 422, post_jobs().json(&body)).await;
+        let got = k
+            .expect("/v1/jobs", "post", 422, post_jobs().json(&body))
+            .await;
         assert_eq!(got.json()["field"], field);
     }
 
     // ---- deleting clouds
-    k.expect("/v1/clouds/{id}", "delete", 204, c.delete(s.url(&format!("/v1/clouds/{spare_cloud}")))).await;
-    k.expect("/v1/clouds/{id}", "delete", 404, c.delete(s.url(&format!("/v1/clouds/{spare_cloud}")))).await;
+    k.expect(
+        "/v1/clouds/{id}",
+        "delete",
+        204,
+        c.delete(s.url(&format!("/v1/clouds/{spare_cloud}"))),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds/{id}",
+        "delete",
+        404,
+        c.delete(s.url(&format!("/v1/clouds/{spare_cloud}"))),
+    )
+    .await;
 
     // ---- outside the operations: unknown paths, unlisted methods
-    k.fallback("unknown-path", 404, c.get(s.url("/v1/nothing"))).await;
-    k.fallback("unknown-path", 404, c.get(s.url(&format!("/v1/jobs/{job}/snapshots/1.glb/more")))).await;
-    let paths: Vec<(String, BTreeSet<String>)> = k.doc["paths"].as_object().unwrap().iter().map(|(p, item)| (p.clone(), METHODS.iter().filter(|m| item.get(**m).is_some()).map(|m| m.to_string()).collect())).collect();
+    k.fallback("unknown-path", 404, c.get(s.url("/v1/nothing")))
+        .await;
+    k.fallback(
+        "unknown-path",
+        404,
+        c.get(s.url(&format!("/v1/jobs/{job}/snapshots/1.glb/more"))),
+    )
+    .await;
+    let paths: Vec<(String, BTreeSet<String>)> = k.doc["paths"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(p, item)| {
+            (
+                p.clone(),
+                METHODS
+                    .iter()
+                    .filter(|m| item.get(**m).is_some())
+                    .map(|m| m.to_string())
+                    .collect(),
+            )
+        })
+        .collect();
     for (path, listed) in &paths {
         for m in ["get", "put", "post", "delete", "patch"] {
             if !listed.contains(m) {
                 let url = s.url(&fill(path, &job, &cloud));
-                let got = k.fallback("unlisted-method", 405, c.request(Method::from_bytes(m.to_uppercase().as_bytes()).unwrap(), url)).await;
+                let got = k
+                    .fallback(
+                        "unlisted-method",
+                        405,
+                        c.request(
+                            Method::from_bytes(m.to_uppercase().as_bytes()).unwrap(),
+                            url,
+                        ),
+                    )
+                    .await;
                 // `Allow` lists exactly the documented methods (and HEAD with GET).
-                let allow: BTreeSet<String> = got.header("allow").split(',').map(|t| t.trim().to_ascii_lowercase()).collect();
+                let allow: BTreeSet<String> = got
+                    .header("allow")
+                    .split(',')
+                    .map(|t| t.trim().to_ascii_lowercase())
+                    .collect();
                 let mut want = listed.clone();
                 if want.contains("get") {
                     want.insert("head".into());
                 }
-                assert_eq!(allow, want, "{path}: the router serves other methods than openapi.yaml lists");
+                assert_eq!(
+                    allow, want,
+                    "{path}: the router serves other methods than openapi.yaml lists"
+                );
             }
         }
     }
-    let got = k.expect("/metrics", "get", 200, c.get(s.url("/metrics"))).await;
+    let got = k
+        .expect("/metrics", "get", 200, c.get(s.url("/metrics")))
+        .await;
     assert!(String::from_utf8_lossy(&got.body).contains("cssm_jobs{state=\"succeeded\"} 3"));
     drop(s);
 
     // ---- a second server: a small upload limit, shutdown (503) and resumption
     let dir2 = tempfile::tempdir().unwrap();
-    let args = ["--max-upload-bytes", "700000", "--progress-interval-s", "0.05"];
+    let args = [
+        "--max-upload-bytes",
+        "700000",
+        "--progress-interval-s",
+        "0.05",
+    ];
     let mut s = Server::start(dir2.path(), &args);
-    let got = k.expect("/v1/clouds", "post", 413, c.post(s.url("/v1/clouds")).body(vec![b'1'; 800_000])).await;
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            413,
+            c.post(s.url("/v1/clouds")).body(vec![b'1'; 800_000]),
+        )
+        .await;
     assert_eq!(got.json()["limit"], "max_upload_bytes");
-    let cloud = id_of(&k.expect("/v1/clouds", "post", 201, c.post(s.url("/v1/clouds")).body(igea.clone())).await);
-    let resumable = json!({"cloud_id": cloud, "frequency": 8, "epochs": 12, "refine_iterations": 0});
-    let job = id_of(&k.expect("/v1/jobs", "post", 202, c.post(s.url("/v1/jobs")).json(&resumable)).await);
+    let cloud = id_of(
+        &k.expect(
+            "/v1/clouds",
+            "post",
+            201,
+            c.post(s.url("/v1/clouds")).body(igea.clone()),
+        )
+        .await,
+    );
+    let resumable =
+        json!({"cloud_id": cloud, "frequency": 8, "epochs": 12, "refine_iterations": 0});
+    let job = id_of(
+        &k.expect(
+            "/v1/jobs",
+            "post",
+            202,
+            c.post(s.url("/v1/jobs")).json(&resumable),
+        )
+        .await,
+    );
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        let j = k.expect("/v1/jobs/{id}", "get", 200, c.get(s.url(&format!("/v1/jobs/{job}")))).await.json().clone();
+        let j = k
+            .expect(
+                "/v1/jobs/{id}",
+                "get",
+                200,
+                c.get(s.url(&format!("/v1/jobs/{job}"))),
+            )
+            .await
+            .json()
+            .clone();
         if j["progress"]["epoch"].as_u64().unwrap_or(0) >= 1 {
-            assert_eq!(j["state"], "running", "the job should still run: make it longer");
+            assert_eq!(
+                j["state"], "running",
+                "the job should still run: make it longer"
+            );
             break;
         }
         assert!(Instant::now() < deadline, "no epoch done");
@@ -637,23 +1274,43 @@ async fn the_running_server_matches_openapi_yaml() {
         let _ = rx.await;
         Ok::<_, std::io::Error>(body)
     });
-    let req = c.post(s.url("/v1/jobs")).header(header::CONTENT_TYPE, "application/json").body(reqwest::Body::wrap_stream(stream));
+    let req = c
+        .post(s.url("/v1/jobs"))
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(reqwest::Body::wrap_stream(stream));
     let pending = tokio::spawn(req.send());
     tokio::time::sleep(Duration::from_millis(300)).await;
     s.sigterm();
     tokio::time::sleep(Duration::from_millis(300)).await;
     let _ = tx.send(());
-    let resp = pending.await.unwrap().expect("the in-flight request is answered");
+    let resp = pending
+        .await
+        .unwrap()
+        .expect("the in-flight request is answered");
     let (status, headers) = (resp.status(), resp.headers().clone());
     let spec = k.response("/v1/jobs", "post", status);
-    let got = k.check_answer("POST /v1/jobs during shutdown", &spec, status, headers, resp.bytes().await.unwrap());
+    let got = k.check_answer(
+        "POST /v1/jobs during shutdown",
+        &spec,
+        status,
+        headers,
+        resp.bytes().await.unwrap(),
+    );
     assert_eq!(got.status, StatusCode::SERVICE_UNAVAILABLE);
     assert!(s.wait_exit().success());
     let s = Server::start(dir2.path(), &args);
     wait_state(&k, &c, &s, &job, &["succeeded"]).await;
     let events = k.events(&c, &s, &job, None).await;
-    assert!(events.iter().any(|e| e.1 == "resumed"), "the job resumed from its checkpoint");
-    assert!(events.iter().any(|e| e.1 == "state" && e.2["reason"].is_string()), "re-queued with a reason");
+    assert!(
+        events.iter().any(|e| e.1 == "resumed"),
+        "the job resumed from its checkpoint"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.1 == "state" && e.2["reason"].is_string()),
+        "re-queued with a reason"
+    );
     drop(s);
 
     // ---- everything documented was seen
@@ -662,17 +1319,32 @@ async fn the_running_server_matches_openapi_yaml() {
         .documented()
         .into_iter()
         .filter(|t| !seen.contains(t))
-        .filter(|(p, m, code)| code != "500" && !NOT_EXERCISED.contains(&(p.as_str(), m.as_str(), code.as_str())))
+        .filter(|(p, m, code)| {
+            code != "500" && !NOT_EXERCISED.contains(&(p.as_str(), m.as_str(), code.as_str()))
+        })
         .collect();
-    assert!(missing.is_empty(), "documented but never exercised (test them, or list them in NOT_EXERCISED): {missing:#?}");
-    eprintln!("checked {} documented (operation, status) pairs in {:.1} s", seen.len(), began.elapsed().as_secs_f64());
+    assert!(
+        missing.is_empty(),
+        "documented but never exercised (test them, or list them in NOT_EXERCISED): {missing:#?}"
+    );
+    eprintln!(
+        "checked {} documented (operation, status) pairs in {:.1} s",
+        seen.len(),
+        began.elapsed().as_secs_f64()
+    );
 }
 
 /// `(route, METHOD)` pairs the router serves, read from `src/service/mod.rs`.
 fn router_routes() -> BTreeSet<(String, String)> {
     let src = std::fs::read_to_string(ROUTER).unwrap();
-    assert!(!src.contains(".nest(") && !src.contains(".route_service("), "the router uses nest/route_service: teach this test to read them");
-    assert!(src.contains(".fallback(") && src.contains(".method_not_allowed_fallback("), "x-cssm-fallback-responses documents both fallbacks");
+    assert!(
+        !src.contains(".nest(") && !src.contains(".route_service("),
+        "the router uses nest/route_service: teach this test to read them"
+    );
+    assert!(
+        src.contains(".fallback(") && src.contains(".method_not_allowed_fallback("),
+        "x-cssm-fallback-responses documents both fallbacks"
+    );
     let mut out = BTreeSet::new();
     let mut rest = src.as_str();
     while let Some(i) = rest.find(".route(\"") {
@@ -709,7 +1381,10 @@ fn router_routes() -> BTreeSet<(String, String)> {
         assert!(found, "no method in the route {route}: {expr}");
         rest = &rest[stop..];
     }
-    assert!(out.len() >= 10, "the router parse found too little: {out:?}");
+    assert!(
+        out.len() >= 10,
+        "the router parse found too little: {out:?}"
+    );
     out
 }
 
@@ -719,12 +1394,23 @@ fn every_route_of_the_router_is_documented_and_nothing_else() {
     let router = router_routes();
     let mut documented = BTreeSet::new();
     for (path, item) in doc["paths"].as_object().unwrap() {
-        let route = item.get("x-router-route").and_then(Value::as_str).unwrap_or(path);
+        let route = item
+            .get("x-router-route")
+            .and_then(Value::as_str)
+            .unwrap_or(path);
         // A documented path must be one the route matches, segment by segment.
-        let (ps, rs): (Vec<&str>, Vec<&str>) = (path.split('/').collect(), route.split('/').collect());
-        assert_eq!(ps.len(), rs.len(), "{path} is not an instance of the route {route}");
+        let (ps, rs): (Vec<&str>, Vec<&str>) =
+            (path.split('/').collect(), route.split('/').collect());
+        assert_eq!(
+            ps.len(),
+            rs.len(),
+            "{path} is not an instance of the route {route}"
+        );
         for (p, r) in ps.iter().zip(&rs) {
-            assert!(r.starts_with('{') || p == r, "{path} is not an instance of the route {route}");
+            assert!(
+                r.starts_with('{') || p == r,
+                "{path} is not an instance of the route {route}"
+            );
         }
         for m in METHODS {
             if item.get(m).is_some() {
@@ -734,8 +1420,14 @@ fn every_route_of_the_router_is_documented_and_nothing_else() {
     }
     let undocumented: Vec<_> = router.difference(&documented).collect();
     let unserved: Vec<_> = documented.difference(&router).collect();
-    assert!(undocumented.is_empty(), "served by the router but not in openapi.yaml: {undocumented:?}");
-    assert!(unserved.is_empty(), "in openapi.yaml but not served by the router: {unserved:?}");
+    assert!(
+        undocumented.is_empty(),
+        "served by the router but not in openapi.yaml: {undocumented:?}"
+    );
+    assert!(
+        unserved.is_empty(),
+        "in openapi.yaml but not served by the router: {unserved:?}"
+    );
 }
 
 #[test]
@@ -751,7 +1443,12 @@ fn the_documented_examples_match_their_schemas() {
                         k.validate(schema, ex, &format!("example at {at}"));
                         *checked += 1;
                     }
-                    for (name, ex) in m.get("examples").and_then(Value::as_object).into_iter().flatten() {
+                    for (name, ex) in m
+                        .get("examples")
+                        .and_then(Value::as_object)
+                        .into_iter()
+                        .flatten()
+                    {
                         k.validate(schema, &ex["value"], &format!("example {name} at {at}"));
                         *checked += 1;
                     }
@@ -760,26 +1457,32 @@ fn the_documented_examples_match_their_schemas() {
                     walk(k, child, &format!("{at}/{key}"), checked);
                 }
             }
-            Value::Array(a) => a.iter().enumerate().for_each(|(i, child)| walk(k, child, &format!("{at}/{i}"), checked)),
+            Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .for_each(|(i, child)| walk(k, child, &format!("{at}/{i}"), checked)),
             _ => {}
         }
     }
     walk(&k, &k.doc, "#", &mut checked);
-    let schemas: BTreeMap<String, Value> = serde_json::from_value(k.doc["components"]["schemas"].clone()).unwrap();
+    let schemas: BTreeMap<String, Value> =
+        serde_json::from_value(k.doc["components"]["schemas"].clone()).unwrap();
     for (name, schema) in &schemas {
         if let Some(ex) = schema.get("example") {
-            k.validate(&json!({"$ref": format!("#/components/schemas/{name}")}), ex, &format!("example of {name}"));
+            k.validate(
+                &json!({"$ref": format!("#/components/schemas/{name}")}),
+                ex,
+                &format!("example of {name}"),
+            );
             checked += 1;
         }
     }
     assert!(checked >= 10, "only {checked} examples found");
 }
 
-/// Known gaps between the server and its contract, kept as a failing check for whoever fixes
-/// them (`cargo test --release --test openapi -- --ignored`): axum's own extractor rejections
-/// answer `400 text/plain`, not `application/problem+json`.
+/// Errors raised by axum's own extractors (a repeated query field, invalid UTF-8 in a path)
+/// come out as problem+json too, through the server's catch-all response mapping.
 #[tokio::test(flavor = "multi_thread")]
-#[ignore = "known bug: extractor rejections are text/plain"]
 async fn extractor_rejections_are_problem_json_too() {
     let k = Contract::load();
     let c = client();
@@ -787,10 +1490,19 @@ async fn extractor_rejections_are_problem_json_too() {
     let s = Server::start(dir.path(), &[]);
     for path in ["/v1/jobs?state=queued&state=running", "/v1/jobs/%FF"] {
         let r = c.get(s.url(path)).send().await.unwrap();
-        let (status, ct) = (r.status(), r.headers().get(header::CONTENT_TYPE).map(|v| v.to_str().unwrap().to_string()));
+        let (status, ct) = (
+            r.status(),
+            r.headers()
+                .get(header::CONTENT_TYPE)
+                .map(|v| v.to_str().unwrap().to_string()),
+        );
         let body = r.text().await.unwrap();
         assert!(status.is_client_error(), "{path}: {status}");
-        assert_eq!(ct.as_deref(), Some("application/problem+json"), "{path}: {status} {body}");
+        assert_eq!(
+            ct.as_deref(),
+            Some("application/problem+json"),
+            "{path}: {status} {body}"
+        );
         let got: Value = serde_json::from_str(&body).unwrap();
         k.validate(&json!({"$ref": "#/components/schemas/Problem"}), &got, path);
     }

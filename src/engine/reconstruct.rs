@@ -95,6 +95,11 @@ pub enum Event<'a> {
         weights: Vec<DVec3>,
     },
     Checkpoint(&'a Checkpoint),
+    /// After each iteration of the fitting stage.
+    Refine {
+        iteration: u32,
+        iterations: u32,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -239,7 +244,14 @@ pub fn reconstruct(
     let t_refine = Instant::now();
     if params.refine.iterations > 0 {
         on_event(Event::Stage(Stage::Refining));
-        if !refine::refine(&dome, &points, &mut weights, &params.refine, cancel, |_| {}) {
+        let iterations = params.refine.iterations;
+        let report = |iteration| {
+            on_event(Event::Refine {
+                iteration,
+                iterations,
+            })
+        };
+        if !refine::refine(&dome, &points, &mut weights, &params.refine, cancel, report) {
             return Err(TrainError::Cancelled.into());
         }
     }

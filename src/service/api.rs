@@ -260,6 +260,12 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
     }
     validate(&p).map_err(|e| match e {
         crate::engine::reconstruct::ReconstructError::Invalid { field, message } => {
+            // The request's name for the engine's refine.* fields.
+            let field = if field.starts_with("refine") {
+                "refine_iterations"
+            } else {
+                field
+            };
             Problem::invalid(field, format!("{field}: {message}"))
         }
         crate::engine::reconstruct::ReconstructError::Frequency(f) => {
@@ -387,44 +393,68 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
 }
 
 /// `POST /v1/jobs`: JSON parameters, or multipart with a `file` and a `params` part.
-pub async fn create_job(State(state): State<AppState>, req: Request) -> ApiResult<Response> {
+pub async fn create_job(
+    State(state): State<AppState>,
+    Query(q): Query<FormatQuery>,
+    req: Request,
+) -> ApiResult<Response> {
     let headers = req.headers().clone();
     if is_multipart(&headers) {
+        let format = parse_format(q.format.as_deref())?;
         let mut mp = multipart(req, &state).await?;
         let (mut cloud, mut params) = (None, None);
-        while let Some(field) = mp
-            .next_field()
-            .await
-            .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
-        {
-            match field.name() {
-                Some("file") => cloud = Some(store_cloud(&state, field, None).await?.0),
-                Some("params") => {
-                    let bytes = field.bytes().await.map_err(|e| {
-                        Problem::bad_request(format!("malformed multipart body: {e}"))
-                    })?;
-                    params = Some(parse_job_request(&bytes)?);
+        // Read the whole form first: a form that is wrong must not leave a stored cloud behind
+        // whose id the client never learns.
+        let read = async {
+            while let Some(field) = mp
+                .next_field()
+                .await
+                .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
+            {
+                match field.name() {
+                    Some("file") => cloud = Some(store_cloud(&state, field, format).await?),
+                    Some("params") => {
+                        let bytes = field.bytes().await.map_err(|e| {
+                            Problem::bad_request(format!("malformed multipart body: {e}"))
+                        })?;
+                        params = Some(parse_job_request(&bytes)?);
+                    }
+                    Some(other) => {
+                        return Err(Problem::invalid(
+                            other,
+                            format!("unknown form field {other:?}; expected `file` and `params`"),
+                        ))
+                    }
+                    None => return Err(Problem::bad_request("a form field has no name")),
                 }
-                Some(other) => {
-                    return Err(Problem::invalid(
-                        other,
-                        format!("unknown form field {other:?}; expected `file` and `params`"),
-                    ))
+            }
+            Ok(())
+        };
+        let outcome = match read.await {
+            Err(e) => Err(e),
+            Ok(()) => match (&cloud, params.take().unwrap_or_default()) {
+                (None, _) => Err(Problem::invalid(
+                    "file",
+                    "the multipart form has no `file` field",
+                )),
+                (Some(_), r) if r.cloud_id.is_some() => Err(Problem::invalid(
+                    "cloud_id",
+                    "give either a file or a cloud_id, not both",
+                )),
+                (Some((row, _)), mut r) => {
+                    r.cloud_id = Some(row.id.clone());
+                    create_job_from(&state, r).await
                 }
-                None => return Err(Problem::bad_request("a form field has no name")),
+            },
+        };
+        if outcome.is_err() {
+            if let Some((row, true)) = &cloud {
+                if state.jobs.db.delete_cloud(&row.id).await.ok().flatten() == Some(true) {
+                    let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
+                }
             }
         }
-        let cloud = cloud
-            .ok_or_else(|| Problem::invalid("file", "the multipart form has no `file` field"))?;
-        let mut r = params.unwrap_or_default();
-        if r.cloud_id.is_some() {
-            return Err(Problem::invalid(
-                "cloud_id",
-                "give either a file or a cloud_id, not both",
-            ));
-        }
-        r.cloud_id = Some(cloud.id);
-        return create_job_from(&state, r).await;
+        return outcome;
     }
     let ct = content_type(&headers);
     if !ct.starts_with("application/json") {
@@ -753,6 +783,15 @@ pub async fn snapshot(
     serve_artifact(&state, &id, &format!("snapshots/{file}"), &headers).await
 }
 
+/// The artifacts every succeeded job has (besides its snapshots).
+const ARTIFACT_NAMES: [&str; 5] = [
+    "mesh.glb",
+    "mesh.ply",
+    "mesh.obj",
+    "report.json",
+    "report.svg",
+];
+
 async fn serve_artifact(
     state: &AppState,
     id: &str,
@@ -767,7 +806,7 @@ async fn serve_artifact(
         .ok_or_else(|| Problem::not_found("job", id))?;
     let a = match state.jobs.db.artifact(id, name).await? {
         Some(a) => a,
-        None if !j.is_finished() && !name.starts_with("snapshots/") => {
+        None if !j.is_finished() && ARTIFACT_NAMES.contains(&name) => {
             return Err(Problem::conflict(
                 "job-not-finished",
                 format!(
@@ -824,6 +863,7 @@ async fn serve_artifact(
             Ok((StatusCode::PARTIAL_CONTENT, base, Bytes::from(buf)).into_response())
         }
         None => {
+            base.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
             let body = Body::from_stream(tokio_util_stream(file));
             Ok((StatusCode::OK, base, body).into_response())
         }

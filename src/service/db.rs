@@ -372,6 +372,11 @@ impl Db {
             .bind(&a.content_type)
             .execute(&self.pool)
             .await?;
+        // A new artifact changes the job's view (its artifact list): a new ETag.
+        sqlx::query("UPDATE jobs SET version = version + 1 WHERE id = ?")
+            .bind(job_id)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 

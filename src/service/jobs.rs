@@ -23,7 +23,7 @@ use glam::DVec3;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
-use super::db::{ArtifactRow, Db, JobRow};
+use super::db::{ArtifactRow, CloudRow, Db, JobRow};
 use super::hub::{Hub, JobEvent};
 use super::store::Store;
 use crate::engine::reconstruct::{Event, Params, ReconstructError, Start};
@@ -35,6 +35,11 @@ use crate::report;
 enum Msg {
     Progress(Value),
     Stage(&'static str),
+    Refine {
+        iteration: u32,
+        iterations: u32,
+        elapsed_s: f64,
+    },
     Resumed(u32),
     Snapshot {
         epoch: u32,
@@ -232,20 +237,14 @@ impl Jobs {
         )
         .await;
         tracing::info!(job = %job.id, attempt = job.attempts, "job started");
-        let cloud_sha = self
-            .db
-            .cloud(&job.cloud_id)
-            .await
-            .ok()
-            .flatten()
-            .map(|c| c.sha256);
+        let cloud = self.db.cloud(&job.cloud_id).await.ok().flatten();
         let me = self.clone();
         self.pool.spawn(move || {
             let tx = me.tx.clone();
             let id = job.id.clone();
-            let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud_sha, &control, &tx))) {
+            let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud, &control, &tx))) {
                 Ok(m) => m,
-                Err(_) => Msg::Failed(json!({"type": "https://cssm.dev/problems/internal", "title": "Internal error", "detail": "the engine panicked; this is a bug"})),
+                Err(_) => Msg::Failed(json!({"type": "https://cssm.dev/problems/internal", "title": "Internal error", "status": 500, "detail": "the engine panicked; this is a bug"})),
             };
             let _ = tx.send((id, msg));
         });
@@ -255,17 +254,26 @@ impl Jobs {
     fn run(
         &self,
         job: &JobRow,
-        cloud_sha: Option<String>,
+        cloud: Option<CloudRow>,
         control: &Control,
         tx: &mpsc::UnboundedSender<(String, Msg)>,
     ) -> Msg {
         let send = |m: Msg| {
             let _ = tx.send((job.id.clone(), m));
         };
+        // A failed job's `error` is a problem document: 422 when the job's input or
+        // parameters were at fault, 500 when the server was.
         let fail = |kind: &str, detail: String| {
-            Msg::Failed(
-                json!({"type": format!("https://cssm.dev/problems/{kind}"), "title": "Job failed", "detail": detail}),
-            )
+            let status = match kind {
+                "internal" | "storage" => 500,
+                _ => 422,
+            };
+            Msg::Failed(json!({
+                "type": format!("https://cssm.dev/problems/{kind}"),
+                "title": "Job failed",
+                "status": status,
+                "detail": detail,
+            }))
         };
         let params: Params = match serde_json::from_str(&job.params) {
             Ok(p) => p,
@@ -275,8 +283,8 @@ impl Jobs {
         if let Err(e) = std::fs::create_dir_all(&dir) {
             return fail("storage", format!("cannot create the job folder: {e}"));
         }
-        let cloud_path = match cloud_sha {
-            Some(sha) => self.store.cloud_path(&sha),
+        let cloud = match cloud {
+            Some(c) => c,
             None => {
                 return fail(
                     "cloud-missing",
@@ -284,6 +292,7 @@ impl Jobs {
                 )
             }
         };
+        let cloud_path = self.store.cloud_path(&cloud.sha256);
         let points = match std::fs::read(&cloud_path)
             .map_err(|e| e.to_string())
             .and_then(|b| read::read_cloud(&b, None).map_err(|e| e.to_string()))
@@ -313,6 +322,7 @@ impl Jobs {
 
         let began = Instant::now();
         let mut snapshot_err = None;
+        let mut last_refine = Instant::now();
         let result = crate::engine::reconstruct(
             &points,
             &params,
@@ -331,6 +341,20 @@ impl Jobs {
                         "alpha": p.alpha, "sigma": p.sigma, "mean_winner_distance": p.mean_winner_distance,
                         "elapsed_s": began.elapsed().as_secs_f64(), "eta_s": if eta.is_finite() { json!(eta) } else { Value::Null },
                     })))
+                }
+                Event::Refine {
+                    iteration,
+                    iterations,
+                } => {
+                    // At most one event per progress interval, and always the last one.
+                    if iteration == iterations || last_refine.elapsed() >= self.progress_interval {
+                        last_refine = Instant::now();
+                        send(Msg::Refine {
+                            iteration,
+                            iterations,
+                            elapsed_s: began.elapsed().as_secs_f64(),
+                        });
+                    }
                 }
                 Event::Stage(s) => send(Msg::Stage(match s {
                     crate::engine::reconstruct::Stage::Training => "training",
@@ -378,7 +402,7 @@ impl Jobs {
                     points.len() as u64 * params.train.epochs as u64,
                     Ordering::Relaxed,
                 );
-                match self.write_artifacts(&dir, &params, job, &rec) {
+                match self.write_artifacts(&dir, &params, job, &cloud, &rec) {
                     Ok(artifacts) => {
                         let _ = std::fs::remove_file(&checkpoint_path);
                         let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
@@ -424,6 +448,7 @@ impl Jobs {
         dir: &Path,
         params: &Params,
         job: &JobRow,
+        cloud: &CloudRow,
         rec: &crate::engine::Reconstruction,
     ) -> anyhow::Result<Vec<ArtifactRow>> {
         let extras = report::mesh_extras(params, rec);
@@ -434,12 +459,15 @@ impl Jobs {
         write::write_ply(&mesh, &mut ply)?;
         let mut obj = Vec::new();
         write::write_obj(&mesh, &mut obj)?;
+        let bbox: serde_json::Value = serde_json::from_str(&cloud.bbox).unwrap_or_default();
+        let corner =
+            |k: &str| -> [f64; 3] { serde_json::from_value(bbox[k].clone()).unwrap_or([0.0; 3]) };
         let input = report::InputInfo {
-            name: job.cloud_id.clone(),
-            format: "cloud".into(),
-            points: 0,
-            bbox_min: [0.0; 3],
-            bbox_max: [0.0; 3],
+            name: format!("cloud {} (sha256 {})", cloud.id, cloud.sha256),
+            format: cloud.format.clone(),
+            points: cloud.points as usize,
+            bbox_min: corner("min"),
+            bbox_max: corner("max"),
         };
         let report_json = serde_json::to_vec_pretty(&report::report_json(params, &input, rec))?;
         let svg = report::report_svg(
@@ -477,6 +505,19 @@ impl Jobs {
                     self.emit(&id, "progress", p.clone()).await;
                     last_progress.insert(id, p);
                 }
+                Msg::Refine {
+                    iteration,
+                    iterations,
+                    elapsed_s,
+                } => {
+                    let mut p = last_progress.get(&id).cloned().unwrap_or_else(|| json!({}));
+                    p["stage"] = json!("refining");
+                    p["refine"] = json!({"iteration": iteration, "iterations": iterations});
+                    p["elapsed_s"] = json!(elapsed_s);
+                    let _ = self.db.set_progress(&id, &p.to_string()).await;
+                    self.emit(&id, "progress", p.clone()).await;
+                    last_progress.insert(id, p);
+                }
                 Msg::Resumed(epoch) => {
                     let _ = self.db.set_resumed(&id, epoch as i64).await;
                     self.emit(&id, "resumed", json!({"epoch": epoch})).await;
@@ -494,7 +535,7 @@ impl Jobs {
                     let (state, err) = if ok {
                         ("succeeded", None)
                     } else {
-                        ("failed", Some(json!({"type": "https://cssm.dev/problems/storage", "title": "Job failed", "detail": "cannot record the artifacts"}).to_string()))
+                        ("failed", Some(json!({"type": "https://cssm.dev/problems/storage", "title": "Job failed", "status": 500, "detail": "cannot record the artifacts"}).to_string()))
                     };
                     self.finish(&id, state, err.as_deref(), Some(&summary.to_string()))
                         .await;
