@@ -13,7 +13,6 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::engine::dome;
-use crate::engine::refine::RefineParams;
 use crate::engine::train::{Mapping, Method};
 use crate::engine::{self, Event, Params, Preset, Start};
 use crate::io::{read, write};
@@ -105,60 +104,30 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
 
 impl TrainArgs {
     pub fn to_params(&self) -> Result<Params> {
-        let mut p = Params::preset(match self.preset {
-            PresetArg::Paper => Preset::Paper,
-            PresetArg::Default => Preset::Default,
-        });
-        if let Some(f) = self.frequency {
-            p.frequency = f;
-        }
-        if let Some(n) = self.target_vertices {
-            p.frequency = dome::frequency_for_vertices(n).with_context(|| {
-                format!(
-                    "--target-vertices {n} exceeds the largest dome ({} vertices)",
-                    dome::vertex_count(dome::MAX_FREQUENCY)
-                )
-            })?;
-        }
-        if let Some(m) = self.method {
-            p.train.method = match m {
+        let overrides = engine::reconstruct::Overrides {
+            preset: Some(match self.preset {
+                PresetArg::Paper => Preset::Paper,
+                PresetArg::Default => Preset::Default,
+            }),
+            method: self.method.map(|m| match m {
                 MethodArg::Cssm => Method::Cssm,
                 MethodArg::Ssom => Method::Ssom,
-            };
-        }
-        if let Some(m) = self.mapping {
-            p.train.mapping = match m {
+            }),
+            mapping: self.mapping.map(|m| match m {
                 MappingArg::Conformal => Mapping::Conformal,
                 MappingArg::Barycentric => Mapping::Barycentric,
-            };
-        }
-        if let Some(e) = self.epochs {
-            p.train.epochs = e;
-        }
-        if let Some(a) = self.alpha {
-            p.train.alpha = a;
-        }
-        if let Some(s) = self.sigma {
-            p.train.sigma = s;
-        }
-        if let Some(s) = self.seed {
-            p.train.seed = s;
-        }
-        if let Some(c) = self.cutoff {
-            p.train.cutoff = c;
-        }
-        if let Some(i) = self.refine_iterations {
-            p.refine = RefineParams {
-                iterations: i,
-                ..if p.refine.iterations > 0 {
-                    p.refine
-                } else {
-                    Params::preset(Preset::Default).refine
-                }
-            };
-        }
-        engine::reconstruct::validate(&p).map_err(|e| anyhow::anyhow!("{e}"))?;
-        Ok(p)
+            }),
+            frequency: self.frequency,
+            target_vertices: self.target_vertices,
+            epochs: self.epochs,
+            alpha: self.alpha,
+            sigma: self.sigma,
+            seed: self.seed,
+            cutoff: self.cutoff,
+            snapshot_every: None,
+            refine_iterations: self.refine_iterations,
+        };
+        overrides.resolve().map_err(|e| anyhow::anyhow!("{e}"))
     }
 }
 

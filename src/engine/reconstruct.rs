@@ -73,6 +73,71 @@ impl Default for Params {
     }
 }
 
+/// A preset with some fields replaced: what a CLI invocation or a job request asks for.
+/// [`Overrides::resolve`] is the one place that turns such a request into checked [`Params`],
+/// so the command line and the service accept exactly the same things.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    pub preset: Option<Preset>,
+    pub method: Option<Method>,
+    pub mapping: Option<Mapping>,
+    pub frequency: Option<u32>,
+    pub target_vertices: Option<usize>,
+    pub epochs: Option<u32>,
+    pub alpha: Option<(f64, f64)>,
+    pub sigma: Option<(f64, f64)>,
+    pub seed: Option<u64>,
+    pub cutoff: Option<f64>,
+    pub snapshot_every: Option<u32>,
+    pub refine_iterations: Option<u32>,
+}
+
+impl Overrides {
+    /// The preset (the default one if none is named) with every given field replaced, validated.
+    pub fn resolve(&self) -> Result<Params, ReconstructError> {
+        let invalid = |field, message: String| ReconstructError::Invalid { field, message };
+        let mut p = Params::preset(self.preset.unwrap_or(Preset::Default));
+        match (self.frequency, self.target_vertices) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "frequency",
+                    "give frequency or target_vertices, not both".into(),
+                ))
+            }
+            (Some(f), None) => p.frequency = f,
+            (None, Some(n)) => {
+                p.frequency = dome::frequency_for_vertices(n).ok_or_else(|| {
+                    invalid(
+                        "target_vertices",
+                        format!(
+                            "{n} vertices exceed the largest dome ({} vertices)",
+                            dome::vertex_count(dome::MAX_FREQUENCY)
+                        ),
+                    )
+                })?
+            }
+            (None, None) => {}
+        }
+        let t = &mut p.train;
+        t.method = self.method.unwrap_or(t.method);
+        t.mapping = self.mapping.unwrap_or(t.mapping);
+        t.epochs = self.epochs.unwrap_or(t.epochs);
+        t.alpha = self.alpha.unwrap_or(t.alpha);
+        t.sigma = self.sigma.unwrap_or(t.sigma);
+        t.seed = self.seed.unwrap_or(t.seed);
+        t.cutoff = self.cutoff.unwrap_or(t.cutoff);
+        t.snapshot_every = self.snapshot_every.unwrap_or(t.snapshot_every);
+        if let Some(iterations) = self.refine_iterations {
+            p.refine = RefineParams {
+                iterations,
+                ..RefineParams::DEFAULT
+            };
+        }
+        validate(&p)?;
+        Ok(p)
+    }
+}
+
 /// Where the weights start.
 #[derive(Debug, Clone)]
 pub enum Start {
@@ -167,6 +232,9 @@ pub fn validate(params: &Params) -> Result<(), ReconstructError> {
         return Err(ReconstructError::Frequency(params.frequency));
     }
     let t = &params.train;
+    if t.epochs == 0 {
+        return bad("epochs", "at least 1 epoch");
+    }
     let positive = |x: f64| x.is_finite() && x > 0.0;
     if !(positive(t.alpha.0) && positive(t.alpha.1) && t.alpha.0 < 1.0 && t.alpha.1 < 1.0) {
         return bad("alpha", "both end points must be in (0, 1)");
@@ -183,7 +251,7 @@ pub fn validate(params: &Params) -> Result<(), ReconstructError> {
         return bad("refine", "step and smoothing must be in [0, 1]");
     }
     if r.iterations > 1000 {
-        return bad("refine.iterations", "at most 1000");
+        return bad("refine_iterations", "at most 1000");
     }
     Ok(())
 }

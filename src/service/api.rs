@@ -19,9 +19,7 @@ use super::db::{now, JobRow};
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, store_cloud, CloudView};
 use super::AppState;
-use crate::engine::dome;
-use crate::engine::reconstruct::{validate, Params, Preset};
-use crate::engine::refine::RefineParams;
+use crate::engine::reconstruct::{Overrides, Params, Preset, ReconstructError};
 use crate::engine::train::{Mapping, Method};
 
 // ---------------------------------------------------------------- clouds
@@ -186,24 +184,29 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
 
 /// Resolves a request into engine parameters, enforcing the service's limits.
 fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
-    let mut p = Params::preset(r.preset.unwrap_or(Preset::Default));
-    if r.frequency.is_some() && r.target_vertices.is_some() {
-        return Err(Problem::invalid(
-            "frequency",
-            "give frequency or target_vertices, not both",
-        ));
-    }
-    if let Some(f) = r.frequency {
-        p.frequency = f;
-    }
-    if let Some(n) = r.target_vertices {
-        p.frequency = dome::frequency_for_vertices(n).ok_or_else(|| {
-            Problem::invalid(
-                "target_vertices",
-                format!("{n} vertices exceed the largest dome"),
-            )
-        })?;
-    }
+    let overrides = Overrides {
+        preset: r.preset,
+        method: r.method,
+        mapping: r.mapping,
+        frequency: r.frequency,
+        target_vertices: r.target_vertices,
+        epochs: r.epochs,
+        alpha: r.alpha.map(|[a, b]| (a, b)),
+        sigma: r.sigma.map(|[a, b]| (a, b)),
+        seed: r.seed,
+        cutoff: r.cutoff,
+        snapshot_every: r.snapshot_every,
+        refine_iterations: r.refine_iterations,
+    };
+    let p = overrides.resolve().map_err(|e| match e {
+        ReconstructError::Invalid { field, message } => {
+            Problem::invalid(field, format!("{field}: {message}"))
+        }
+        ReconstructError::Frequency(f) => {
+            Problem::invalid("frequency", format!("frequency {f} is outside 1..=128"))
+        }
+        other => Problem::invalid("params", other.to_string()),
+    })?;
     let cfg = &state.config;
     if p.frequency > cfg.max_frequency {
         return Err(Problem::invalid(
@@ -215,15 +218,6 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
         )
         .with_limit("max_frequency"));
     }
-    if let Some(m) = r.method {
-        p.train.method = m;
-    }
-    if let Some(m) = r.mapping {
-        p.train.mapping = m;
-    }
-    if let Some(e) = r.epochs {
-        p.train.epochs = e;
-    }
     if p.train.epochs > cfg.max_epochs {
         return Err(Problem::invalid(
             "epochs",
@@ -234,45 +228,6 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
         )
         .with_limit("max_epochs"));
     }
-    if p.train.epochs == 0 {
-        return Err(Problem::invalid("epochs", "at least 1 epoch"));
-    }
-    if let Some([a, b]) = r.alpha {
-        p.train.alpha = (a, b);
-    }
-    if let Some([a, b]) = r.sigma {
-        p.train.sigma = (a, b);
-    }
-    if let Some(s) = r.seed {
-        p.train.seed = s;
-    }
-    if let Some(c) = r.cutoff {
-        p.train.cutoff = c;
-    }
-    if let Some(k) = r.snapshot_every {
-        p.train.snapshot_every = k;
-    }
-    if let Some(i) = r.refine_iterations {
-        p.refine = RefineParams {
-            iterations: i,
-            ..RefineParams::DEFAULT
-        };
-    }
-    validate(&p).map_err(|e| match e {
-        crate::engine::reconstruct::ReconstructError::Invalid { field, message } => {
-            // The request's name for the engine's refine.* fields.
-            let field = if field.starts_with("refine") {
-                "refine_iterations"
-            } else {
-                field
-            };
-            Problem::invalid(field, format!("{field}: {message}"))
-        }
-        crate::engine::reconstruct::ReconstructError::Frequency(f) => {
-            Problem::invalid("frequency", format!("frequency {f} is outside 1..=128"))
-        }
-        other => Problem::invalid("params", other.to_string()),
-    })?;
     Ok(p)
 }
 
