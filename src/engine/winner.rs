@@ -276,10 +276,11 @@ impl WinnerIndex {
         // Step 1: a first guess from the nearest non-empty neighbourhood of x's cell.
         let mut guess = (f64::INFINITY, u32::MAX, u32::MAX);
         let max_r = self.dims.iter().copied().max().unwrap_or(1);
+        let (mut lo1, mut hi1) = ([0; 3], [0; 3]);
         for r in 1..=max_r {
-            let lo = [0, 1, 2].map(|k| c[k].saturating_sub(r));
-            let hi = [0, 1, 2].map(|k| (c[k] + r).min(self.dims[k] - 1));
-            self.scan(weights, x, lo, hi, &mut guess);
+            lo1 = [0, 1, 2].map(|k| c[k].saturating_sub(r));
+            hi1 = [0, 1, 2].map(|k| (c[k] + r).min(self.dims[k] - 1));
+            self.scan(weights, x, lo1, hi1, &mut guess);
             if guess.1 != u32::MAX {
                 break;
             }
@@ -291,6 +292,11 @@ impl WinnerIndex {
         let radius = guess.0.sqrt() + self.drift2.sqrt();
         let lo = self.clamp_coord(self.coord(x - DVec3::splat(radius)));
         let hi = self.clamp_coord(self.coord(x + DVec3::splat(radius)));
+        // If those cells were all scanned in step 1, the winner is among what it saw and its
+        // minimum is already exact.
+        if (0..3).all(|k| lo[k] >= lo1[k] && hi[k] <= hi1[k]) {
+            return guess.1 as usize;
+        }
         let mut best = (f64::INFINITY, u32::MAX, u32::MAX);
         self.scan(weights, x, lo, hi, &mut best);
         best.1 as usize
