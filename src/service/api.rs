@@ -24,6 +24,26 @@ use crate::engine::train::{Mapping, Method};
 
 // ---------------------------------------------------------------- clouds
 
+/// The cloud with this id, or a 404 problem.
+async fn find_cloud(state: &AppState, id: &str) -> ApiResult<super::db::CloudRow> {
+    state
+        .jobs
+        .db
+        .cloud(id)
+        .await?
+        .ok_or_else(|| Problem::not_found("cloud", id))
+}
+
+/// The job with this id, or a 404 problem.
+async fn find_job(state: &AppState, id: &str) -> ApiResult<JobRow> {
+    state
+        .jobs
+        .db
+        .job(id)
+        .await?
+        .ok_or_else(|| Problem::not_found("job", id))
+}
+
 #[derive(Deserialize)]
 pub struct FormatQuery {
     format: Option<String>,
@@ -108,12 +128,7 @@ pub async fn get_cloud(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> ApiResult<Json<Value>> {
-    let row = state
-        .jobs
-        .db
-        .cloud(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found("cloud", &id))?;
+    let row = find_cloud(&state, &id).await?;
     Ok(Json(json!(CloudView::from(&row))))
 }
 
@@ -121,12 +136,7 @@ pub async fn delete_cloud(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
-    let row = state
-        .jobs
-        .db
-        .cloud(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found("cloud", &id))?;
+    let row = find_cloud(&state, &id).await?;
     match state.jobs.db.delete_cloud(&id).await? {
         None => Err(Problem::not_found("cloud", &id)),
         Some(false) => Err(Problem::conflict(
@@ -445,12 +455,7 @@ pub async fn get_job(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    let j = state
-        .jobs
-        .db
-        .job(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found("job", &id))?;
+    let j = find_job(&state, &id).await?;
     let etag = job_etag(&j);
     let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
     if etag_matches(&headers, &etag) {
@@ -523,12 +528,7 @@ pub async fn cancel_job(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> ApiResult<Response> {
-    let j = state
-        .jobs
-        .db
-        .job(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found("job", &id))?;
+    let j = find_job(&state, &id).await?;
     if j.is_finished() {
         return Err(Problem::conflict(
             "job-finished",
@@ -541,12 +541,7 @@ pub async fn cancel_job(
             format!("job {id} has already finished"),
         )),
         Some(_) => {
-            let j = state
-                .jobs
-                .db
-                .job(&id)
-                .await?
-                .ok_or_else(|| Problem::not_found("job", &id))?;
+            let j = find_job(&state, &id).await?;
             Ok((StatusCode::ACCEPTED, Json(job_view(&state, &j).await?)).into_response())
         }
     }
@@ -556,12 +551,7 @@ pub async fn delete_job(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
-    let j = state
-        .jobs
-        .db
-        .job(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found("job", &id))?;
+    let j = find_job(&state, &id).await?;
     if !j.is_finished() {
         return Err(Problem::conflict(
             "job-not-finished",
@@ -583,12 +573,7 @@ pub async fn job_events(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    state
-        .jobs
-        .db
-        .job(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found("job", &id))?;
+    find_job(&state, &id).await?;
     let last: i64 = match headers.get("last-event-id").and_then(|v| v.to_str().ok()) {
         None => 0,
         Some(v) => v.trim().parse().map_err(|_| {
@@ -753,12 +738,7 @@ async fn serve_artifact(
     name: &str,
     headers: &HeaderMap,
 ) -> ApiResult<Response> {
-    let j = state
-        .jobs
-        .db
-        .job(id)
-        .await?
-        .ok_or_else(|| Problem::not_found("job", id))?;
+    let j = find_job(state, id).await?;
     let a = match state.jobs.db.artifact(id, name).await? {
         Some(a) => a,
         None if !j.is_finished() && ARTIFACT_NAMES.contains(&name) => {
