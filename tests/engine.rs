@@ -193,3 +193,40 @@ fn invalid_parameters_are_rejected_before_any_work() {
         assert!(err.to_string().contains(field), "{err} should name {field}");
     }
 }
+
+#[test]
+fn the_fitting_stage_never_makes_a_thin_legged_shape_intersect_itself() {
+    // Spot the cow: on its legs and ears the data term alone pulls sheets through each other
+    // (157 intersecting pairs at this size before the stage checked for it).
+    let (cloud, _) =
+        cssm::io::read::read_cloud_path(std::path::Path::new("../shared/data/spot-50k.ply"))
+            .unwrap();
+    let mut params = Params::preset(Preset::Default);
+    params.frequency = 12;
+    params.train.epochs = 8;
+    let never = AtomicBool::new(false);
+    let run = |p: &Params| {
+        reconstruct(
+            &cloud.points,
+            p,
+            Start::Sphere,
+            &never,
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    let refined = run(&params);
+    let mut som_only = params.clone();
+    som_only.refine.iterations = 0;
+    let som = run(&som_only);
+    assert_eq!(
+        som.measures.topology.self_intersecting_pairs, 0,
+        "the online stage alone is embedded"
+    );
+    assert_eq!(refined.measures.topology.self_intersecting_pairs, 0);
+    assert!(
+        refined.measures.fit.two_sided_mean_rel < som.measures.fit.two_sided_mean_rel,
+        "the stage still improves the fit"
+    );
+}

@@ -455,6 +455,37 @@ pub fn triangles_intersect(t: [DVec3; 3], u: [DVec3; 3]) -> bool {
         || (0..3).any(|k| segment_hits_triangle(u[k], u[(k + 1) % 3], t[0], t[1], t[2]))
 }
 
+/// The pairs of triangles (by index, `a < b`) without a shared vertex that intersect.
+pub fn self_intersections(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<(u32, u32)> {
+    let tree = triangle_tree(positions, triangles);
+    let per_triangle: Vec<Vec<(u32, u32)>> = tree
+        .iter()
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map(|tri| {
+            let ta = &triangles[tri.index as usize];
+            tree.locate_in_envelope_intersecting(&tri.envelope())
+                .filter(|other| other.index > tri.index)
+                .filter(|other| {
+                    !triangles[other.index as usize]
+                        .iter()
+                        .any(|i| ta.contains(i))
+                })
+                .filter(|other| triangles_intersect(tri.v, other.v))
+                .map(|other| (tri.index, other.index))
+                .collect()
+        })
+        .collect();
+    let mut pairs: Vec<(u32, u32)> = per_triangle.into_iter().flatten().collect();
+    pairs.sort_unstable();
+    pairs
+}
+
+/// How many pairs [`self_intersections`] finds.
+pub fn self_intersecting_pairs(positions: &[DVec3], triangles: &[[u32; 3]]) -> usize {
+    self_intersections(positions, triangles).len()
+}
+
 pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
     let mut edges: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
     for (ti, t) in triangles.iter().enumerate() {
@@ -479,24 +510,7 @@ pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
                 && normal(&triangles[v[0] as usize]).dot(normal(&triangles[v[1] as usize])) < -0.5
         })
         .count();
-    let tree = triangle_tree(positions, triangles);
-    let self_intersecting_pairs = tree
-        .iter()
-        .collect::<Vec<_>>()
-        .par_iter()
-        .map(|tri| {
-            let ta = &triangles[tri.index as usize];
-            tree.locate_in_envelope_intersecting(&tri.envelope())
-                .filter(|other| other.index > tri.index)
-                .filter(|other| {
-                    !triangles[other.index as usize]
-                        .iter()
-                        .any(|i| ta.contains(i))
-                })
-                .filter(|other| triangles_intersect(tri.v, other.v))
-                .count()
-        })
-        .sum();
+    let self_intersecting_pairs = self_intersecting_pairs(positions, triangles);
     Topology {
         vertices: positions.len(),
         edges: edges.len(),

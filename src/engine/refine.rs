@@ -31,7 +31,7 @@ use super::dome::Dome;
 use rayon::prelude::*;
 
 use super::fan::{closest_point_on_triangle, project_barycentric};
-use super::measures::closest_on_mesh;
+use super::measures::{closest_on_mesh, self_intersecting_pairs, self_intersections};
 use super::normals::vertex_normals;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -69,6 +69,13 @@ pub fn refine(
 ) -> bool {
     let tris = &dome.triangles;
     let mut last: Vec<u32> = Vec::new();
+    // The stage must never make the mesh intersect itself (on thin parts, such as a cow's
+    // legs, points can pull one sheet through its neighbour). Every CHECK_EVERY iterations
+    // and at the end, the vertices of intersecting triangles go back to where they were at
+    // the last check (a few rounds); if that does not restore the starting count, the whole
+    // mesh goes back and the stage ends there.
+    let baseline = self_intersecting_pairs(weights, tris);
+    let mut good = weights.to_vec();
     for it in 0..params.iterations {
         if cancel.load(Ordering::Relaxed) {
             return false;
@@ -127,10 +134,33 @@ pub fn refine(
             }
         }
         relieve_creases(dome, weights);
+        if (it + 1) % CHECK_EVERY == 0 || it + 1 == params.iterations {
+            let mut pairs = self_intersections(weights, tris);
+            for _ in 0..4 {
+                if pairs.len() <= baseline {
+                    break;
+                }
+                for &(a, b) in &pairs {
+                    for &v in tris[a as usize].iter().chain(&tris[b as usize]) {
+                        weights[v as usize] = good[v as usize];
+                    }
+                }
+                pairs = self_intersections(weights, tris);
+            }
+            if pairs.len() > baseline {
+                weights.copy_from_slice(&good);
+                on_iteration(params.iterations);
+                return true;
+            }
+            good.copy_from_slice(weights);
+        }
         on_iteration(it + 1);
     }
     true
 }
+
+/// How often the stage checks that it has not made the mesh intersect itself.
+const CHECK_EVERY: u32 = 10;
 
 /// Closest point on the mesh for every point, found by walking from the triangle that was
 /// closest at the previous iteration: move to the closest triangle among those sharing a
