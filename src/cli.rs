@@ -211,16 +211,6 @@ pub fn read_input(path: &Path) -> Result<(Vec<glam::DVec3>, read::Format)> {
     Ok((cloud.points, format))
 }
 
-fn bbox(points: &[glam::DVec3]) -> ([f64; 3], [f64; 3]) {
-    let lo = points
-        .iter()
-        .fold(glam::DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
-    let hi = points
-        .iter()
-        .fold(glam::DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
-    (lo.to_array(), hi.to_array())
-}
-
 pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
     let format = mesh_format(&args.output)?;
     let mut params = args.train.to_params()?;
@@ -304,14 +294,7 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))?;
         for (epoch, w) in &snapshots {
-            let snap = write::ExportMesh {
-                positions: w,
-                triangles: &rec.dome.triangles,
-                sphere: &rec.dome.positions,
-                log_m: &[],
-                qc: &[],
-                extras: serde_json::json!({"epoch": epoch}),
-            };
+            let snap = report::snapshot_mesh(&rec.dome, w, serde_json::json!({"epoch": epoch}));
             write_atomically(
                 &dir.join(format!("epoch-{epoch:04}.glb")),
                 &write::glb_bytes(&snap)?,
@@ -322,27 +305,24 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
             .map(|(_, w)| w.clone())
             .chain(std::iter::once(rec.vertices.clone()))
             .collect();
-        let first = write::ExportMesh {
-            positions: &frames[0],
-            triangles: &rec.dome.triangles,
-            sphere: &rec.dome.positions,
-            log_m: &[],
-            qc: &[],
-            extras: serde_json::json!({"frames": frames.len()}),
-        };
+        let first = report::snapshot_mesh(
+            &rec.dome,
+            &frames[0],
+            serde_json::json!({"frames": frames.len()}),
+        );
         write_atomically(
             &PathBuf::from(format!("{}.morph.glb", stem.display())),
             &write::glb_morph_sequence(&first, &frames[1..], 0.5)?,
         )?;
     }
 
-    let (lo, hi) = bbox(&points);
+    let (lo, hi) = crate::engine::measures::bbox(&points);
     let input = report::InputInfo {
         name: args.input.display().to_string(),
         format: format!("{in_format:?}").to_lowercase(),
         points: points.len(),
-        bbox_min: lo,
-        bbox_max: hi,
+        bbox_min: lo.to_array(),
+        bbox_max: hi.to_array(),
     };
     if let Some(path) = &args.report {
         let json = report::report_json(&params, &input, &rec);

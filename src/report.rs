@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 use serde_json::{json, Value};
 
+use crate::engine::dome::Dome;
 use crate::engine::{Params, Reconstruction};
 use crate::io::write::ExportMesh;
 
@@ -56,6 +57,23 @@ pub fn mesh_extras(params: &Params, rec: &Reconstruction) -> Value {
             "self_intersecting_pairs": m.topology.self_intersecting_pairs,
         },
     })
+}
+
+/// The export view of intermediate weights (a snapshot or a morph frame): the dome's
+/// triangles and sphere map, no per-vertex measures.
+pub fn snapshot_mesh<'a>(
+    dome: &'a Dome,
+    weights: &'a [glam::DVec3],
+    extras: Value,
+) -> ExportMesh<'a> {
+    ExportMesh {
+        positions: weights,
+        triangles: &dome.triangles,
+        sphere: &dome.positions,
+        log_m: &[],
+        qc: &[],
+        extras,
+    }
 }
 
 /// The export view of a reconstruction (original coordinates, sphere map, per-vertex values).

@@ -161,14 +161,6 @@ impl Db {
         Ok(Some(true))
     }
 
-    pub async fn cloud_in_use_by_sha(&self, sha: &str) -> Result<bool, sqlx::Error> {
-        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM clouds WHERE sha256 = ?")
-            .bind(sha)
-            .fetch_one(&self.pool)
-            .await?;
-        Ok(n > 0)
-    }
-
     // ---- jobs ----
 
     pub async fn job(&self, id: &str) -> Result<Option<JobRow>, sqlx::Error> {

@@ -322,6 +322,8 @@ impl Jobs {
 
         let began = Instant::now();
         let mut snapshot_err = None;
+        // Built once for the snapshots' triangles and sphere map.
+        let dome = crate::engine::dome::Dome::new(params.frequency);
         let mut last_refine = Instant::now();
         let result = crate::engine::reconstruct(
             &points,
@@ -362,15 +364,7 @@ impl Jobs {
                     crate::engine::reconstruct::Stage::Measuring => "measuring",
                 })),
                 Event::Snapshot { epoch, weights } => {
-                    let dome = crate::engine::dome::Dome::new(params.frequency);
-                    let mesh = write::ExportMesh {
-                        positions: &weights,
-                        triangles: &dome.triangles,
-                        sphere: &dome.positions,
-                        log_m: &[],
-                        qc: &[],
-                        extras: json!({"epoch": epoch}),
-                    };
+                    let mesh = report::snapshot_mesh(&dome, &weights, json!({"epoch": epoch}));
                     match write::glb_bytes(&mesh)
                         .map_err(|e| e.to_string())
                         .and_then(|b| {

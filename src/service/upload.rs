@@ -120,14 +120,7 @@ where
                 )
                 .with_limit("max_points"));
             }
-            let lo = cloud
-                .points
-                .iter()
-                .fold(glam::DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
-            let hi = cloud
-                .points
-                .iter()
-                .fold(glam::DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+            let (lo, hi) = crate::engine::measures::bbox(&cloud.points);
             store.persist(tmp, &dest)?;
             Ok((cloud.points.len(), lo.to_array(), hi.to_array(), fmt))
         })
