@@ -1,0 +1,218 @@
+//! What the integration tests share: the real `cssm` binary as a child process on a real
+//! socket, a real HTTP client, a real SSE reader, and the problem+json check.
+//!
+//! Each test file that uses it says `mod common;`; not every file uses every helper.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use eventsource_stream::Eventsource;
+use futures_util::StreamExt;
+use reqwest::{header, Client, StatusCode};
+use serde_json::Value;
+
+pub const IGEA: &str = "../shared/data/igea-50k.ply";
+
+pub struct Server {
+    pub child: Child,
+    pub base: String,
+    pub data: PathBuf,
+}
+
+impl Server {
+    /// Starts `cssm serve` on a free loopback port with its data in `data`.
+    pub fn start(data: &Path, extra: &[&str]) -> Server {
+        Server::start_env(data, extra, &[])
+    }
+
+    /// Like `start`, with extra environment variables for the server.
+    pub fn start_env(data: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cssm"))
+            .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .arg(data)
+            .args(extra)
+            .envs(env.iter().copied())
+            .env("CSSM_LOG", "info")
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start cssm serve");
+        let stderr = child.stderr.take().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut sent = false;
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if !sent {
+                    if let Some(rest) = line.split("addr=").nth(1) {
+                        if line.contains("listening") {
+                            let _ =
+                                tx.send(rest.split_whitespace().next().unwrap_or("").to_string());
+                            sent = true;
+                        }
+                    }
+                }
+                if std::env::var_os("CSSM_TEST_LOGS").is_some() {
+                    eprintln!("server: {line}");
+                }
+            }
+        });
+        let addr = rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the server reports its address");
+        Server {
+            child,
+            base: format!("http://{addr}"),
+            data: data.to_path_buf(),
+        }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    pub fn kill9(&mut self) {
+        self.child.kill().expect("SIGKILL");
+        self.child.wait().unwrap();
+    }
+
+    /// Sends SIGTERM and returns at once.
+    pub fn sigterm(&self) {
+        Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+    }
+
+    /// Sends SIGTERM and waits (at most 40 s) for the process to exit.
+    pub fn terminate(&mut self) -> std::process::ExitStatus {
+        self.sigterm();
+        self.wait_exit()
+    }
+
+    /// Waits (at most 40 s) for the process to exit.
+    pub fn wait_exit(&mut self) -> std::process::ExitStatus {
+        let deadline = Instant::now() + Duration::from_secs(40);
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "server did not stop after SIGTERM"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn client() -> Client {
+    Client::builder()
+        .timeout(Duration::from_secs(120))
+        .build()
+        .unwrap()
+}
+
+pub async fn upload(c: &Client, s: &Server, path: &str) -> (StatusCode, Value) {
+    let bytes = std::fs::read(path).unwrap();
+    let r = c
+        .post(s.url("/v1/clouds"))
+        .header(header::CONTENT_TYPE, "application/octet-stream")
+        .body(bytes)
+        .send()
+        .await
+        .unwrap();
+    let status = r.status();
+    (status, r.json().await.unwrap())
+}
+
+pub async fn create_job(c: &Client, s: &Server, body: Value) -> reqwest::Response {
+    c.post(s.url("/v1/jobs")).json(&body).send().await.unwrap()
+}
+
+/// Reads the job's event stream from `last_id` to its end (or `max` events).
+pub async fn read_events(
+    c: &Client,
+    s: &Server,
+    job: &str,
+    last_id: Option<&str>,
+    max: usize,
+) -> Vec<(String, String, Value)> {
+    let mut req = c.get(s.url(&format!("/v1/jobs/{job}/events")));
+    if let Some(id) = last_id {
+        req = req.header("Last-Event-ID", id);
+    }
+    let resp = req.send().await.unwrap();
+    assert_eq!(resp.status(), StatusCode::OK);
+    assert!(resp.headers()[header::CONTENT_TYPE]
+        .to_str()
+        .unwrap()
+        .starts_with("text/event-stream"));
+    let mut stream = resp.bytes_stream().eventsource();
+    let mut out = Vec::new();
+    while let Some(ev) = tokio::time::timeout(Duration::from_secs(120), stream.next())
+        .await
+        .expect("an event within 120 s")
+    {
+        let ev = ev.expect("well-formed SSE");
+        out.push((
+            ev.id.clone(),
+            ev.event.clone(),
+            serde_json::from_str(&ev.data).unwrap(),
+        ));
+        if out.len() >= max {
+            break;
+        }
+    }
+    out
+}
+
+pub async fn wait_state(c: &Client, s: &Server, job: &str, want: &[&str]) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let j: Value = c
+            .get(s.url(&format!("/v1/jobs/{job}")))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if want.contains(&j["state"].as_str().unwrap_or("")) {
+            return j;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "job {job} stuck in {}",
+            j["state"]
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+pub fn assert_problem(
+    status: StatusCode,
+    headers: &header::HeaderMap,
+    body: &Value,
+    want: StatusCode,
+) {
+    assert_eq!(status, want, "{body}");
+    assert_eq!(
+        headers[header::CONTENT_TYPE],
+        "application/problem+json",
+        "{body}"
+    );
+    for key in ["type", "title", "status", "detail"] {
+        assert!(body.get(key).is_some(), "problem lacks {key}: {body}");
+    }
+    assert_eq!(body["status"], want.as_u16());
+}
