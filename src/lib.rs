@@ -7,6 +7,7 @@
 //! - [`engine`]: cloud → mesh + sphere map + measures; plain synchronous code, no I/O;
 //! - [`io::write`]: mesh → `.glb` / `.ply` / `.obj` bytes;
 //! - [`report`]: measures → report JSON and SVG figure;
+//! - [`figures`]: numbers and meshes → SVG charts and PNG renderings for the experiments report;
 //! - [`service`]: the HTTP service (axum, sqlx/SQLite, rayon workers, SSE) over the engine;
 //! - [`cli`], [`bench`]: the `cssm` command line over all of the above.
 // `!(x > 0.0)` is deliberate throughout: it is true for NaN, which is exactly what the
@@ -16,6 +17,7 @@
 pub mod bench;
 pub mod cli;
 pub mod engine;
+pub mod figures;
 pub mod gltf_validator;
 pub mod io;
 pub mod report;
