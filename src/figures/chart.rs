@@ -42,11 +42,8 @@ pub fn histogram_svg(
     markers: &[f64],
 ) -> String {
     let bins = bins.max(1);
-    let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo {
-        (lo, hi)
-    } else {
-        (0.0, 1.0)
-    };
+    let ok = lo.is_finite() && hi.is_finite() && hi > lo;
+    let (lo, hi) = if ok { (lo, hi) } else { (0.0, 1.0) };
     let shares: Vec<Vec<f64>> = series
         .iter()
         .map(|s| {
@@ -64,34 +61,40 @@ pub fn histogram_svg(
     let x = Axis::exact(lo, hi, c.x0, c.x1, 8);
     let y = Axis::linear(0.0, peak.max(1e-9), c.y1, c.y0, 6);
     c.axes(&x, &y, x_label, "share of values (%)");
+    let base = y.map(0.0).unwrap_or(c.y1);
     for (i, sh) in shares.iter().enumerate() {
         let colour = PALETTE[i % PALETTE.len()];
-        let base = y.map(0.0).unwrap_or(c.y1);
         let mut d = format!("M{} {}", P(c.x0), P(base));
         for (b, &share) in sh.iter().enumerate() {
-            let xb = x
-                .map(lo + (hi - lo) * (b + 1) as f64 / bins as f64)
-                .unwrap_or(c.x1);
-            let _ = write!(d, "V{}H{}", P(y.map(share).unwrap_or(base)), P(xb));
+            let xb = x.map(lo + (hi - lo) * (b + 1) as f64 / bins as f64);
+            let _ = write!(
+                d,
+                "V{}H{}",
+                P(y.map(share).unwrap_or(base)),
+                P(xb.unwrap_or(c.x1))
+            );
         }
-        let _ = write!(d, "V{}Z", P(base));
         let _ = writeln!(
             c.s,
-            r#"<path class="series" d="{d}" fill="{colour}" fill-opacity="0.12" stroke="{colour}" stroke-width="1.5"><title>{}</title></path>"#,
+            r#"<path class="series" d="{d}V{}Z" fill="{colour}" fill-opacity="0.12" stroke="{colour}" stroke-width="1.5"><title>{}</title></path>"#,
+            P(base),
             esc(series[i].label)
         );
     }
     for &m in markers.iter().filter(|&&m| m >= lo && m <= hi) {
         let xm = x.map(m).unwrap_or(c.x0);
-        let _ = writeln!(
-            c.s,
-            r##"<line class="marker" x1="{0}" y1="{1}" x2="{0}" y2="{2}" stroke="#444" stroke-dasharray="5 4"/><text x="{3}" y="{4}" font-size="10" fill="#444">{5}</text>"##,
-            P(xm),
-            P(c.y0),
-            P(c.y1),
-            P(xm + 3.0),
-            P(c.y0 + 10.0),
-            esc(&fmt_value(m))
+        c.line(
+            xm,
+            c.y0,
+            xm,
+            c.y1,
+            r##" class="marker" stroke="#444" stroke-dasharray="5 4""##,
+        );
+        c.text(
+            xm + 3.0,
+            c.y0 + 10.0,
+            r##" font-size="10" fill="#444""##,
+            &fmt_short(m),
         );
     }
     c.finish()
@@ -108,40 +111,31 @@ pub fn bar_chart_svg(
     log_y: bool,
 ) -> String {
     let mut c = Chart::new(title, series);
-    let values = series
-        .iter()
-        .flat_map(|s| s.values.iter().take(categories.len()));
-    let y = Axis::for_values(values.copied(), c.y1, c.y0, log_y, true);
-    let groups = categories.len().max(1) as f64;
-    let gw = (c.x1 - c.x0) / groups;
+    let gw = (c.x1 - c.x0) / categories.len().max(1) as f64;
     let bw = 0.8 * gw / series.len().max(1) as f64;
-    // Category labels, slanted when they would not fit under their group.
+    // Category labels are slanted (30°) when one would not fit under its group; the plot then
+    // gives up height for them.
     let longest = categories
         .iter()
         .map(|s| text_width(s, 11.0))
         .fold(0.0, f64::max);
-    for (j, cat) in categories.iter().enumerate() {
-        let cx = c.x0 + gw * (j as f64 + 0.5);
-        let ty = c.y1 + 16.0;
-        let t = if longest > gw - 4.0 {
-            format!(
-                r#"<text x="{0}" y="{1}" text-anchor="end" transform="rotate(-30 {0} {1})">{2}</text>"#,
-                P(cx),
-                P(ty),
-                esc(cat)
-            )
-        } else {
-            format!(
-                r#"<text x="{}" y="{}" text-anchor="middle">{}</text>"#,
-                P(cx),
-                P(ty),
-                esc(cat)
-            )
-        };
-        c.s.push_str(&t);
-        c.s.push('\n');
+    let slant = longest > gw - 4.0;
+    if slant {
+        c.y1 = H - (24.0 + 0.5 * longest).clamp(BOTTOM, 150.0);
     }
+    let values = series
+        .iter()
+        .flat_map(|s| s.values.iter().take(categories.len()));
+    let y = Axis::for_values(values.copied(), c.y1, c.y0, log_y, true);
     c.axes(&Axis::none(), &y, "", y_label);
+    for (j, cat) in categories.iter().enumerate() {
+        let (cx, ty) = (c.x0 + gw * (j as f64 + 0.5), c.y1 + 16.0);
+        let attrs = match slant {
+            true => format!(r#" text-anchor="end"{}"#, rotate(-30.0, cx, ty)),
+            false => r#" text-anchor="middle""#.into(),
+        };
+        c.text(cx, ty, &attrs, cat);
+    }
     let base = if log_y {
         c.y1
     } else {
@@ -152,39 +146,34 @@ pub fn bar_chart_svg(
         for (j, &v) in s.values.iter().enumerate().take(categories.len()) {
             let Some(top) = y.map(v) else { continue };
             let bx = c.x0 + gw * (j as f64 + 0.1) + bw * i as f64;
-            let (ry, rh) = (top.min(base), (top - base).abs());
-            let label = fmt_value(v);
+            let label = fmt_short(v);
             let _ = write!(
                 c.s,
                 r#"<rect class="bar" x="{}" y="{}" width="{}" height="{}" fill="{colour}"><title>{}: {}</title></rect>"#,
                 P(bx + 0.5),
-                P(ry),
+                P(top.min(base)),
                 P((bw - 1.0).max(0.5)),
-                P(rh),
+                P((top - base).abs()),
                 esc(s.label),
                 esc(&label)
             );
-            let (lx, above) = (bx + bw / 2.0, v >= 0.0 || log_y);
-            let ly = if above { top - 3.0 } else { top + 3.0 };
-            let t = if text_width(&label, 10.0) > bw + 2.0 {
-                let anchor = if above { "start" } else { "end" };
-                format!(
-                    r#"<text x="{0}" y="{1}" font-size="10" text-anchor="{anchor}" dominant-baseline="central" transform="rotate(-90 {0} {1})">{2}</text>"#,
-                    P(lx),
-                    P(ly),
-                    esc(&label)
-                )
+            // Above a positive bar, below a negative one; vertical when wider than the bar.
+            let (lx, up) = (bx + bw / 2.0, v >= 0.0 || log_y);
+            if text_width(&label, 10.0) > bw + 2.0 {
+                let (ly, anchor) = if up {
+                    (top - 3.0, "start")
+                } else {
+                    (top + 3.0, "end")
+                };
+                let turn = rotate(-90.0, lx, ly);
+                let attrs = format!(
+                    r#" font-size="10" text-anchor="{anchor}" dominant-baseline="central"{turn}"#
+                );
+                c.text(lx, ly, &attrs, &label);
             } else {
-                let ly = if above { ly } else { ly + 9.0 };
-                format!(
-                    r#"<text x="{}" y="{}" font-size="10" text-anchor="middle">{}</text>"#,
-                    P(lx),
-                    P(ly),
-                    esc(&label)
-                )
-            };
-            c.s.push_str(&t);
-            c.s.push('\n');
+                let ly = if up { top - 3.0 } else { top + 12.0 };
+                c.text(lx, ly, r#" font-size="10" text-anchor="middle""#, &label);
+            }
         }
     }
     c.finish()
@@ -215,34 +204,29 @@ pub fn line_chart_svg(
             .collect();
         let (mut d, mut pen_down) = (String::new(), false);
         for p in &points {
-            match p {
-                Some((px, py)) => {
-                    let _ = write!(
-                        d,
-                        "{}{} {}",
-                        if pen_down { "L" } else { "M" },
-                        P(*px),
-                        P(*py)
-                    );
-                    pen_down = true;
-                }
-                None => pen_down = false,
+            if let Some((px, py)) = p {
+                let _ = write!(
+                    d,
+                    "{}{} {}",
+                    if pen_down { "L" } else { "M" },
+                    P(*px),
+                    P(*py)
+                );
             }
+            pen_down = p.is_some();
         }
         let _ = writeln!(
             c.s,
             r#"<path class="line" d="{d}" fill="none" stroke="{colour}" stroke-width="1.8" stroke-linejoin="round"><title>{}</title></path>"#,
             esc(s.label)
         );
-        if points.len() <= 30 {
-            for (px, py) in points.iter().flatten() {
-                let _ = writeln!(
-                    c.s,
-                    r#"<circle cx="{}" cy="{}" r="2.5" fill="{colour}"/>"#,
-                    P(*px),
-                    P(*py)
-                );
-            }
+        for (px, py) in points.iter().flatten().filter(|_| points.len() <= 30) {
+            let _ = writeln!(
+                c.s,
+                r#"<circle cx="{}" cy="{}" r="2.5" fill="{colour}"/>"#,
+                P(*px),
+                P(*py)
+            );
         }
     }
     c.finish()
@@ -259,100 +243,110 @@ struct Chart {
 
 impl Chart {
     fn new(title: &str, series: &[Series]) -> Chart {
-        let mut s = format!(
+        let mut c = Chart {
+            s: String::new(),
+            x0: LEFT,
+            x1: W - RIGHT,
+            y0: 40.0,
+            y1: H - BOTTOM,
+        };
+        let _ = writeln!(
+            c.s,
             r##"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="Helvetica, Arial, sans-serif" font-size="11" fill="#222">
-<rect width="100%" height="100%" fill="white"/>
-<text x="{LEFT}" y="22" font-size="15" font-weight="bold">{}</text>
-"##,
-            esc(title)
+<rect width="100%" height="100%" fill="white"/>"##
         );
+        c.text(LEFT, 22.0, r#" font-size="15" font-weight="bold""#, title);
         // Legend: entries in rows under the title, wrapped at the right edge.
         let (mut lx, mut ly) = (LEFT, 40.0);
         let labelled = series.iter().any(|s| !s.label.is_empty());
         for (i, se) in series.iter().enumerate().filter(|_| labelled) {
-            let w = 22.0 + text_width(se.label, 11.0) + 14.0;
+            let w = 36.0 + text_width(se.label, 11.0);
             if lx + w > W - RIGHT && lx > LEFT {
                 (lx, ly) = (LEFT, ly + 16.0);
             }
-            let _ = writeln!(
-                s,
-                r#"<rect x="{}" y="{}" width="14" height="10" fill="{}"/><text x="{}" y="{}">{}</text>"#,
+            let colour = PALETTE[i % PALETTE.len()];
+            let _ = write!(
+                c.s,
+                r#"<rect x="{}" y="{}" width="14" height="10" fill="{colour}"/>"#,
                 P(lx),
-                P(ly - 9.0),
-                PALETTE[i % PALETTE.len()],
-                P(lx + 19.0),
-                P(ly),
-                esc(se.label)
+                P(ly - 9.0)
             );
+            c.text(lx + 19.0, ly, "", se.label);
             lx += w;
         }
-        let y0 = if labelled { ly + 14.0 } else { 40.0 };
-        Chart {
-            s,
-            x0: LEFT,
-            x1: W - RIGHT,
-            y0,
-            y1: H - BOTTOM,
+        if labelled {
+            c.y0 = ly + 14.0;
         }
+        c
+    }
+
+    /// `<text>` at (x, y) with extra attributes (each with a leading space), content escaped.
+    fn text(&mut self, x: f64, y: f64, attrs: &str, content: &str) {
+        let _ = writeln!(
+            self.s,
+            r#"<text x="{}" y="{}"{attrs}>{}</text>"#,
+            P(x),
+            P(y),
+            esc(content)
+        );
+    }
+
+    fn line(&mut self, x1: f64, y1: f64, x2: f64, y2: f64, attrs: &str) {
+        let _ = write!(
+            self.s,
+            r#"<line x1="{}" y1="{}" x2="{}" y2="{}"{attrs}/>"#,
+            P(x1),
+            P(y1),
+            P(x2),
+            P(y2)
+        );
     }
 
     /// Grid, axis lines, ticks and axis labels (an `Axis::none()` draws no ticks).
     fn axes(&mut self, x: &Axis, y: &Axis, x_label: &str, y_label: &str) {
-        let s = &mut self.s;
         for &t in &y.ticks {
             let Some(py) = y.map(t) else { continue };
-            let _ = writeln!(
-                s,
-                r##"<line x1="{0}" y1="{1}" x2="{2}" y2="{1}" stroke="#e4e4e4"/><text x="{3}" y="{4}" text-anchor="end">{5}</text>"##,
-                P(self.x0),
-                P(py),
-                P(self.x1),
-                P(self.x0 - 6.0),
-                P(py + 4.0),
-                esc(&y.label(t))
+            self.line(self.x0, py, self.x1, py, r##" stroke="#e4e4e4""##);
+            self.text(
+                self.x0 - 6.0,
+                py + 4.0,
+                r#" text-anchor="end""#,
+                &y.label(t),
             );
         }
         for &t in &x.ticks {
             let Some(px) = x.map(t) else { continue };
-            let _ = writeln!(
-                s,
-                r##"<line x1="{0}" y1="{1}" x2="{0}" y2="{2}" stroke="#333"/><text x="{0}" y="{3}" text-anchor="middle">{4}</text>"##,
-                P(px),
-                P(self.y1),
-                P(self.y1 + 5.0),
-                P(self.y1 + 17.0),
-                esc(&x.label(t))
-            );
+            self.line(px, self.y1, px, self.y1 + 5.0, r##" stroke="#333""##);
+            self.text(px, self.y1 + 17.0, r#" text-anchor="middle""#, &x.label(t));
         }
+        let (x0, y0, y1, x1) = (P(self.x0), P(self.y0), P(self.y1), P(self.x1));
         let _ = writeln!(
-            s,
-            r##"<path d="M{} {}V{}H{}" fill="none" stroke="#333"/>"##,
-            P(self.x0),
-            P(self.y0),
-            P(self.y1),
-            P(self.x1)
+            self.s,
+            r##"<path d="M{x0} {y0}V{y1}H{x1}" fill="none" stroke="#333"/>"##
         );
-        let mid_x = (self.x0 + self.x1) / 2.0;
-        let _ = writeln!(
-            s,
-            r#"<text x="{}" y="{}" text-anchor="middle" font-size="12">{}</text>"#,
-            P(mid_x),
-            P(self.y1 + 38.0),
-            esc(x_label)
+        let (mid_x, mid_y) = ((self.x0 + self.x1) / 2.0, (self.y0 + self.y1) / 2.0);
+        self.text(
+            mid_x,
+            self.y1 + 38.0,
+            r#" text-anchor="middle" font-size="12""#,
+            x_label,
         );
-        let mid_y = (self.y0 + self.y1) / 2.0;
-        let _ = writeln!(
-            s,
-            r#"<text x="16" y="{0}" text-anchor="middle" font-size="12" transform="rotate(-90 16 {0})">{1}</text>"#,
-            P(mid_y),
-            esc(y_label)
+        let attrs = format!(
+            r#" text-anchor="middle" font-size="12"{}"#,
+            rotate(-90.0, 16.0, mid_y)
         );
+        self.text(16.0, mid_y, &attrs, y_label);
     }
 
     fn finish(mut self) -> String {
         self.s.push_str("</svg>\n");
         self.s
     }
+}
+
+/// A ` transform` attribute turning by `deg` about (x, y).
+fn rotate(deg: f64, x: f64, y: f64) -> String {
+    format!(r#" transform="rotate({} {} {})""#, P(deg), P(x), P(y))
 }
 
 /// A value axis mapping data `lo..hi` onto pixels `p0..p1`, with its ticks.
@@ -528,6 +522,16 @@ pub fn fmt_value(v: f64) -> String {
     format!("{:.*}", (2.0 - a.log10().floor()).max(0.0) as usize, v)
 }
 
+/// [`fmt_value`] without trailing zeros (`30`, `0.5`, `0.04`), as on bars, markers and colour bars.
+pub fn fmt_short(v: f64) -> String {
+    let s = fmt_value(v);
+    if s.contains('.') && !s.contains('e') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 /// A rough text width for layout (average glyph ≈ 0.6 em).
 fn text_width(s: &str, font_size: f64) -> f64 {
     0.6 * font_size * s.chars().count() as f64
@@ -627,6 +631,8 @@ mod tests {
         );
         let t = texts(&doc);
         for want in [
+            "30",
+            "60",
             "Angles \"Spot\"",
             "angle (°)",
             "CSSM <ours>",
@@ -640,8 +646,8 @@ mod tests {
                 "missing label {want:?} in {t:?}"
             );
         }
-        // Series b: 4 counted values (NaN skipped): -5 in the first bin, 500 in the last, so
-        // each outline has 36 steps.
+        // Series b: 4 counted values (NaN skipped): -5 in the first bin, 500 in the last, 60
+        // and 61 in bin 12, so heights 25%, 25%, 50%, and 36 steps.
         let d = doc
             .descendants()
             .filter(|n| n.attribute("class") == Some("series"))
@@ -650,6 +656,17 @@ mod tests {
             .attribute("d")
             .unwrap();
         assert_eq!(d.matches('H').count(), 36);
+        let v: Vec<f64> = d
+            .split('V')
+            .skip(1)
+            .map(|p| p.split(['H', 'Z']).next().unwrap().parse().unwrap())
+            .collect();
+        let (base, h) = (v[36], |k: usize| v[36] - v[k]);
+        assert!(
+            h(0) > 1.0 && (h(0) - h(35)).abs() < 0.11 && (h(12) - 2.0 * h(0)).abs() < 0.11,
+            "{v:?}"
+        );
+        assert!((1..12).chain(13..35).all(|k| v[k] == base), "{v:?}");
         assert!(svg.len() < 8000, "{} bytes", svg.len());
     }
 
@@ -677,7 +694,7 @@ mod tests {
         assert_eq!(count(&doc, "bar"), 4, "log axis: 0 and NaN leave gaps");
         let t = texts(&doc);
         for want in [
-            "spot", "igea", "bunny", "0.500", "40.0", "3.00", "1", "10", "100", "fit (%)",
+            "spot", "igea", "bunny", "0.5", "40", "3", "1", "10", "100", "fit (%)",
         ] {
             assert!(
                 t.iter().any(|s| s == want),

@@ -15,7 +15,7 @@
 
 use glam::DVec3;
 
-use super::chart::{esc, fmt_value, P};
+use super::chart::{esc, fmt_short, P};
 use crate::io::write::heat_color;
 
 /// Orthographic camera direction, in degrees (see the module docs).
@@ -148,7 +148,7 @@ pub fn colorbar_svg(caption: &str, lo: f64, hi: f64) -> String {
     let label = |x: f64, anchor: &str, v: f64| {
         format!(
             r#"<text x="{x}" y="36" text-anchor="{anchor}">{}</text>"#,
-            esc(&fmt_value(v))
+            esc(&fmt_short(v))
         )
     };
     format!(
@@ -551,7 +551,7 @@ mod tests {
             .descendants()
             .filter_map(|n| n.has_tag_name("text").then(|| n.text()).flatten())
             .collect();
-        assert_eq!(texts, ["1.00", "1.50", "2.00", "quasi-conformal <s1/s2>"]);
+        assert_eq!(texts, ["1", "1.5", "2", "quasi-conformal <s1/s2>"]);
         assert_eq!(
             doc.descendants().filter(|n| n.has_tag_name("stop")).count(),
             11
