@@ -473,7 +473,7 @@ impl Axis {
         } else {
             (v - self.lo) / (self.hi - self.lo)
         };
-        t.is_finite().then(|| self.p0 + (self.p1 - self.p0) * t)
+        t.is_finite().then_some(self.p0 + (self.p1 - self.p0) * t)
     }
 
     fn label(&self, v: f64) -> String {

@@ -32,7 +32,8 @@ pub struct RenderOptions {
     pub width: u32,
     pub height: u32,
     pub view: View,
-    /// Draw triangle edges (thin, darker) over the shading.
+    /// Draw triangle edges (thin, darker) over the shading; meant for meshes whose edges are
+    /// several pixels long (a dense mesh turns dark).
     pub wireframe: bool,
     pub background: [u8; 3],
 }
@@ -329,12 +330,13 @@ impl Projected {
         let mut out = Vec::with_capacity(w * h * 3);
         for y in 0..h {
             for x in 0..w {
-                for ch in 0..3 {
-                    let sum: f64 = (0..SS * SS)
-                        .map(|s| rgb[(y * SS + s / SS) * ws + x * SS + s % SS][ch])
-                        .sum();
-                    out.push((sum / (SS * SS) as f64).round().clamp(0.0, 255.0) as u8);
+                let mut sum = [0.0; 3];
+                for s in 0..SS * SS {
+                    let sample = rgb[(y * SS + s / SS) * ws + x * SS + s % SS];
+                    (0..3).for_each(|ch| sum[ch] += sample[ch]);
                 }
+                let mean = sum.map(|v| (v / (SS * SS) as f64).round().clamp(0.0, 255.0) as u8);
+                out.extend_from_slice(&mean);
             }
         }
         out
