@@ -12,6 +12,7 @@
 use std::fmt::{self, Write as _};
 
 /// One data series of a chart.
+#[derive(Debug, Clone, Copy)]
 pub struct Series<'a> {
     pub label: &'a str,
     pub values: &'a [f64],
@@ -59,7 +60,7 @@ pub fn histogram_svg(
     let peak = shares.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
     let mut c = Chart::new(title, series);
     let x = Axis::exact(lo, hi, c.x0, c.x1, 8);
-    let y = Axis::linear(0.0, peak.max(1e-9), c.y1, c.y0, 6);
+    let y = Axis::linear(0.0, if peak > 0.0 { peak } else { 100.0 }, c.y1, c.y0, 6);
     c.axes(&x, &y, x_label, "share of values (%)");
     let base = y.map(0.0).unwrap_or(c.y1);
     for (i, sh) in shares.iter().enumerate() {

@@ -535,6 +535,20 @@ mod tests {
             "{mismatched} pixels differ from the mirror image"
         );
         assert!(at(&back, 4, 6) && !at(&back, 35, 6));
+        // Pitch 90 looks down −y from above, with −z up: the same triangle laid in the x-z plane
+        // (facing +y) with its third corner at +z shows that corner at the bottom right.
+        let p = [[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [1.0, 0.0, 0.0]];
+        let top = View {
+            yaw_deg: 0.0,
+            pitch_deg: 90.0,
+        };
+        let (_, _, above) = decode(&render_png(&p, &t, None, &opts(40, 40, top, bg)));
+        assert!(at(&above, 35, 6) && at(&above, 35, 34) && !at(&above, 4, 34));
+        assert_eq!(
+            above[30 * 40 + 35],
+            GREY,
+            "seen from above, the top (+y) face is in front"
+        );
     }
 
     #[test]
