@@ -99,7 +99,7 @@ fn run_one(points: &[glam::DVec3], params: &engine::Params) -> Result<Value> {
     }))
 }
 
-fn machine() -> Value {
+pub fn machine() -> Value {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {

@@ -38,6 +38,8 @@ pub enum Command {
     Reconstruct(ReconstructArgs),
     /// Run the benchmark on a real cloud and print its figures.
     Bench(crate::bench::BenchArgs),
+    /// Rerun the paper's experiments on ../shared/data and write RESULTS.md with its figures.
+    Experiments(crate::experiments::ExperimentsArgs),
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

@@ -9,7 +9,8 @@
 //! - [`report`]: measures → report JSON and SVG figure;
 //! - [`figures`]: numbers and meshes → SVG charts and PNG renderings for the experiments report;
 //! - [`service`]: the HTTP service (axum, sqlx/SQLite, rayon workers, SSE) over the engine;
-//! - [`cli`], [`bench`]: the `cssm` command line over all of the above.
+//! - [`cli`], [`bench`], [`experiments`]: the `cssm` command line over all of the above
+//!   (`experiments` reruns the paper's section 4 and writes `docs/RESULTS.md`).
 // `!(x > 0.0)` is deliberate throughout: it is true for NaN, which is exactly what the
 // degenerate-input guards want.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -17,6 +18,7 @@
 pub mod bench;
 pub mod cli;
 pub mod engine;
+pub mod experiments;
 pub mod figures;
 pub mod gltf_validator;
 pub mod io;

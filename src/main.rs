@@ -24,6 +24,7 @@ fn main() -> std::process::ExitCode {
             .and_then(|rt| rt.block_on(cssm::service::serve(a.clone()))),
         Command::Reconstruct(a) => cssm::cli::run_reconstruct(a),
         Command::Bench(a) => cssm::bench::run_bench(a),
+        Command::Experiments(a) => cssm::experiments::run_experiments(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
