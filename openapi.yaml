@@ -37,12 +37,31 @@ info:
     * Every response carries `X-Request-Id`: the request's own `X-Request-Id` if it sent one,
       otherwise a fresh UUID.
     * Ids are UUIDv7 strings. Timestamps are RFC 3339 in UTC.
+    * Access: when the server has API keys (`CSSM_API_KEYS`, `CSSM_API_KEYS_FILE`), every
+      `/v1` operation needs `Authorization: Bearer KEY` and answers `401` (`Unauthorized`,
+      with `WWW-Authenticate: Bearer`) without a valid one. Clouds and jobs belong to the key
+      that created them: with another key, their ids answer `404` exactly as ids that never
+      existed, and listings show only the caller's jobs. Without keys the server is open and
+      everything belongs to one anonymous owner. `/healthz`, `/readyz` and `/metrics` are
+      always open. CORS preflights (`OPTIONS` with `Origin`) are answered without a key when
+      `CSSM_CORS_ORIGINS` allows the origin.
+    * Slow and oversized requests, before any operation runs (`x-cssm-fallback-responses`):
+      a request target over `max_uri_bytes` answers `414`, header fields over
+      `max_header_bytes` or `max_headers` answer `431`, a request body that stalls for
+      `body_idle_timeout_s` or takes longer than `body_timeout_s` answers `408` and the
+      connection closes. A client that does not finish its headers within
+      `header_read_timeout_s` is disconnected without an answer; far beyond the header limits
+      (hyper's own buffer) the answer is a bare `431` without a body, and bytes that are not
+      HTTP/1.1 get a bare `400`; both close the connection.
 servers:
   - url: http://127.0.0.1:8080
     description: the default of `cargo run --release` (flag `--addr`, variable `CSSM_ADDR`)
+security:
+  - apiKey: []
+  - {}
 tags:
   - name: clouds
-    description: Uploaded point clouds (PLY, OBJ, XYZ/CSV, glTF binary), stored once per content.
+    description: Uploaded point clouds (PLY, OBJ, XYZ/CSV, glTF binary), stored once per content and owner.
   - name: jobs
     description: Reconstruction jobs, their state machine `queued → running → succeeded | failed | cancelled`, and their progress.
   - name: artifacts
@@ -59,11 +78,17 @@ tags:
     description: Health, readiness and Prometheus metrics.
 
 x-cssm-fallback-responses:
-  description: What the router answers outside the operations listed under `paths`.
+  description: What the router answers outside the operations listed under `paths`, and to any request over the server's request limits.
   unknown-path:
     $ref: '#/components/responses/NotFound'
   unlisted-method:
     $ref: '#/components/responses/MethodNotAllowed'
+  uri-too-long:
+    $ref: '#/components/responses/UriTooLong'
+  headers-too-large:
+    $ref: '#/components/responses/HeadersTooLarge'
+  request-timeout:
+    $ref: '#/components/responses/RequestTimeout'
 
 paths:
   /v1/clouds:
@@ -144,6 +169,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Cloud'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '400':
           $ref: '#/components/responses/BadRequest'
         '413':
@@ -154,6 +181,8 @@ paths:
           $ref: '#/components/responses/UnprocessableContent'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/ServiceUnavailable'
 
   /v1/clouds/{id}:
     parameters:
@@ -172,6 +201,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Cloud'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -187,6 +218,8 @@ paths:
           headers:
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -272,6 +305,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Job'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '400':
           $ref: '#/components/responses/BadRequest'
         '409':
@@ -330,6 +365,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobList'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '422':
           $ref: '#/components/responses/UnprocessableContent'
         '500':
@@ -375,6 +412,8 @@ paths:
               $ref: '#/components/headers/JobETag'
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -390,6 +429,8 @@ paths:
           headers:
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -418,6 +459,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Job'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -500,6 +543,8 @@ paths:
               $ref: '#/components/schemas/SnapshotEvent'
             resumed:
               $ref: '#/components/schemas/ResumedEvent'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '400':
           $ref: '#/components/responses/BadRequest'
         '404':
@@ -545,6 +590,8 @@ paths:
           $ref: '#/components/responses/PartialGlb'
         '304':
           $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -597,6 +644,8 @@ paths:
                 type: string
         '304':
           $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -648,6 +697,8 @@ paths:
                 type: string
         '304':
           $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -699,6 +750,8 @@ paths:
                 type: string
         '304':
           $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -750,6 +803,8 @@ paths:
                 type: string
         '304':
           $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -798,6 +853,8 @@ paths:
           $ref: '#/components/responses/PartialGlb'
         '304':
           $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '416':
@@ -809,6 +866,7 @@ paths:
     get:
       tags: [operations]
       operationId: healthz
+      security: []
       summary: Liveness
       responses:
         '200':
@@ -832,6 +890,7 @@ paths:
     get:
       tags: [operations]
       operationId: readyz
+      security: []
       summary: Readiness
       description: '`200` when the database answers, the job dispatcher runs and the server is not shutting down; `503` (same body) otherwise.'
       responses:
@@ -862,11 +921,13 @@ paths:
     get:
       tags: [operations]
       operationId: metrics
+      security: []
       summary: Prometheus metrics
       description: |
         Text exposition format 0.0.4: `cssm_jobs{state}` (gauge), `cssm_queue_depth` (gauge),
         `cssm_points_processed_total` (counter), `cssm_job_duration_seconds` (histogram of the
-        wall time of jobs finished since the process started).
+        wall time of jobs finished since the process started), `cssm_uploads_in_progress`
+        (gauge). Counts over all owners; no ids.
       responses:
         '200':
           description: The metrics.
@@ -892,6 +953,14 @@ paths:
           $ref: '#/components/responses/InternalError'
 
 components:
+  securitySchemes:
+    apiKey:
+      type: http
+      scheme: bearer
+      description: |
+        One of the server's API keys (`CSSM_API_KEYS`, `CSSM_API_KEYS_FILE`). Needed on
+        every `/v1` operation when the server has keys; without keys the server is open
+        (the empty requirement `{}` in `security`).
   parameters:
     CloudId:
       name: id
@@ -1158,8 +1227,18 @@ components:
                   type: {const: 'https://cssm.dev/problems/queue-full'}
                   limit: {const: queue_capacity}
     ServiceUnavailable:
-      description: The server is shutting down and takes no new jobs (type `unavailable`).
+      description: |
+        The server is shutting down and takes no new jobs (type `unavailable`), or
+        `max_concurrent_uploads` uploads are being read already (type `too-many-uploads`,
+        `limit: max_concurrent_uploads`, with `Retry-After`; the body is not read and the
+        connection closes).
       headers:
+        Retry-After:
+          description: Seconds to wait before trying again (with `too-many-uploads`).
+          required: false
+          schema:
+            type: integer
+            minimum: 1
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
       content:
@@ -1169,7 +1248,83 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 503}
-                  type: {const: 'https://cssm.dev/problems/unavailable'}
+                  type: {enum: ['https://cssm.dev/problems/unavailable', 'https://cssm.dev/problems/too-many-uploads']}
+                  limit: {const: max_concurrent_uploads}
+    Unauthorized:
+      description: |
+        The server has API keys and the request has no `Authorization: Bearer KEY` with one
+        of them (type `unauthorized`). The detail says whether the header was missing,
+        malformed or the key unknown; it never repeats the key.
+      headers:
+        WWW-Authenticate:
+          description: The scheme to use.
+          required: true
+          schema:
+            type: string
+            pattern: '^Bearer( |$)'
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 401}
+                  type: {const: 'https://cssm.dev/problems/unauthorized'}
+          example: {type: 'https://cssm.dev/problems/unauthorized', title: Unauthorized, status: 401, detail: 'this server needs an API key: send Authorization: Bearer KEY'}
+    UriTooLong:
+      description: The request target (path and query) is longer than `max_uri_bytes` (type `uri-too-long`).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 414}
+                  type: {const: 'https://cssm.dev/problems/uri-too-long'}
+                  limit: {const: max_uri_bytes}
+          example: {type: 'https://cssm.dev/problems/uri-too-long', title: URI Too Long, status: 414, detail: the request target has 9000 bytes; the limit is 8192, limit: max_uri_bytes}
+    HeadersTooLarge:
+      description: More header fields than `max_headers`, or more bytes of them than `max_header_bytes` (type `headers-too-large`).
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 431}
+                  type: {const: 'https://cssm.dev/problems/headers-too-large'}
+                  limit: {enum: [max_headers, max_header_bytes]}
+          example: {type: 'https://cssm.dev/problems/headers-too-large', title: Request Header Fields Too Large, status: 431, detail: the header fields have 40017 bytes; the limit is 32768, limit: max_header_bytes}
+    RequestTimeout:
+      description: The request body stalled for `body_idle_timeout_s` or took longer than `body_timeout_s` (type `request-timeout`); the connection closes.
+      headers:
+        Connection:
+          required: false
+          schema:
+            const: close
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 408}
+                  type: {const: 'https://cssm.dev/problems/request-timeout'}
+                  limit: {const: body_timeout_s}
+          example: {type: 'https://cssm.dev/problems/request-timeout', title: Request Timeout, status: 408, detail: the request body stalled for 30 s or took longer than 600 s, limit: body_timeout_s}
     InternalError:
       description: A failure of the server's database or disk, or a bug (type `internal`); the detail is generic, the log has the cause.
       headers:
@@ -1328,7 +1483,7 @@ components:
                 exclusiveMinimum: 0
                 exclusiveMaximum: 1
         sigma:
-          description: Neighbourhood width in radians (σ0, σ1), each in (0, 10].
+          description: Neighbourhood width in radians (σ0, σ1), each in [1e-6, 10].
           oneOf:
             - type: 'null'
             - type: array
@@ -1336,7 +1491,7 @@ components:
               maxItems: 2
               items:
                 type: number
-                exclusiveMinimum: 0
+                minimum: 0.000001
                 maximum: 10
         mapping:
           oneOf:

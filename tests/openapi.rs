@@ -1239,6 +1239,119 @@ async fn the_running_server_matches_openapi_yaml() {
     );
     drop(s);
 
+    // ---- a third server: API keys, request limits, upload slots
+    let dir3 = tempfile::tempdir().unwrap();
+    let key = "openapi-test-key-0123456789";
+    let s = Server::start(
+        dir3.path(),
+        &[
+            "--api-keys",
+            key,
+            "--body-idle-timeout-s",
+            "1",
+            "--max-concurrent-uploads",
+            "1",
+        ],
+    );
+    let bearer = format!("Bearer {key}");
+    for (path, item) in k.doc["paths"].as_object().unwrap() {
+        for m in METHODS.iter().filter(|m| item.get(**m).is_some()) {
+            let method = Method::from_bytes(m.to_uppercase().as_bytes()).unwrap();
+            let url = s.url(&fill(path, "nope", "nope"));
+            if path.starts_with("/v1/") {
+                let got = k.expect(path, m, 401, c.request(method.clone(), &url)).await;
+                assert!(got.header("www-authenticate").starts_with("Bearer"));
+                let wrong = c.request(method, &url).bearer_auth("not-the-key");
+                let got = k.expect(path, m, 401, wrong).await;
+                assert!(!String::from_utf8_lossy(&got.body).contains("not-the-key"));
+            } else {
+                k.expect(path, m, 200, c.request(method, &url)).await;
+            }
+        }
+    }
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "get",
+            200,
+            c.get(s.url("/v1/jobs")).header(header::AUTHORIZATION, &bearer),
+        )
+        .await;
+    assert_eq!(got.json()["items"], json!([]));
+    let got = k
+        .fallback(
+            "uri-too-long",
+            414,
+            c.get(s.url(&format!("/v1/jobs/{}", "a".repeat(9000)))),
+        )
+        .await;
+    assert_eq!(got.json()["limit"], "max_uri_bytes");
+    let mut many = c.get(s.url("/healthz"));
+    for i in 0..150 {
+        many = many.header(format!("x-filler-{i}"), "1");
+    }
+    let got = k.fallback("headers-too-large", 431, many).await;
+    assert_eq!(got.json()["limit"], "max_headers");
+    let got = k
+        .fallback(
+            "headers-too-large",
+            431,
+            c.get(s.url("/healthz")).header("x-filler", "a".repeat(40_000)),
+        )
+        .await;
+    assert_eq!(got.json()["limit"], "max_header_bytes");
+    // One upload holds the only slot while the test feeds it; a second gets 503; then the
+    // first stalls and gets 408.
+    let (feed, chunks) = tokio::sync::mpsc::channel::<Result<Vec<u8>, std::io::Error>>(4);
+    let slow = c
+        .post(s.url("/v1/clouds"))
+        .header(header::AUTHORIZATION, &bearer)
+        .header(header::CONTENT_TYPE, "application/octet-stream")
+        .body(reqwest::Body::wrap_stream(
+            tokio_stream::wrappers::ReceiverStream::new(chunks),
+        ));
+    let slow = tokio::spawn(slow.send());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        feed.send(Ok(b"1 2 3\n".to_vec())).await.unwrap();
+        let m = c.get(s.url("/metrics")).send().await.unwrap();
+        if m.text().await.unwrap().contains("cssm_uploads_in_progress 1") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the slow upload never started");
+    }
+    feed.send(Ok(b"4 5 6\n".to_vec())).await.unwrap();
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            503,
+            c.post(s.url("/v1/clouds"))
+                .header(header::AUTHORIZATION, &bearer)
+                .body(xyz_cloud()),
+        )
+        .await;
+    assert_eq!(got.json()["limit"], "max_concurrent_uploads");
+    got.header("retry-after");
+    // Stop feeding (the sender stays open): the body stalls.
+    let resp = slow.await.unwrap().expect("the stalled upload is answered");
+    let (status, headers) = (resp.status(), resp.headers().clone());
+    let spec = k.deref(&k.doc["x-cssm-fallback-responses"]["request-timeout"]);
+    let got = k.check_answer(
+        "stalled upload",
+        &spec,
+        status,
+        headers,
+        resp.bytes().await.unwrap(),
+    );
+    assert_eq!(got.status, StatusCode::REQUEST_TIMEOUT);
+    k.seen
+        .lock()
+        .unwrap()
+        .insert(("*".into(), "request-timeout".into(), "408".into()));
+    drop(feed);
+    drop(s);
+
     // ---- everything documented was seen
     let seen = k.seen.lock().unwrap().clone();
     let missing: Vec<_> = k

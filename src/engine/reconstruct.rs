@@ -239,8 +239,11 @@ pub fn validate(params: &Params) -> Result<(), ReconstructError> {
     if !(positive(t.alpha.0) && positive(t.alpha.1) && t.alpha.0 < 1.0 && t.alpha.1 < 1.0) {
         return bad("alpha", "both end points must be in (0, 1)");
     }
-    if !(positive(t.sigma.0) && positive(t.sigma.1) && t.sigma.0 <= 10.0 && t.sigma.1 <= 10.0) {
-        return bad("sigma", "both end points must be in (0, 10] radians");
+    // Below 1e-6 rad the neighbourhood's d²/σ² overflows into NaN measures (and no dome has
+    // vertices that close: f = 128 spaces them ≈ 0.009 rad apart).
+    let sigma_ok = |s: f64| s.is_finite() && (1e-6..=10.0).contains(&s);
+    if !(sigma_ok(t.sigma.0) && sigma_ok(t.sigma.1)) {
+        return bad("sigma", "both end points must be in [1e-6, 10] radians");
     }
     if !(t.cutoff.is_finite() && (0.0..1.0).contains(&t.cutoff)) {
         return bad("cutoff", "must be in [0, 1)");

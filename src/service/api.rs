@@ -15,6 +15,7 @@ use serde_json::{json, Value};
 use tokio::io::{AsyncReadExt, AsyncSeekExt};
 use tokio_stream::wrappers::ReceiverStream;
 
+use super::auth::Owner;
 use super::db::{now, JobRow};
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, store_cloud, CloudView};
@@ -24,24 +25,44 @@ use crate::engine::train::{Mapping, Method};
 
 // ---------------------------------------------------------------- clouds
 
-/// The cloud with this id, or a 404 problem.
-async fn find_cloud(state: &AppState, id: &str) -> ApiResult<super::db::CloudRow> {
-    state
-        .jobs
-        .db
-        .cloud(id)
+/// The owner's cloud with this id, or `None`: another owner's cloud is as absent as an id
+/// that never existed.
+async fn owned_cloud(
+    state: &AppState,
+    owner: &Owner,
+    id: &str,
+) -> ApiResult<Option<super::db::CloudRow>> {
+    Ok(state.jobs.db.cloud(id).await?.filter(|c| c.owner == owner.0))
+}
+
+/// The owner's job with this id, or `None` (see [`owned_cloud`]).
+async fn owned_job(state: &AppState, owner: &Owner, id: &str) -> ApiResult<Option<JobRow>> {
+    Ok(state.jobs.db.job(id).await?.filter(|j| j.owner == owner.0))
+}
+
+/// The owner's cloud with this id, or a 404 problem.
+async fn find_cloud(state: &AppState, owner: &Owner, id: &str) -> ApiResult<super::db::CloudRow> {
+    owned_cloud(state, owner, id)
         .await?
         .ok_or_else(|| Problem::not_found("cloud", id))
 }
 
-/// The job with this id, or a 404 problem.
-async fn find_job(state: &AppState, id: &str) -> ApiResult<JobRow> {
-    state
-        .jobs
-        .db
-        .job(id)
+/// The owner's job with this id, or a 404 problem.
+async fn find_job(state: &AppState, owner: &Owner, id: &str) -> ApiResult<JobRow> {
+    owned_job(state, owner, id)
         .await?
         .ok_or_else(|| Problem::not_found("job", id))
+}
+
+/// Deletes a cloud row unless a queued or running job uses it (`Some(false)`); its blob goes
+/// too once no other owner's cloud shares it.
+async fn remove_cloud(state: &AppState, row: &super::db::CloudRow) -> ApiResult<Option<bool>> {
+    let _blob = state.blobs.write().await;
+    let done = state.jobs.db.delete_cloud(&row.id).await?;
+    if done == Some(true) && !state.jobs.db.blob_in_use(&row.sha256).await? {
+        let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
+    }
+    Ok(done)
 }
 
 #[derive(Deserialize)]
@@ -59,6 +80,12 @@ fn content_type(headers: &HeaderMap) -> String {
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
         .to_ascii_lowercase()
+}
+
+/// The media type without its parameters: `application/json; charset=utf-8` is
+/// `application/json`, and `application/jsonx` is not.
+fn essence(ct: &str) -> &str {
+    ct.split(';').next().unwrap_or("").trim()
 }
 
 async fn multipart(req: Request, state: &AppState) -> ApiResult<Multipart> {
@@ -79,6 +106,7 @@ fn created(location: String, status: StatusCode, body: Value) -> Response {
 /// `POST /v1/clouds`: the body is the file, or a multipart form with a `file` field.
 pub async fn upload_cloud(
     State(state): State<AppState>,
+    owner: Owner,
     Query(q): Query<FormatQuery>,
     req: Request,
 ) -> ApiResult<Response> {
@@ -93,7 +121,7 @@ pub async fn upload_cloud(
             .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
         {
             if field.name() == Some("file") {
-                found = Some(store_cloud(&state, field, format).await?);
+                found = Some(store_cloud(&state, &owner, field, format).await?);
                 break;
             }
         }
@@ -102,15 +130,15 @@ pub async fn upload_cloud(
         let ct = content_type(&headers);
         // curl's --data-binary labels the body application/x-www-form-urlencoded unless told
         // otherwise; the bytes are the file either way, so accept that too.
-        if !(ct.is_empty()
-            || ct.starts_with("application/octet-stream")
-            || ct.starts_with("application/x-www-form-urlencoded"))
-        {
+        if !matches!(
+            essence(&ct),
+            "" | "application/octet-stream" | "application/x-www-form-urlencoded"
+        ) {
             return Err(Problem::unsupported_media(format!(
                 "send the file as application/octet-stream or multipart/form-data, not {ct:?}"
             )));
         }
-        store_cloud(&state, req.into_body().into_data_stream(), format).await?
+        store_cloud(&state, &owner, req.into_body().into_data_stream(), format).await?
     };
     let status = if new {
         StatusCode::CREATED
@@ -126,27 +154,26 @@ pub async fn upload_cloud(
 
 pub async fn get_cloud(
     State(state): State<AppState>,
+    owner: Owner,
     Path(id): Path<String>,
 ) -> ApiResult<Json<Value>> {
-    let row = find_cloud(&state, &id).await?;
+    let row = find_cloud(&state, &owner, &id).await?;
     Ok(Json(json!(CloudView::from(&row))))
 }
 
 pub async fn delete_cloud(
     State(state): State<AppState>,
+    owner: Owner,
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
-    let row = find_cloud(&state, &id).await?;
-    match state.jobs.db.delete_cloud(&id).await? {
+    let row = find_cloud(&state, &owner, &id).await?;
+    match remove_cloud(&state, &row).await? {
         None => Err(Problem::not_found("cloud", &id)),
         Some(false) => Err(Problem::conflict(
             "cloud-in-use",
             "a queued or running job uses this cloud",
         )),
-        Some(true) => {
-            let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
-            Ok(StatusCode::NO_CONTENT)
-        }
+        Some(true) => Ok(StatusCode::NO_CONTENT),
     }
 }
 
@@ -185,6 +212,12 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
                 format!("invalid job parameters: {inner}"),
             ),
             serde_json::error::Category::Data => {
+                Problem::invalid(&field, format!("{field}: {inner}"))
+            }
+            // `1e309`: valid JSON grammar, but no f64 holds it; name the field.
+            serde_json::error::Category::Syntax
+                if field != "." && inner.to_string().starts_with("number out of range") =>
+            {
                 Problem::invalid(&field, format!("{field}: {inner}"))
             }
             _ => Problem::bad_request(format!("the body is not valid JSON: {inner}")),
@@ -275,7 +308,7 @@ async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
     }))
 }
 
-async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Response> {
+async fn create_job_from(state: &AppState, owner: &Owner, req: JobRequest) -> ApiResult<Response> {
     if state.is_shutting_down() {
         return Err(Problem::unavailable("the server is shutting down"));
     }
@@ -284,17 +317,16 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
         .clone()
         .ok_or_else(|| Problem::invalid("cloud_id", "cloud_id is required"))?;
     let params = resolve(state, &req)?;
-    if state.jobs.db.cloud(&cloud_id).await?.is_none() {
+    if owned_cloud(state, owner, &cloud_id).await?.is_none() {
         return Err(Problem::invalid(
             "cloud_id",
             format!("no cloud with id {cloud_id:?}"),
         ));
     }
     if let Some(init) = &req.init_job_id {
-        let j =
-            state.jobs.db.job(init).await?.ok_or_else(|| {
-                Problem::invalid("init_job_id", format!("no job with id {init:?}"))
-            })?;
+        let j = owned_job(state, owner, init)
+            .await?
+            .ok_or_else(|| Problem::invalid("init_job_id", format!("no job with id {init:?}")))?;
         if j.state != "succeeded" {
             return Err(Problem::conflict(
                 "init-job-not-finished",
@@ -314,6 +346,7 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
     }
     let row = JobRow {
         id: uuid::Uuid::now_v7().to_string(),
+        owner: owner.0.clone(),
         seq: 0,
         cloud_id,
         init_job_id: req.init_job_id.clone(),
@@ -360,6 +393,7 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
 /// `POST /v1/jobs`: JSON parameters, or multipart with a `file` and a `params` part.
 pub async fn create_job(
     State(state): State<AppState>,
+    owner: Owner,
     Query(q): Query<FormatQuery>,
     req: Request,
 ) -> ApiResult<Response> {
@@ -377,7 +411,9 @@ pub async fn create_job(
                 .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
             {
                 match field.name() {
-                    Some("file") => cloud = Some(store_cloud(&state, field, format).await?),
+                    Some("file") => {
+                        cloud = Some(store_cloud(&state, &owner, field, format).await?)
+                    }
                     Some("params") => {
                         let bytes = field.bytes().await.map_err(|e| {
                             Problem::bad_request(format!("malformed multipart body: {e}"))
@@ -408,21 +444,19 @@ pub async fn create_job(
                 )),
                 (Some((row, _)), mut r) => {
                     r.cloud_id = Some(row.id.clone());
-                    create_job_from(&state, r).await
+                    create_job_from(&state, &owner, r).await
                 }
             },
         };
         if outcome.is_err() {
             if let Some((row, true)) = &cloud {
-                if state.jobs.db.delete_cloud(&row.id).await.ok().flatten() == Some(true) {
-                    let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
-                }
+                let _ = remove_cloud(&state, row).await;
             }
         }
         return outcome;
     }
     let ct = content_type(&headers);
-    if !ct.starts_with("application/json") {
+    if essence(&ct) != "application/json" {
         return Err(Problem::unsupported_media(format!(
             "send the job as application/json or multipart/form-data, not {ct:?}"
         )));
@@ -430,7 +464,7 @@ pub async fn create_job(
     let bytes = axum::body::to_bytes(req.into_body(), 1 << 20)
         .await
         .map_err(|_| Problem::too_large("json_body", "the JSON body exceeds 1 MiB"))?;
-    create_job_from(&state, parse_job_request(&bytes)?).await
+    create_job_from(&state, &owner, parse_job_request(&bytes)?).await
 }
 
 fn job_etag(j: &JobRow) -> String {
@@ -452,10 +486,11 @@ fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
 
 pub async fn get_job(
     State(state): State<AppState>,
+    owner: Owner,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    let j = find_job(&state, &id).await?;
+    let j = find_job(&state, &owner, &id).await?;
     let etag = job_etag(&j);
     let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
     if etag_matches(&headers, &etag) {
@@ -479,6 +514,7 @@ pub struct ListQuery {
 
 pub async fn list_jobs(
     State(state): State<AppState>,
+    owner: Owner,
     Query(q): Query<ListQuery>,
 ) -> ApiResult<Json<Value>> {
     if let Some(s) = &q.state {
@@ -509,7 +545,7 @@ pub async fn list_jobs(
     let rows = state
         .jobs
         .db
-        .list_jobs(q.state.as_deref(), before, limit + 1)
+        .list_jobs(&owner.0, q.state.as_deref(), before, limit + 1)
         .await?;
     let more = rows.len() as i64 > limit;
     let mut items = Vec::new();
@@ -526,9 +562,10 @@ pub async fn list_jobs(
 
 pub async fn cancel_job(
     State(state): State<AppState>,
+    owner: Owner,
     Path(id): Path<String>,
 ) -> ApiResult<Response> {
-    let j = find_job(&state, &id).await?;
+    let j = find_job(&state, &owner, &id).await?;
     if j.is_finished() {
         return Err(Problem::conflict(
             "job-finished",
@@ -541,7 +578,7 @@ pub async fn cancel_job(
             format!("job {id} has already finished"),
         )),
         Some(_) => {
-            let j = find_job(&state, &id).await?;
+            let j = find_job(&state, &owner, &id).await?;
             Ok((StatusCode::ACCEPTED, Json(job_view(&state, &j).await?)).into_response())
         }
     }
@@ -549,9 +586,10 @@ pub async fn cancel_job(
 
 pub async fn delete_job(
     State(state): State<AppState>,
+    owner: Owner,
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
-    let j = find_job(&state, &id).await?;
+    let j = find_job(&state, &owner, &id).await?;
     if !j.is_finished() {
         return Err(Problem::conflict(
             "job-not-finished",
@@ -570,10 +608,11 @@ pub async fn delete_job(
 /// after the terminal `state` event.
 pub async fn job_events(
     State(state): State<AppState>,
+    owner: Owner,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    find_job(&state, &id).await?;
+    find_job(&state, &owner, &id).await?;
     let last: i64 = match headers.get("last-event-id").and_then(|v| v.to_str().ok()) {
         None => 0,
         Some(v) => v.trim().parse().map_err(|_| {
@@ -709,18 +748,20 @@ fn parse_range(h: &str, len: u64) -> Option<Result<(u64, u64), ()>> {
 
 pub async fn artifact(
     State(state): State<AppState>,
+    owner: Owner,
     Path((id, name)): Path<(String, String)>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    serve_artifact(&state, &id, &name, &headers).await
+    serve_artifact(&state, &owner, &id, &name, &headers).await
 }
 
 pub async fn snapshot(
     State(state): State<AppState>,
+    owner: Owner,
     Path((id, file)): Path<(String, String)>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    serve_artifact(&state, &id, &format!("snapshots/{file}"), &headers).await
+    serve_artifact(&state, &owner, &id, &format!("snapshots/{file}"), &headers).await
 }
 
 /// The artifacts every succeeded job has (besides its snapshots).
@@ -734,11 +775,12 @@ const ARTIFACT_NAMES: [&str; 5] = [
 
 async fn serve_artifact(
     state: &AppState,
+    owner: &Owner,
     id: &str,
     name: &str,
     headers: &HeaderMap,
 ) -> ApiResult<Response> {
-    let j = find_job(state, id).await?;
+    let j = find_job(state, owner, id).await?;
     let a = match state.jobs.db.artifact(id, name).await? {
         Some(a) => a,
         None if !j.is_finished() && ARTIFACT_NAMES.contains(&name) => {
@@ -867,6 +909,8 @@ pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
         .map(|(_, n)| *n)
         .unwrap_or(0);
     let _ = writeln!(s, "# HELP cssm_queue_depth Jobs waiting for a worker.\n# TYPE cssm_queue_depth gauge\ncssm_queue_depth {queued}");
+    let uploads = state.config.max_concurrent_uploads - state.uploads.available_permits();
+    let _ = writeln!(s, "# HELP cssm_uploads_in_progress Uploads being read now (at most --max-concurrent-uploads).\n# TYPE cssm_uploads_in_progress gauge\ncssm_uploads_in_progress {uploads}");
     let c = &state.jobs.counters;
     let _ = writeln!(s, "# HELP cssm_points_processed_total Points presented to the network (points × epochs) by finished jobs.\n# TYPE cssm_points_processed_total counter\ncssm_points_processed_total {}", c.points_processed.load(Ordering::Relaxed));
     let _ = writeln!(s, "# HELP cssm_job_duration_seconds Wall time of finished jobs since this process started.\n# TYPE cssm_job_duration_seconds histogram");

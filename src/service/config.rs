@@ -38,6 +38,55 @@ pub struct ServeArgs {
     /// Log as JSON lines instead of text.
     #[arg(long, env = "CSSM_LOG_JSON")]
     pub log_json: bool,
+    /// API keys, comma-separated: when set (here or in the file), every `/v1` request needs
+    /// `Authorization: Bearer KEY`. Never shown in `--help` or logs.
+    #[arg(long, env = "CSSM_API_KEYS", hide_env_values = true)]
+    pub api_keys: Option<Secret>,
+    /// A file of API keys, one per line (blank lines and `#` comments ignored).
+    #[arg(long, env = "CSSM_API_KEYS_FILE")]
+    pub api_keys_file: Option<PathBuf>,
+    /// Origins allowed to call the API from a browser: comma-separated exact origins
+    /// (`https://app.example.com`), or `*`. Unset: no CORS headers.
+    #[arg(long, env = "CSSM_CORS_ORIGINS")]
+    pub cors_origins: Option<String>,
+    /// Seconds a client has to send a request's headers; then the connection is closed.
+    #[arg(long, env = "CSSM_HEADER_READ_TIMEOUT_S", default_value_t = 10.0)]
+    pub header_read_timeout_s: f64,
+    /// Seconds a request body may stall without sending a byte (`408`).
+    #[arg(long, env = "CSSM_BODY_IDLE_TIMEOUT_S", default_value_t = 30.0)]
+    pub body_idle_timeout_s: f64,
+    /// Seconds a whole request body may take (`408`).
+    #[arg(long, env = "CSSM_BODY_TIMEOUT_S", default_value_t = 600.0)]
+    pub body_timeout_s: f64,
+    /// Uploads (cloud bodies, one-shot job forms) read at the same time; beyond, `503`.
+    #[arg(long, env = "CSSM_MAX_CONCURRENT_UPLOADS", default_value_t = 8)]
+    pub max_concurrent_uploads: usize,
+    /// Largest request target (path and query) in bytes (`414`).
+    #[arg(long, env = "CSSM_MAX_URI_BYTES", default_value_t = 8192)]
+    pub max_uri_bytes: usize,
+    /// Largest total size of a request's header fields in bytes (`431`).
+    #[arg(long, env = "CSSM_MAX_HEADER_BYTES", default_value_t = 32768)]
+    pub max_header_bytes: usize,
+    /// Most header fields in a request (`431`).
+    #[arg(long, env = "CSSM_MAX_HEADERS", default_value_t = 100)]
+    pub max_headers: usize,
+}
+
+/// A setting that must never be printed: its `Debug` is `[redacted]`.
+#[derive(Clone)]
+pub struct Secret(pub String);
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("[redacted]")
+    }
+}
+
+impl std::str::FromStr for Secret {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> Result<Secret, Self::Err> {
+        Ok(Secret(s.to_string()))
+    }
 }
 
 /// Half the cores (at least one): each job also uses the shared pool for its parallel stages.
@@ -62,6 +111,16 @@ impl Default for ServeArgs {
             max_epochs: 1000,
             progress_interval_s: 0.5,
             log_json: false,
+            api_keys: None,
+            api_keys_file: None,
+            cors_origins: None,
+            header_read_timeout_s: 10.0,
+            body_idle_timeout_s: 30.0,
+            body_timeout_s: 600.0,
+            max_concurrent_uploads: 8,
+            max_uri_bytes: 8192,
+            max_header_bytes: 32768,
+            max_headers: 100,
         }
     }
 }

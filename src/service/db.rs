@@ -25,6 +25,8 @@ pub struct Db {
 #[derive(Debug, Clone, FromRow)]
 pub struct CloudRow {
     pub id: String,
+    /// [`super::auth::Owner`]: who uploaded it; nobody else sees it.
+    pub owner: String,
     pub sha256: String,
     pub format: String,
     pub points: i64,
@@ -36,6 +38,8 @@ pub struct CloudRow {
 #[derive(Debug, Clone, FromRow)]
 pub struct JobRow {
     pub id: String,
+    /// [`super::auth::Owner`]: who created it; nobody else sees it.
+    pub owner: String,
     pub seq: i64,
     pub cloud_id: String,
     pub init_job_id: Option<String>,
@@ -106,18 +110,34 @@ impl Db {
             .await
     }
 
-    pub async fn cloud_by_sha(&self, sha: &str) -> Result<Option<CloudRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM clouds WHERE sha256 = ?")
+    /// The owner's cloud with these bytes, if they uploaded them before.
+    pub async fn cloud_by_sha(
+        &self,
+        owner: &str,
+        sha: &str,
+    ) -> Result<Option<CloudRow>, sqlx::Error> {
+        sqlx::query_as("SELECT * FROM clouds WHERE owner = ? AND sha256 = ?")
+            .bind(owner)
             .bind(sha)
             .fetch_optional(&self.pool)
             .await
     }
 
-    /// Inserts a cloud unless one with the same hash exists; returns the row that is stored
-    /// and whether it was created now.
+    /// Whether any owner's cloud still uses the blob with this hash.
+    pub async fn blob_in_use(&self, sha: &str) -> Result<bool, sqlx::Error> {
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM clouds WHERE sha256 = ?")
+            .bind(sha)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(n > 0)
+    }
+
+    /// Inserts a cloud unless its owner has one with the same hash; returns the row that is
+    /// stored and whether it was created now.
     pub async fn insert_cloud(&self, row: &CloudRow) -> Result<(CloudRow, bool), sqlx::Error> {
-        let done = sqlx::query("INSERT INTO clouds (id, sha256, format, points, bbox, bytes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (sha256) DO NOTHING")
+        let done = sqlx::query("INSERT INTO clouds (id, owner, sha256, format, points, bbox, bytes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (owner, sha256) DO NOTHING")
             .bind(&row.id)
+            .bind(&row.owner)
             .bind(&row.sha256)
             .bind(&row.format)
             .bind(row.points)
@@ -127,7 +147,7 @@ impl Db {
             .execute(&self.pool)
             .await?;
         let stored = self
-            .cloud_by_sha(&row.sha256)
+            .cloud_by_sha(&row.owner, &row.sha256)
             .await?
             .ok_or(sqlx::Error::RowNotFound)?;
         Ok((stored, done.rows_affected() == 1))
@@ -200,10 +220,11 @@ impl Db {
             return Ok(false);
         }
         sqlx::query(
-            "INSERT INTO jobs (id, seq, cloud_id, init_job_id, request, params, state, created_at) \
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, 'queued', ?)",
+            "INSERT INTO jobs (id, owner, seq, cloud_id, init_job_id, request, params, state, created_at) \
+             VALUES (?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, 'queued', ?)",
         )
         .bind(&row.id)
+        .bind(&row.owner)
         .bind(&row.cloud_id)
         .bind(&row.init_job_id)
         .bind(&row.request)
@@ -220,17 +241,19 @@ impl Db {
         Ok(true)
     }
 
-    /// Newest first; `before` is the `seq` cursor of the previous page.
+    /// The owner's jobs, newest first; `before` is the `seq` cursor of the previous page.
     pub async fn list_jobs(
         &self,
+        owner: &str,
         state: Option<&str>,
         before: Option<i64>,
         limit: i64,
     ) -> Result<Vec<JobRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR seq < ?2) ORDER BY seq DESC LIMIT ?3")
+        sqlx::query_as("SELECT * FROM jobs WHERE owner = ?4 AND (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR seq < ?2) ORDER BY seq DESC LIMIT ?3")
             .bind(state)
             .bind(before)
             .bind(limit)
+            .bind(owner)
             .fetch_all(&self.pool)
             .await
     }

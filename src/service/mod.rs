@@ -13,10 +13,13 @@
 #![allow(clippy::result_large_err)]
 
 pub mod api;
+pub mod auth;
 pub mod config;
 pub mod db;
+pub mod http;
 pub mod hub;
 pub mod jobs;
+pub mod limits;
 pub mod problem;
 pub mod store;
 pub mod upload;
@@ -26,12 +29,15 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::{DefaultBodyLimit, Request};
-use axum::http::{HeaderName, StatusCode};
+use axum::http::{header, HeaderName, HeaderValue, Method, StatusCode};
+use axum::middleware::from_fn_with_state;
 use axum::routing::{get, post};
 use axum::Router;
-use tokio::sync::watch;
+use tokio::sync::{watch, RwLock, Semaphore};
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::sensitive_headers::SetSensitiveRequestHeadersLayer;
 use tower_http::trace::TraceLayer;
 
 pub use config::ServeArgs;
@@ -44,6 +50,13 @@ pub struct AppState {
     pub config: Arc<ServeArgs>,
     pub shutdown: watch::Receiver<bool>,
     shutting_down: Arc<AtomicBool>,
+    /// The API keys' digests; empty: the service is open.
+    pub keys: Arc<auth::ApiKeys>,
+    /// One permit per upload being read (`--max-concurrent-uploads`).
+    pub uploads: Arc<Semaphore>,
+    /// Cloud blobs are shared by every owner who uploaded the same bytes: storing one (read)
+    /// and deleting the last cloud row of one (write) exclude each other.
+    pub blobs: Arc<RwLock<()>>,
 }
 
 impl AppState {
@@ -59,8 +72,10 @@ pub fn router(state: AppState) -> Router {
     let uploads = Router::new()
         .route("/v1/clouds", post(api::upload_cloud))
         .route("/v1/jobs", post(api::create_job).get(api::list_jobs))
-        .layer(DefaultBodyLimit::disable());
-    Router::new()
+        .layer(DefaultBodyLimit::disable())
+        .route_layer(from_fn_with_state(state.clone(), limits::upload_slot));
+    // Everything under /v1 needs a key when keys are configured; health and metrics do not.
+    let v1 = Router::new()
         .merge(uploads)
         .route("/v1/clouds/{id}", get(api::get_cloud).delete(api::delete_cloud))
         .route("/v1/jobs/{id}", get(api::get_job).delete(api::delete_job))
@@ -68,16 +83,23 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}/events", get(api::job_events))
         .route("/v1/jobs/{id}/snapshots/{file}", get(api::snapshot))
         .route("/v1/jobs/{id}/{name}", get(api::artifact))
+        .route_layer(from_fn_with_state(state.clone(), auth::require_key));
+    let cors = cors_layer(state.config.cors_origins.as_deref());
+    Router::new()
+        .merge(v1)
         .route("/healthz", get(api::healthz))
         .route("/readyz", get(api::readyz))
         .route("/metrics", get(api::metrics))
         .fallback(|req: Request| async move { Problem::new(StatusCode::NOT_FOUND, "not-found", format!("no route for {} {}", req.method(), req.uri().path())) })
         .method_not_allowed_fallback(|req: Request| async move { Problem::new(StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed", format!("{} is not allowed on {}", req.method(), req.uri().path())) })
-        .with_state(state)
+        .with_state(state.clone())
         .layer(axum::middleware::map_response(problem::problemize))
         .layer(CatchPanicLayer::custom(|_| {
             axum::response::IntoResponse::into_response(Problem::internal("a handler panicked"))
         }))
+        .layer(from_fn_with_state(state.clone(), limits::body_deadline))
+        .layer(from_fn_with_state(state, limits::request_shape))
+        .layer(tower::util::option_layer(cors))
         .layer(
             TraceLayer::new_for_http().make_span_with(|req: &Request| {
                 let id = req.headers().get(&REQUEST_ID).and_then(|v| v.to_str().ok()).unwrap_or("-");
@@ -86,8 +108,86 @@ pub fn router(state: AppState) -> Router {
             .on_response(tower_http::trace::DefaultOnResponse::new().level(tracing::Level::INFO))
             .on_failure(tower_http::trace::DefaultOnFailure::new().level(tracing::Level::WARN)),
         )
+        .layer(SetSensitiveRequestHeadersLayer::new([header::AUTHORIZATION]))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))
         .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
+}
+
+/// `--cors-origins`: exact origins or `*`; `None` (no CORS headers at all) when unset.
+/// Preflight requests are answered here, before the key check, as browsers send them
+/// without credentials.
+fn cors_layer(origins: Option<&str>) -> Option<CorsLayer> {
+    let origins = origins?.trim();
+    if origins.is_empty() {
+        return None;
+    }
+    let allow = if origins == "*" {
+        AllowOrigin::any()
+    } else {
+        AllowOrigin::list(
+            origins
+                .split(',')
+                .map(str::trim)
+                .filter(|o| !o.is_empty())
+                .filter_map(|o| HeaderValue::from_str(o).ok()),
+        )
+    };
+    Some(
+        CorsLayer::new()
+            .allow_origin(allow)
+            .allow_methods([Method::GET, Method::POST, Method::DELETE, Method::OPTIONS])
+            .allow_headers([
+                header::AUTHORIZATION,
+                header::CONTENT_TYPE,
+                HeaderName::from_static("last-event-id"),
+                header::IF_NONE_MATCH,
+            ])
+            .expose_headers([
+                header::ETAG,
+                header::LOCATION,
+                header::RETRY_AFTER,
+                header::CONTENT_DISPOSITION,
+                REQUEST_ID,
+            ])
+            .max_age(Duration::from_secs(600)),
+    )
+}
+
+/// Checks the settings that clap cannot: time-outs and limits in range, CORS origins that
+/// are origins.
+fn check_settings(args: &ServeArgs) -> anyhow::Result<()> {
+    for (name, v) in [
+        ("--header-read-timeout-s", args.header_read_timeout_s),
+        ("--body-idle-timeout-s", args.body_idle_timeout_s),
+        ("--body-timeout-s", args.body_timeout_s),
+    ] {
+        if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
+            anyhow::bail!("{name} must be a number of seconds in (0, 86400], not {v}");
+        }
+    }
+    if args.max_concurrent_uploads == 0 {
+        anyhow::bail!("--max-concurrent-uploads must be at least 1");
+    }
+    if args.max_uri_bytes < 256 || args.max_header_bytes < 1024 || args.max_headers < 8 {
+        anyhow::bail!(
+            "--max-uri-bytes (≥ 256), --max-header-bytes (≥ 1024) and --max-headers (≥ 8) are too small"
+        );
+    }
+    if let Some(list) = args.cors_origins.as_deref().map(str::trim) {
+        if list != "*" {
+            for o in list.split(',').map(str::trim).filter(|o| !o.is_empty()) {
+                let ok = (o.starts_with("http://") || o.starts_with("https://"))
+                    && !o.ends_with('/')
+                    && HeaderValue::from_str(o).is_ok();
+                if !ok {
+                    anyhow::bail!(
+                        "--cors-origins: {o:?} is not an origin like https://app.example.com (scheme and host, no path)"
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Sets up logging once per process.
@@ -109,6 +209,15 @@ pub fn init_logging(json: bool) {
 /// Runs the service until SIGTERM or SIGINT.
 pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     init_logging(args.log_json);
+    check_settings(&args)?;
+    let keys = auth::ApiKeys::load(&args)?;
+    if keys.is_empty() {
+        if !args.addr.ip().is_loopback() {
+            tracing::warn!(addr = %args.addr, "no API keys configured: anyone who can reach this address can use the API (set CSSM_API_KEYS)");
+        }
+    } else {
+        tracing::info!(keys = keys.len(), "API keys required on /v1");
+    }
     let store = store::Store::open(&args.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
     let db = db::Db::open(&store.database_path()).await?;
@@ -121,6 +230,9 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         config: Arc::new(args.clone()),
         shutdown: shutdown_rx,
         shutting_down: shutting_down.clone(),
+        keys: Arc::new(keys),
+        uploads: Arc::new(Semaphore::new(args.max_concurrent_uploads)),
+        blobs: Arc::new(RwLock::new(())),
     };
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await
@@ -132,9 +244,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         shutting_down.store(true, Ordering::SeqCst);
         let _ = shutdown_tx.send(true);
     };
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(signal)
-        .await?;
+    http::serve_connections(listener, router(state), &args, signal).await;
     jobs.shutdown(Duration::from_secs(30)).await;
     tracing::info!("stopped");
     Ok(())

@@ -9,6 +9,7 @@ use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
 use std::io::Write;
 
+use super::auth::Owner;
 use super::db::{now, CloudRow};
 use super::problem::{ApiResult, Problem};
 use super::AppState;
@@ -53,10 +54,12 @@ pub fn parse_format(s: Option<&str>) -> ApiResult<Option<Format>> {
     }
 }
 
-/// Streams `body` into the store, parses it and records the cloud. Returns the stored row
-/// and whether it is new (an identical upload returns the existing cloud).
+/// Streams `body` into the store, parses it and records the cloud as `owner`'s. Returns the
+/// stored row and whether it is new (an identical upload by the same owner returns the
+/// existing cloud; another owner's identical upload shares the blob, not the row).
 pub async fn store_cloud<S, E>(
     state: &AppState,
+    owner: &Owner,
     mut body: S,
     format: Option<Format>,
 ) -> ApiResult<(CloudRow, bool)>
@@ -98,7 +101,9 @@ where
         ));
     }
     let sha = hex::encode(hasher.finalize());
-    if let Some(existing) = state.jobs.db.cloud_by_sha(&sha).await? {
+    // From here to the row's insert, no other owner's delete may remove the shared blob.
+    let _blob = state.blobs.read().await;
+    if let Some(existing) = state.jobs.db.cloud_by_sha(&owner.0, &sha).await? {
         return Ok((existing, false));
     }
     let max_points = state.config.max_points;
@@ -129,6 +134,7 @@ where
     let (points, lo, hi, fmt) = parsed;
     let row = CloudRow {
         id: uuid::Uuid::now_v7().to_string(),
+        owner: owner.0.clone(),
         sha256: sha,
         format: fmt.as_str().to_string(),
         points: points as i64,
