@@ -36,7 +36,11 @@ async fn upload_as(c: &Client, s: &Server, key: &str, bytes: Vec<u8>) -> (Status
 async fn two_keys_see_only_their_own_clouds_and_jobs() {
     let dir = tempfile::tempdir().unwrap();
     let keys = dir.path().join("keys");
-    std::fs::write(&keys, format!("# the second key lives in a file\n\n{BOB}\n")).unwrap();
+    std::fs::write(
+        &keys,
+        format!("# the second key lives in a file\n\n{BOB}\n"),
+    )
+    .unwrap();
     let data = dir.path().join("data");
     let s = Server::start_env(
         &data,
@@ -47,20 +51,35 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
 
     // Open: health, readiness, metrics. Closed: everything under /v1.
     for path in ["/healthz", "/readyz", "/metrics"] {
-        assert_eq!(c.get(s.url(path)).send().await.unwrap().status(), StatusCode::OK);
+        assert_eq!(
+            c.get(s.url(path)).send().await.unwrap().status(),
+            StatusCode::OK
+        );
     }
     for (req, why) in [
         (c.get(s.url("/v1/jobs")), "no header"),
-        (c.get(s.url("/v1/jobs")).bearer_auth("wrong-key-0123456789"), "unknown key"),
-        (c.get(s.url("/v1/jobs")).header(header::AUTHORIZATION, ALICE), "no scheme"),
+        (
+            c.get(s.url("/v1/jobs")).bearer_auth("wrong-key-0123456789"),
+            "unknown key",
+        ),
+        (
+            c.get(s.url("/v1/jobs"))
+                .header(header::AUTHORIZATION, ALICE),
+            "no scheme",
+        ),
         (
             c.get(s.url("/v1/jobs"))
                 .header(header::AUTHORIZATION, format!("Basic {ALICE}")),
             "wrong scheme",
         ),
-        (c.get(s.url("/v1/jobs")).header(header::AUTHORIZATION, "Bearer "), "empty key"),
         (
-            c.post(s.url("/v1/clouds")).body(std::fs::read(IGEA).unwrap()),
+            c.get(s.url("/v1/jobs"))
+                .header(header::AUTHORIZATION, "Bearer "),
+            "empty key",
+        ),
+        (
+            c.post(s.url("/v1/clouds"))
+                .body(std::fs::read(IGEA).unwrap()),
             "an upload without a key",
         ),
         (c.get(s.url("/v1/jobs/nope/events")), "events"),
@@ -68,10 +87,16 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         let (st, h, body) = send(req).await;
         assert_problem(st, &h, &body, StatusCode::UNAUTHORIZED);
         assert!(
-            h[header::WWW_AUTHENTICATE].to_str().unwrap().starts_with("Bearer"),
+            h[header::WWW_AUTHENTICATE]
+                .to_str()
+                .unwrap()
+                .starts_with("Bearer"),
             "{why}"
         );
-        assert_eq!(body["type"], "https://cssm.dev/problems/unauthorized", "{why}");
+        assert_eq!(
+            body["type"], "https://cssm.dev/problems/unauthorized",
+            "{why}"
+        );
     }
     // The scheme is case-insensitive.
     let (st, _, _) = send(
@@ -89,11 +114,20 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     assert_eq!(st, StatusCode::OK);
     assert_eq!(again["id"], a_cloud["id"]);
     let (st, b_cloud) = upload_as(&c, &s, BOB, igea.clone()).await;
-    assert_eq!(st, StatusCode::CREATED, "another owner's same bytes are a new cloud for them");
+    assert_eq!(
+        st,
+        StatusCode::CREATED,
+        "another owner's same bytes are a new cloud for them"
+    );
     assert_ne!(b_cloud["id"], a_cloud["id"]);
     assert_eq!(b_cloud["sha256"], a_cloud["sha256"]);
-    let (a_id, b_id) = (a_cloud["id"].as_str().unwrap(), b_cloud["id"].as_str().unwrap());
-    let blob = data.join("clouds").join(a_cloud["sha256"].as_str().unwrap());
+    let (a_id, b_id) = (
+        a_cloud["id"].as_str().unwrap(),
+        b_cloud["id"].as_str().unwrap(),
+    );
+    let blob = data
+        .join("clouds")
+        .join(a_cloud["sha256"].as_str().unwrap());
     assert!(blob.exists());
 
     // Alice's job.
@@ -149,10 +183,15 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     for (m, path) in &theirs {
         let (st, h, body) = send(c.request(m.clone(), s.url(path)).bearer_auth(BOB)).await;
         assert_problem(st, &h, &body, StatusCode::NOT_FOUND);
-        let fake = path.replace(&job, "01a00000-0000-7000-8000-000000000000").replace(a_id, "01a00000-0000-7000-8000-000000000000");
+        let fake = path
+            .replace(&job, "01a00000-0000-7000-8000-000000000000")
+            .replace(a_id, "01a00000-0000-7000-8000-000000000000");
         let (st2, _, body2) = send(c.request(m.clone(), s.url(&fake)).bearer_auth(BOB)).await;
         assert_eq!(st2, st, "{m} {path}");
-        assert_eq!(body["type"], body2["type"], "{m} {path}: same problem as a missing id");
+        assert_eq!(
+            body["type"], body2["type"],
+            "{m} {path}: same problem as a missing id"
+        );
     }
     // Bob's listing is empty; Alice's has her job.
     let (_, _, list) = send(c.get(s.url("/v1/jobs")).bearer_auth(BOB)).await;
@@ -172,19 +211,42 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
     // Metrics count, but never name, the jobs.
-    let metrics = c.get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let metrics = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(!metrics.contains(&job) && !metrics.contains(a_id));
 
     // Bob deletes his cloud: Alice's cloud and the shared blob stay.
-    let (st, _, _) = send(c.delete(s.url(&format!("/v1/clouds/{b_id}"))).bearer_auth(BOB)).await;
+    let (st, _, _) = send(
+        c.delete(s.url(&format!("/v1/clouds/{b_id}")))
+            .bearer_auth(BOB),
+    )
+    .await;
     assert_eq!(st, StatusCode::NO_CONTENT);
     assert!(blob.exists(), "the blob is still Alice's");
-    let (st, _, _) = send(c.get(s.url(&format!("/v1/clouds/{a_id}"))).bearer_auth(ALICE)).await;
+    let (st, _, _) = send(
+        c.get(s.url(&format!("/v1/clouds/{a_id}")))
+            .bearer_auth(ALICE),
+    )
+    .await;
     assert_eq!(st, StatusCode::OK);
     // Alice deletes her job and her cloud: the last owner, so the blob goes.
-    let (st, _, _) = send(c.delete(s.url(&format!("/v1/jobs/{job}"))).bearer_auth(ALICE)).await;
+    let (st, _, _) = send(
+        c.delete(s.url(&format!("/v1/jobs/{job}")))
+            .bearer_auth(ALICE),
+    )
+    .await;
     assert_eq!(st, StatusCode::NO_CONTENT);
-    let (st, _, _) = send(c.delete(s.url(&format!("/v1/clouds/{a_id}"))).bearer_auth(ALICE)).await;
+    let (st, _, _) = send(
+        c.delete(s.url(&format!("/v1/clouds/{a_id}")))
+            .bearer_auth(ALICE),
+    )
+    .await;
     assert_eq!(st, StatusCode::NO_CONTENT);
     assert!(!blob.exists());
 
@@ -207,26 +269,48 @@ async fn cors_preflight_needs_no_key_and_lists_what_a_front_end_needs() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(
         dir.path(),
-        &["--api-keys", ALICE, "--cors-origins", "https://app.example.com, https://lab.example.org"],
+        &[
+            "--api-keys",
+            ALICE,
+            "--cors-origins",
+            "https://app.example.com, https://lab.example.org",
+        ],
     );
     let c = client();
     let r = c
         .request(Method::OPTIONS, s.url("/v1/jobs"))
         .header(header::ORIGIN, "https://app.example.com")
         .header(header::ACCESS_CONTROL_REQUEST_METHOD, "POST")
-        .header(header::ACCESS_CONTROL_REQUEST_HEADERS, "authorization, content-type")
+        .header(
+            header::ACCESS_CONTROL_REQUEST_HEADERS,
+            "authorization, content-type",
+        )
         .send()
         .await
         .unwrap();
     assert!(r.status().is_success(), "{}", r.status());
     let h = r.headers();
-    assert_eq!(h[header::ACCESS_CONTROL_ALLOW_ORIGIN], "https://app.example.com");
-    let methods = h[header::ACCESS_CONTROL_ALLOW_METHODS].to_str().unwrap().to_ascii_uppercase();
+    assert_eq!(
+        h[header::ACCESS_CONTROL_ALLOW_ORIGIN],
+        "https://app.example.com"
+    );
+    let methods = h[header::ACCESS_CONTROL_ALLOW_METHODS]
+        .to_str()
+        .unwrap()
+        .to_ascii_uppercase();
     for m in ["GET", "POST", "DELETE", "OPTIONS"] {
         assert!(methods.contains(m), "{methods}");
     }
-    let allowed = h[header::ACCESS_CONTROL_ALLOW_HEADERS].to_str().unwrap().to_ascii_lowercase();
-    for name in ["authorization", "content-type", "last-event-id", "if-none-match"] {
+    let allowed = h[header::ACCESS_CONTROL_ALLOW_HEADERS]
+        .to_str()
+        .unwrap()
+        .to_ascii_lowercase();
+    for name in [
+        "authorization",
+        "content-type",
+        "last-event-id",
+        "if-none-match",
+    ] {
         assert!(allowed.contains(name), "{allowed}");
     }
     // An actual request from the front end: the answer (even a 401) exposes the headers.
@@ -237,12 +321,21 @@ async fn cors_preflight_needs_no_key_and_lists_what_a_front_end_needs() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
-    assert_eq!(r.headers()[header::ACCESS_CONTROL_ALLOW_ORIGIN], "https://lab.example.org");
+    assert_eq!(
+        r.headers()[header::ACCESS_CONTROL_ALLOW_ORIGIN],
+        "https://lab.example.org"
+    );
     let exposed = r.headers()[header::ACCESS_CONTROL_EXPOSE_HEADERS]
         .to_str()
         .unwrap()
         .to_ascii_lowercase();
-    for name in ["etag", "location", "retry-after", "content-disposition", "x-request-id"] {
+    for name in [
+        "etag",
+        "location",
+        "retry-after",
+        "content-disposition",
+        "x-request-id",
+    ] {
         assert!(exposed.contains(name), "{exposed}");
     }
     // Another origin gets no CORS grant.
@@ -253,7 +346,10 @@ async fn cors_preflight_needs_no_key_and_lists_what_a_front_end_needs() {
         .send()
         .await
         .unwrap();
-    assert!(r.headers().get(header::ACCESS_CONTROL_ALLOW_ORIGIN).is_none());
+    assert!(r
+        .headers()
+        .get(header::ACCESS_CONTROL_ALLOW_ORIGIN)
+        .is_none());
     drop(s);
 
     // Without the setting: no CORS headers at all.
@@ -266,7 +362,10 @@ async fn cors_preflight_needs_no_key_and_lists_what_a_front_end_needs() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK, "no keys: open");
-    assert!(r.headers().get(header::ACCESS_CONTROL_ALLOW_ORIGIN).is_none());
+    assert!(r
+        .headers()
+        .get(header::ACCESS_CONTROL_ALLOW_ORIGIN)
+        .is_none());
 }
 
 /// Runs `cssm serve` with these settings, expecting it to refuse to start; returns stderr.
@@ -285,7 +384,10 @@ fn refused(args: &[&str], env: &[(&str, &str)]) -> String {
 
 #[test]
 fn blank_keys_and_bad_settings_stop_the_server_at_start_up_without_echoing_keys() {
-    let e = refused(&["--api-keys", "first-key-0123456789,,third-key-0123456789"], &[]);
+    let e = refused(
+        &["--api-keys", "first-key-0123456789,,third-key-0123456789"],
+        &[],
+    );
     assert!(e.contains("key 2") && e.contains("empty"), "{e}");
     assert!(!e.contains("first-key") && !e.contains("third-key"), "{e}");
     let e = refused(&[], &[("CSSM_API_KEYS", "first-key-0123456789, ")]);
@@ -310,5 +412,8 @@ fn blank_keys_and_bad_settings_stop_the_server_at_start_up_without_echoing_keys(
         .output()
         .unwrap();
     let help = String::from_utf8_lossy(&out.stdout);
-    assert!(help.contains("CSSM_API_KEYS") && !help.contains("secret-in-env"), "{help}");
+    assert!(
+        help.contains("CSSM_API_KEYS") && !help.contains("secret-in-env"),
+        "{help}"
+    );
 }

@@ -44,14 +44,24 @@ async fn exchange(s: &Server, data: &[u8], half_close: bool) -> Vec<u8> {
     out
 }
 
-/// The status, headers (lower-case names) and body of each HTTP response in `raw`.
-fn responses(raw: &[u8]) -> Vec<(u16, Vec<(String, String)>, Vec<u8>)> {
+/// One raw HTTP response: status, headers (lower-case names), body.
+type RawResponse = (u16, Vec<(String, String)>, Vec<u8>);
+
+/// The responses in `raw`, in order.
+fn responses(raw: &[u8]) -> Vec<RawResponse> {
     let mut out = Vec::new();
     let mut rest = raw;
     while let Some(end) = rest.windows(4).position(|w| w == b"\r\n\r\n") {
         let head = String::from_utf8_lossy(&rest[..end]).into_owned();
         let mut lines = head.split("\r\n");
-        let status: u16 = lines.next().unwrap().split(' ').nth(1).unwrap().parse().unwrap();
+        let status: u16 = lines
+            .next()
+            .unwrap()
+            .split(' ')
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap();
         let headers: Vec<(String, String)> = lines
             .filter_map(|l| l.split_once(':'))
             .map(|(n, v)| (n.trim().to_ascii_lowercase(), v.trim().to_string()))
@@ -74,9 +84,12 @@ fn header_of<'a>(h: &'a [(String, String)], name: &str) -> Option<&'a str> {
 }
 
 /// A raw response that is a problem+json with this status; returns its body.
-fn raw_problem(r: &(u16, Vec<(String, String)>, Vec<u8>), want: u16) -> Value {
+fn raw_problem(r: &RawResponse, want: u16) -> Value {
     assert_eq!(r.0, want, "{}", String::from_utf8_lossy(&r.2));
-    assert_eq!(header_of(&r.1, "content-type"), Some("application/problem+json"));
+    assert_eq!(
+        header_of(&r.1, "content-type"),
+        Some("application/problem+json")
+    );
     let v: Value = serde_json::from_slice(&r.2).unwrap();
     assert_eq!(v["status"], want);
     v
@@ -111,7 +124,10 @@ async fn lying_framing_slow_clients_and_huge_heads_get_a_4xx_or_a_clean_close() 
     };
 
     // Headers that never end, and a connection that sends nothing: closed, no answer.
-    for data in [&b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: "[..], &b""[..]] {
+    for data in [
+        &b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: "[..],
+        &b""[..],
+    ] {
         let got = exchange(&s, data, false).await;
         assert!(got.is_empty() || responses(&got).iter().all(|r| r.0 < 500));
     }
@@ -128,10 +144,21 @@ async fn lying_framing_slow_clients_and_huge_heads_get_a_4xx_or_a_clean_close() 
     assert!(p["detail"].as_str().unwrap().contains("interrupted"), "{p}");
     // Content-Length shorter than the body: the declared bytes are the upload (too few
     // points, 422); the rest is not HTTP (hyper's bare 400) and the connection closes.
-    let got = exchange(&s, &post("Content-Length: 6\r\n", b"1 2 3\n4 5 6\n7 8 9\n"), false).await;
+    let got = exchange(
+        &s,
+        &post("Content-Length: 6\r\n", b"1 2 3\n4 5 6\n7 8 9\n"),
+        false,
+    )
+    .await;
     let rs = responses(&got);
     let p = raw_problem(&rs[0], 422);
-    assert!(p["type"].as_str().unwrap().contains("too_few_distinct_points"), "{p}");
+    assert!(
+        p["type"]
+            .as_str()
+            .unwrap()
+            .contains("too_few_distinct_points"),
+        "{p}"
+    );
     assert!(rs[1..].iter().all(|r| r.0 == 400), "{rs:?}");
     // Framing that cannot be trusted: a bare 400 and a close, never a 5xx.
     for extra in [
@@ -142,35 +169,75 @@ async fn lying_framing_slow_clients_and_huge_heads_get_a_4xx_or_a_clean_close() 
     ] {
         let got = exchange(&s, &post(extra, b"1 2 3\n4 5 6\n"), false).await;
         let rs = responses(&got);
-        assert!(!rs.is_empty() && rs.iter().all(|r| (400..500).contains(&r.0)), "{extra}: {rs:?}");
+        assert!(
+            !rs.is_empty() && rs.iter().all(|r| (400..500).contains(&r.0)),
+            "{extra}: {rs:?}"
+        );
     }
     // Chunks that do not parse: the upload is interrupted, 400.
-    let got = exchange(&s, &post("Transfer-Encoding: chunked\r\n", b"zz\r\n"), false).await;
+    let got = exchange(
+        &s,
+        &post("Transfer-Encoding: chunked\r\n", b"zz\r\n"),
+        false,
+    )
+    .await;
     raw_problem(&responses(&got)[0], 400);
     // A chunked body over the limit: 413, without reading it all.
-    let chunks: Vec<Result<Vec<u8>, std::io::Error>> = (0..13).map(|_| Ok(vec![b'1'; 65536])).collect();
+    let chunks: Vec<Result<Vec<u8>, std::io::Error>> =
+        (0..13).map(|_| Ok(vec![b'1'; 65536])).collect();
     let r = client()
         .post(s.url("/v1/clouds"))
         .header(header::CONTENT_TYPE, "application/octet-stream")
-        .body(reqwest::Body::wrap_stream(futures_util::stream::iter(chunks)))
+        .body(reqwest::Body::wrap_stream(futures_util::stream::iter(
+            chunks,
+        )))
         .send()
         .await
         .unwrap();
     let (st, h) = (r.status(), r.headers().clone());
-    assert_problem(st, &h, &r.json().await.unwrap(), StatusCode::PAYLOAD_TOO_LARGE);
+    assert_problem(
+        st,
+        &h,
+        &r.json().await.unwrap(),
+        StatusCode::PAYLOAD_TOO_LARGE,
+    );
     // A long target and large headers: 414 and 431 as problems; far beyond hyper's buffer a
     // bare 431 (or, if the server closed while we were still writing, nothing).
-    let long = format!("GET /v1/jobs/{} HTTP/1.1\r\nHost: x\r\n\r\n", "a".repeat(20_000));
-    let p = raw_problem(&responses(&exchange(&s, long.as_bytes(), false).await)[0], 414);
+    let long = format!(
+        "GET /v1/jobs/{} HTTP/1.1\r\nHost: x\r\n\r\n",
+        "a".repeat(20_000)
+    );
+    let p = raw_problem(
+        &responses(&exchange(&s, long.as_bytes(), false).await)[0],
+        414,
+    );
     assert_eq!(p["limit"], "max_uri_bytes");
-    let big = format!("GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n", "a".repeat(40_000));
-    let p = raw_problem(&responses(&exchange(&s, big.as_bytes(), false).await)[0], 431);
+    let big = format!(
+        "GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n",
+        "a".repeat(40_000)
+    );
+    let p = raw_problem(
+        &responses(&exchange(&s, big.as_bytes(), false).await)[0],
+        431,
+    );
     assert_eq!(p["limit"], "max_header_bytes");
-    let huge = format!("GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n", "a".repeat(2 << 20));
+    let huge = format!(
+        "GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n",
+        "a".repeat(2 << 20)
+    );
     let got = exchange(&s, huge.as_bytes(), false).await;
-    assert!(responses(&got).iter().all(|r| r.0 == 431), "{:?}", String::from_utf8_lossy(&got[..got.len().min(200)]));
+    assert!(
+        responses(&got).iter().all(|r| r.0 == 431),
+        "{:?}",
+        String::from_utf8_lossy(&got[..got.len().min(200)])
+    );
     // Not HTTP at all.
-    let got = exchange(&s, b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03hello\r\n\r\n", false).await;
+    let got = exchange(
+        &s,
+        b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03hello\r\n\r\n",
+        false,
+    )
+    .await;
     assert!(responses(&got).iter().all(|r| r.0 == 400));
     still_serving(&s).await;
     assert!(!s.log_text().contains("panicked"), "{}", s.log_text());
@@ -181,7 +248,12 @@ async fn far_too_many_concurrent_uploads_are_turned_away_with_retry_after() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(
         dir.path(),
-        &["--max-concurrent-uploads", "2", "--body-idle-timeout-s", "5"],
+        &[
+            "--max-concurrent-uploads",
+            "2",
+            "--body-idle-timeout-s",
+            "5",
+        ],
     );
     // Ten uploads whose bodies stall after their first bytes, all at once.
     let mut tasks = Vec::new();
@@ -205,7 +277,13 @@ async fn far_too_many_concurrent_uploads_are_turned_away_with_retry_after() {
         if rs[0].0 == 503 {
             let p = raw_problem(&rs[0], 503);
             assert_eq!(p["limit"], "max_concurrent_uploads");
-            assert!(header_of(&rs[0].1, "retry-after").unwrap().parse::<u64>().unwrap() >= 1);
+            assert!(
+                header_of(&rs[0].1, "retry-after")
+                    .unwrap()
+                    .parse::<u64>()
+                    .unwrap()
+                    >= 1
+            );
         } else {
             raw_problem(&rs[0], 408);
         }
@@ -217,7 +295,14 @@ async fn far_too_many_concurrent_uploads_are_turned_away_with_retry_after() {
     let c = client();
     let (st, body) = upload(&c, &s, IGEA).await;
     assert_eq!(st, StatusCode::CREATED, "{body}");
-    let m = c.get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let m = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(m.contains("cssm_uploads_in_progress 0"), "{m}");
 }
 
@@ -235,27 +320,84 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
     };
     let with = |rest: &str| format!("{{\"cloud_id\": \"{cid}\", {rest}}}").into_bytes();
     let cases: Vec<(Vec<u8>, StatusCode, Option<&str>)> = vec![
-        (with("\"frequency\": 1e309"), StatusCode::UNPROCESSABLE_ENTITY, Some("frequency")),
-        (with("\"epochs\": 99999999999999999999"), StatusCode::UNPROCESSABLE_ENTITY, Some("epochs")),
-        (with("\"seed\": 18446744073709551616"), StatusCode::UNPROCESSABLE_ENTITY, Some("seed")),
-        (with("\"target_vertices\": 18446744073709551615"), StatusCode::UNPROCESSABLE_ENTITY, Some("target_vertices")),
-        (with("\"alpha\": [\"NaN\", 0.1]"), StatusCode::UNPROCESSABLE_ENTITY, Some("alpha[0]")),
-        (with("\"sigma\": [\"inf\", \"-inf\"]"), StatusCode::UNPROCESSABLE_ENTITY, Some("sigma[0]")),
+        (
+            with("\"frequency\": 1e309"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("frequency"),
+        ),
+        (
+            with("\"epochs\": 99999999999999999999"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("epochs"),
+        ),
+        (
+            with("\"seed\": 18446744073709551616"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("seed"),
+        ),
+        (
+            with("\"target_vertices\": 18446744073709551615"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("target_vertices"),
+        ),
+        (
+            with("\"alpha\": [\"NaN\", 0.1]"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("alpha[0]"),
+        ),
+        (
+            with("\"sigma\": [\"inf\", \"-inf\"]"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("sigma[0]"),
+        ),
         (with("\"alpha\": [NaN, 0.1]"), StatusCode::BAD_REQUEST, None),
         (with("\"cutoff\": Infinity"), StatusCode::BAD_REQUEST, None),
-        (with("\"alpha\": [1e308, 1e-320]"), StatusCode::UNPROCESSABLE_ENTITY, Some("alpha")),
+        (
+            with("\"alpha\": [1e308, 1e-320]"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("alpha"),
+        ),
         // A neighbourhood so narrow that σ² underflows: the measures would be NaN.
-        (with("\"sigma\": [1e-320, 1e-320]"), StatusCode::UNPROCESSABLE_ENTITY, Some("sigma")),
+        (
+            with("\"sigma\": [1e-320, 1e-320]"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("sigma"),
+        ),
         (with("\"cutoff\": -1e-400"), StatusCode::ACCEPTED, None),
-        (with("\"frequency\": 3.5"), StatusCode::UNPROCESSABLE_ENTITY, Some("frequency")),
-        (b"{\"cloud_id\": \"\xff\xfe\"}".to_vec(), StatusCode::BAD_REQUEST, None),
-        (b"\xff\xfe{\x00}\x00".to_vec(), StatusCode::BAD_REQUEST, None),
+        (
+            with("\"frequency\": 3.5"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("frequency"),
+        ),
+        (
+            b"{\"cloud_id\": \"\xff\xfe\"}".to_vec(),
+            StatusCode::BAD_REQUEST,
+            None,
+        ),
+        (
+            b"\xff\xfe{\x00}\x00".to_vec(),
+            StatusCode::BAD_REQUEST,
+            None,
+        ),
         (b"\xef\xbb\xbf{}".to_vec(), StatusCode::BAD_REQUEST, None),
-        (b"{\"cloud_id\": \"\\ud800\"}".to_vec(), StatusCode::BAD_REQUEST, None),
+        (
+            b"{\"cloud_id\": \"\\ud800\"}".to_vec(),
+            StatusCode::BAD_REQUEST,
+            None,
+        ),
         (b"[]".to_vec(), StatusCode::UNPROCESSABLE_ENTITY, None),
         (b"".to_vec(), StatusCode::BAD_REQUEST, None),
         // Nesting far deeper than any field takes: refused at the first level, no recursion.
-        (format!("{{\"cloud_id\": \"{cid}\", \"alpha\": [{}1{}]}}", "[".repeat(5000), "]".repeat(5000)).into_bytes(), StatusCode::UNPROCESSABLE_ENTITY, Some("alpha[0]")),
+        (
+            format!(
+                "{{\"cloud_id\": \"{cid}\", \"alpha\": [{}1{}]}}",
+                "[".repeat(5000),
+                "]".repeat(5000)
+            )
+            .into_bytes(),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("alpha[0]"),
+        ),
     ];
     for (body, want, field) in cases {
         let shown = String::from_utf8_lossy(&body[..body.len().min(120)]).into_owned();
@@ -265,7 +407,10 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         if want == StatusCode::ACCEPTED {
             assert_eq!(st, want, "{shown}: {v}");
             let id = v["id"].as_str().unwrap();
-            c.post(s.url(&format!("/v1/jobs/{id}/cancel"))).send().await.unwrap();
+            c.post(s.url(&format!("/v1/jobs/{id}/cancel")))
+                .send()
+                .await
+                .unwrap();
             continue;
         }
         assert_problem(st, &h, &v, want);
@@ -276,11 +421,21 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
 
     // Degenerate clouds: named in the problem, and nothing stored.
     let lines = |pts: &[[f64; 3]]| -> String {
-        pts.iter().map(|p| format!("{} {} {}\n", p[0], p[1], p[2])).collect()
+        pts.iter()
+            .map(|p| format!("{} {} {}\n", p[0], p[1], p[2]))
+            .collect()
     };
     let same = lines(&[[1.0, 2.0, 3.0]; 50]);
-    let collinear = lines(&(0..100).map(|i| [i as f64, 2.0 * i as f64, -(i as f64)]).collect::<Vec<_>>());
-    let coplanar = lines(&(0..100).map(|i| [(i % 10) as f64, (i / 10) as f64 * 0.5, 1.0]).collect::<Vec<_>>());
+    let collinear = lines(
+        &(0..100)
+            .map(|i| [i as f64, 2.0 * i as f64, -(i as f64)])
+            .collect::<Vec<_>>(),
+    );
+    let coplanar = lines(
+        &(0..100)
+            .map(|i| [(i % 10) as f64, (i / 10) as f64 * 0.5, 1.0])
+            .collect::<Vec<_>>(),
+    );
     let three = lines(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]);
     let non_finite = "0 0 0\n1 0 0\n0 1 0\n0 0 1\nnan 0 0\n".to_string();
     for (body, kind) in [
@@ -290,13 +445,22 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         (three, "too_few_distinct_points"),
         (non_finite, "non_finite"),
     ] {
-        let r = c.post(s.url("/v1/clouds?format=xyz")).body(body).send().await.unwrap();
+        let r = c
+            .post(s.url("/v1/clouds?format=xyz"))
+            .body(body)
+            .send()
+            .await
+            .unwrap();
         let (st, h) = (r.status(), r.headers().clone());
         let v: Value = r.json().await.unwrap();
         assert_problem(st, &h, &v, StatusCode::UNPROCESSABLE_ENTITY);
         assert!(v["type"].as_str().unwrap().ends_with(kind), "{v}");
     }
-    assert_eq!(std::fs::read_dir(s.data.join("clouds")).unwrap().count(), 1, "only Igea is stored");
+    assert_eq!(
+        std::fs::read_dir(s.data.join("clouds")).unwrap().count(),
+        1,
+        "only Igea is stored"
+    );
     // The smallest cloud that is allowed (a tetrahedron) makes a job that finishes.
     let r = c
         .post(s.url("/v1/clouds?format=xyz"))
@@ -306,9 +470,17 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         .unwrap();
     assert_eq!(r.status(), StatusCode::CREATED);
     let tetra: Value = r.json().await.unwrap();
-    let r = create_job(&c, &s, json!({"cloud_id": tetra["id"], "frequency": 3, "epochs": 2})).await;
+    let r = create_job(
+        &c,
+        &s,
+        json!({"cloud_id": tetra["id"], "frequency": 3, "epochs": 2}),
+    )
+    .await;
     assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
 
@@ -328,7 +500,10 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
     for (path, want) in [
         ("/v1/jobs?limit=%FF", StatusCode::UNPROCESSABLE_ENTITY),
         ("/v1/jobs?limit=1&limit=2", StatusCode::BAD_REQUEST),
-        ("/v1/jobs?limit=99999999999999999999999", StatusCode::UNPROCESSABLE_ENTITY),
+        (
+            "/v1/jobs?limit=99999999999999999999999",
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
         ("/v1/jobs?cursor=-5", StatusCode::UNPROCESSABLE_ENTITY),
         ("/v1/jobs?state=%00", StatusCode::UNPROCESSABLE_ENTITY),
         ("/v1/jobs?%", StatusCode::OK),
@@ -350,10 +525,25 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         .unwrap();
     assert!(r.status().is_client_error());
     // Wrong media types: an image as a cloud, a form as a job.
-    for (path, ct) in [("/v1/clouds", "image/png"), ("/v1/jobs", "application/x-www-form-urlencoded"), ("/v1/jobs", "application/jsonx")] {
-        let r = c.post(s.url(path)).header(header::CONTENT_TYPE, ct).body("{}").send().await.unwrap();
+    for (path, ct) in [
+        ("/v1/clouds", "image/png"),
+        ("/v1/jobs", "application/x-www-form-urlencoded"),
+        ("/v1/jobs", "application/jsonx"),
+    ] {
+        let r = c
+            .post(s.url(path))
+            .header(header::CONTENT_TYPE, ct)
+            .body("{}")
+            .send()
+            .await
+            .unwrap();
         let (st, h) = (r.status(), r.headers().clone());
-        assert_problem(st, &h, &r.json().await.unwrap(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
+        assert_problem(
+            st,
+            &h,
+            &r.json().await.unwrap(),
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        );
     }
     still_serving(&s).await;
     assert!(!s.log_text().contains("panicked"));
@@ -368,13 +558,24 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
     // stretching across the hole, and the fit says how far that lies off the data.
     let (st, cloud) = upload(&c, &s, "../shared/data/rocker-arm-50k.ply").await;
     assert_eq!(st, StatusCode::CREATED, "{cloud}");
-    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "frequency": 5, "epochs": 3, "refine_iterations": 5})).await;
+    let r = create_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 5, "epochs": 3, "refine_iterations": 5}),
+    )
+    .await;
     assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
     assert_eq!(j["result"]["closed"], true);
-    assert_eq!(j["result"]["genus"], 0, "the mesh is a sphere's, whatever the cloud");
+    assert_eq!(
+        j["result"]["genus"], 0,
+        "the mesh is a sphere's, whatever the cloud"
+    );
     assert!(j["result"]["self_intersecting_pairs"].is_u64());
     let report: Value = c
         .get(s.url(&format!("/v1/jobs/{id}/report.json")))
@@ -388,15 +589,28 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
     assert_eq!(t["euler_characteristic"], 2);
     assert_eq!(t["genus"], 0);
     assert_eq!(t["closed"], true);
-    for k in ["folded_edges", "self_intersecting_pairs", "vertices", "faces", "edges"] {
+    for k in [
+        "folded_edges",
+        "self_intersecting_pairs",
+        "vertices",
+        "faces",
+        "edges",
+    ] {
         assert!(t[k].is_u64(), "topology.{k}: {t}");
     }
     let fit = &report["fit"];
     for k in ["two_sided_mean_rel", "bbox_diagonal"] {
-        assert!(fit[k].as_f64().is_some_and(f64::is_finite), "fit.{k}: {fit}");
+        assert!(
+            fit[k].as_f64().is_some_and(f64::is_finite),
+            "fit.{k}: {fit}"
+        );
     }
     assert!(fit["cloud_to_mesh"]["max_rel"].as_f64().unwrap() > 0.0);
     for k in ["Q_total", "K_total", "E_total"] {
-        assert!(report["paper"][k].as_f64().is_some_and(f64::is_finite), "{k}: {}", report["paper"]);
+        assert!(
+            report["paper"][k].as_f64().is_some_and(f64::is_finite),
+            "{k}: {}",
+            report["paper"]
+        );
     }
 }

@@ -1259,7 +1259,9 @@ async fn the_running_server_matches_openapi_yaml() {
             let method = Method::from_bytes(m.to_uppercase().as_bytes()).unwrap();
             let url = s.url(&fill(path, "nope", "nope"));
             if path.starts_with("/v1/") {
-                let got = k.expect(path, m, 401, c.request(method.clone(), &url)).await;
+                let got = k
+                    .expect(path, m, 401, c.request(method.clone(), &url))
+                    .await;
                 assert!(got.header("www-authenticate").starts_with("Bearer"));
                 let wrong = c.request(method, &url).bearer_auth("not-the-key");
                 let got = k.expect(path, m, 401, wrong).await;
@@ -1274,7 +1276,8 @@ async fn the_running_server_matches_openapi_yaml() {
             "/v1/jobs",
             "get",
             200,
-            c.get(s.url("/v1/jobs")).header(header::AUTHORIZATION, &bearer),
+            c.get(s.url("/v1/jobs"))
+                .header(header::AUTHORIZATION, &bearer),
         )
         .await;
     assert_eq!(got.json()["items"], json!([]));
@@ -1296,7 +1299,8 @@ async fn the_running_server_matches_openapi_yaml() {
         .fallback(
             "headers-too-large",
             431,
-            c.get(s.url("/healthz")).header("x-filler", "a".repeat(40_000)),
+            c.get(s.url("/healthz"))
+                .header("x-filler", "a".repeat(40_000)),
         )
         .await;
     assert_eq!(got.json()["limit"], "max_header_bytes");
@@ -1315,7 +1319,11 @@ async fn the_running_server_matches_openapi_yaml() {
     loop {
         feed.send(Ok(b"1 2 3\n".to_vec())).await.unwrap();
         let m = c.get(s.url("/metrics")).send().await.unwrap();
-        if m.text().await.unwrap().contains("cssm_uploads_in_progress 1") {
+        if m.text()
+            .await
+            .unwrap()
+            .contains("cssm_uploads_in_progress 1")
+        {
             break;
         }
         assert!(Instant::now() < deadline, "the slow upload never started");

@@ -32,7 +32,12 @@ async fn owned_cloud(
     owner: &Owner,
     id: &str,
 ) -> ApiResult<Option<super::db::CloudRow>> {
-    Ok(state.jobs.db.cloud(id).await?.filter(|c| c.owner == owner.0))
+    Ok(state
+        .jobs
+        .db
+        .cloud(id)
+        .await?
+        .filter(|c| c.owner == owner.0))
 }
 
 /// The owner's job with this id, or `None` (see [`owned_cloud`]).
@@ -411,9 +416,7 @@ pub async fn create_job(
                 .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
             {
                 match field.name() {
-                    Some("file") => {
-                        cloud = Some(store_cloud(&state, &owner, field, format).await?)
-                    }
+                    Some("file") => cloud = Some(store_cloud(&state, &owner, field, format).await?),
                     Some("params") => {
                         let bytes = field.bytes().await.map_err(|e| {
                             Problem::bad_request(format!("malformed multipart body: {e}"))

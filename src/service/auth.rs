@@ -77,7 +77,10 @@ impl ApiKeys {
         }
         if let Some(list) = &args.api_keys {
             for (i, k) in list.0.split(',').enumerate() {
-                keys.push(check_key(k.trim(), &format!("--api-keys / CSSM_API_KEYS, key {}", i + 1))?);
+                keys.push(check_key(
+                    k.trim(),
+                    &format!("--api-keys / CSSM_API_KEYS, key {}", i + 1),
+                )?);
             }
         }
         if let Some(path) = &args.api_keys_file {
@@ -204,7 +207,12 @@ mod tests {
             api_keys: Some(super::super::config::Secret(keys.into())),
             ..ServeArgs::default()
         };
-        for bad in ["a-long-enough-key-1,,b-long-enough-key-2", " ", "a-long-enough-key-1,", "has space-in-the-middle"] {
+        for bad in [
+            "a-long-enough-key-1,,b-long-enough-key-2",
+            " ",
+            "a-long-enough-key-1,",
+            "has space-in-the-middle",
+        ] {
             let e = ApiKeys::load(&args(bad)).unwrap_err().to_string();
             assert!(e.contains("key"), "{e}");
             assert!(!e.contains("long-enough") && !e.contains("middle"), "{e}");
@@ -218,7 +226,11 @@ mod tests {
     fn the_key_file_skips_blank_lines_and_comments() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("keys");
-        std::fs::write(&path, "# ops team\n\nfirst-key-0123456789\n  second-key-0123456789  \n# old: third\n").unwrap();
+        std::fs::write(
+            &path,
+            "# ops team\n\nfirst-key-0123456789\n  second-key-0123456789  \n# old: third\n",
+        )
+        .unwrap();
         let args = ServeArgs {
             api_keys_file: Some(path.clone()),
             ..ServeArgs::default()

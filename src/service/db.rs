@@ -407,3 +407,69 @@ impl Db {
         sqlx::query_as("SELECT name, path, sha256, bytes, content_type FROM artifacts WHERE job_id = ? ORDER BY name").bind(job_id).fetch_all(&self.pool).await
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A database written before access control (only `0001_init.sql` applied) opens with
+    /// its clouds and jobs intact and owned by the anonymous owner, and then takes the same
+    /// bytes from a second owner.
+    #[tokio::test]
+    async fn a_database_from_before_owners_migrates_and_its_rows_become_anonymous() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cssm.sqlite");
+        let opts = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))
+            .unwrap()
+            .create_if_missing(true);
+        let pool = SqlitePool::connect_with(opts).await.unwrap();
+        let mut first = sqlx::migrate!("./migrations");
+        first.migrations = std::borrow::Cow::Owned(first.migrations[..1].to_vec());
+        first.run(&pool).await.unwrap();
+        sqlx::query("INSERT INTO clouds (id, sha256, format, points, bbox, bytes, created_at) VALUES ('c1', 'abc', 'ply', 4, '{}', 10, 't')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        sqlx::query("INSERT INTO jobs (id, seq, cloud_id, request, params, state, created_at) VALUES ('j1', 1, 'c1', '{}', '{}', 'succeeded', 't')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        pool.close().await;
+
+        let db = Db::open(&path).await.unwrap();
+        let c = db.cloud("c1").await.unwrap().unwrap();
+        assert_eq!((c.owner.as_str(), c.sha256.as_str()), ("anonymous", "abc"));
+        let j = db.job("j1").await.unwrap().unwrap();
+        assert_eq!(j.owner, "anonymous");
+        assert_eq!(
+            db.list_jobs("anonymous", None, None, 10)
+                .await
+                .unwrap()
+                .len(),
+            1
+        );
+        assert!(db
+            .list_jobs("someone", None, None, 10)
+            .await
+            .unwrap()
+            .is_empty());
+        let mut other = c.clone();
+        other.id = "c2".into();
+        other.owner = "someone".into();
+        let (stored, new) = db.insert_cloud(&other).await.unwrap();
+        assert!(new && stored.id == "c2");
+        assert_eq!(
+            db.cloud_by_sha("anonymous", "abc")
+                .await
+                .unwrap()
+                .unwrap()
+                .id,
+            "c1"
+        );
+        assert_eq!(db.delete_cloud("c1").await.unwrap(), Some(true));
+        assert!(
+            db.blob_in_use("abc").await.unwrap(),
+            "c2 still uses the blob"
+        );
+    }
+}

@@ -77,7 +77,10 @@ pub fn router(state: AppState) -> Router {
     // Everything under /v1 needs a key when keys are configured; health and metrics do not.
     let v1 = Router::new()
         .merge(uploads)
-        .route("/v1/clouds/{id}", get(api::get_cloud).delete(api::delete_cloud))
+        .route(
+            "/v1/clouds/{id}",
+            get(api::get_cloud).delete(api::delete_cloud),
+        )
         .route("/v1/jobs/{id}", get(api::get_job).delete(api::delete_job))
         .route("/v1/jobs/{id}/cancel", post(api::cancel_job))
         .route("/v1/jobs/{id}/events", get(api::job_events))
