@@ -1383,7 +1383,14 @@ async fn the_running_server_matches_openapi_yaml() {
 
 /// `(route, METHOD)` pairs the router serves, read from `src/service/mod.rs`.
 fn router_routes() -> BTreeSet<(String, String)> {
-    let src = std::fs::read_to_string(ROUTER).unwrap();
+    let raw = std::fs::read_to_string(ROUTER).unwrap();
+    // rustfmt may break `.route(` before its path: drop whitespace right after a `(`.
+    let mut src = String::with_capacity(raw.len());
+    for ch in raw.chars() {
+        if !(ch.is_whitespace() && src.ends_with('(')) {
+            src.push(ch);
+        }
+    }
     assert!(
         !src.contains(".nest(") && !src.contains(".route_service("),
         "the router uses nest/route_service: teach this test to read them"
