@@ -1142,7 +1142,7 @@ components:
                       - https://cssm.dev/problems/init-job-not-finished
           example: {type: 'https://cssm.dev/problems/job-finished', title: Conflict, status: 409, detail: job 0193b5c3-01d2-7f00-8c1b-2b9e3c4d5e6f is already succeeded}
     PayloadTooLarge:
-      description: An upload over `max_upload_bytes`, or a JSON job body over 1 MiB (type `too-large`; `limit` names which).
+      description: An upload over `max_upload_bytes`, or a JSON job body or one-shot `params` field over 1 MiB (type `too-large`; `limit` names which).
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'

@@ -524,6 +524,27 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         .await
         .unwrap();
     assert!(r.status().is_client_error());
+    // A one-shot form whose `params` field is far larger than any job: 413 after 1 MiB,
+    // not buffered whole.
+    let form = reqwest::multipart::Form::new()
+        .part(
+            "params",
+            reqwest::multipart::Part::bytes(vec![b' '; 3 << 20]),
+        )
+        .part(
+            "file",
+            reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()),
+        );
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
+    let (st, h) = (r.status(), r.headers().clone());
+    let v: Value = r.json().await.unwrap();
+    assert_problem(st, &h, &v, StatusCode::PAYLOAD_TOO_LARGE);
+    assert_eq!(v["limit"], "json_body");
     // Wrong media types: an image as a cloud, a form as a job.
     for (path, ct) in [
         ("/v1/clouds", "image/png"),

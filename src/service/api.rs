@@ -184,6 +184,9 @@ pub async fn delete_cloud(
 
 // ---------------------------------------------------------------- jobs
 
+/// Largest JSON job body, and largest `params` field of a one-shot form.
+const JSON_BODY_LIMIT: usize = 1 << 20;
+
 /// The body of `POST /v1/jobs` (unknown fields are an error).
 #[derive(Debug, Deserialize, serde::Serialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -418,9 +421,21 @@ pub async fn create_job(
                 match field.name() {
                     Some("file") => cloud = Some(store_cloud(&state, &owner, field, format).await?),
                     Some("params") => {
-                        let bytes = field.bytes().await.map_err(|e| {
+                        // Held to the JSON body's limit: uploads have no body limit, so
+                        // `field.bytes()` would buffer whatever the client sends.
+                        let mut field = field;
+                        let mut bytes = Vec::new();
+                        while let Some(chunk) = field.chunk().await.map_err(|e| {
                             Problem::bad_request(format!("malformed multipart body: {e}"))
-                        })?;
+                        })? {
+                            if bytes.len() + chunk.len() > JSON_BODY_LIMIT {
+                                return Err(Problem::too_large(
+                                    "json_body",
+                                    "the params field exceeds 1 MiB",
+                                ));
+                            }
+                            bytes.extend_from_slice(&chunk);
+                        }
                         params = Some(parse_job_request(&bytes)?);
                     }
                     Some(other) => {
@@ -464,7 +479,7 @@ pub async fn create_job(
             "send the job as application/json or multipart/form-data, not {ct:?}"
         )));
     }
-    let bytes = axum::body::to_bytes(req.into_body(), 1 << 20)
+    let bytes = axum::body::to_bytes(req.into_body(), JSON_BODY_LIMIT)
         .await
         .map_err(|_| Problem::too_large("json_body", "the JSON body exceeds 1 MiB"))?;
     create_job_from(&state, &owner, parse_job_request(&bytes)?).await

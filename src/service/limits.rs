@@ -81,12 +81,17 @@ pub async fn request_shape(State(state): State<AppState>, req: Request, next: Ne
 /// Gives the request body an idle and a total time-out. A body that runs into either ends in
 /// an error for the handler, and whatever the handler answers then, the client gets `408`
 /// (and the connection closes, since the rest of the body was never read).
+///
+/// Any answer sent before the request body was read to its end (an early `413`, `415`,
+/// `422`, …) says `Connection: close`: the server will not read the rest, so a client must
+/// not send its next request on this connection.
 pub async fn body_deadline(State(state): State<AppState>, req: Request, next: Next) -> Response {
     let cfg = &state.config;
     if req.body().size_hint().exact() == Some(0) {
         return next.run(req).await;
     }
     let fired = Arc::new(AtomicBool::new(false));
+    let finished = Arc::new(AtomicBool::new(false));
     let idle = Duration::from_secs_f64(cfg.body_idle_timeout_s);
     let total = Duration::from_secs_f64(cfg.body_timeout_s);
     let req = req.map(|inner| {
@@ -96,10 +101,15 @@ pub async fn body_deadline(State(state): State<AppState>, req: Request, next: Ne
             idle_sleep: Box::pin(tokio::time::sleep(idle)),
             total_sleep: Box::pin(tokio::time::sleep(total)),
             fired: fired.clone(),
+            finished: finished.clone(),
         })
     });
-    let resp = next.run(req).await;
+    let mut resp = next.run(req).await;
     if !fired.load(Ordering::SeqCst) {
+        if !finished.load(Ordering::SeqCst) {
+            resp.headers_mut()
+                .insert(header::CONNECTION, HeaderValue::from_static("close"));
+        }
         return resp;
     }
     let mut out = Problem::new(
@@ -128,6 +138,8 @@ struct TimedBody {
     idle_sleep: Pin<Box<Sleep>>,
     total_sleep: Pin<Box<Sleep>>,
     fired: Arc<AtomicBool>,
+    /// Read to its end.
+    finished: Arc<AtomicBool>,
 }
 
 impl http_body::Body for TimedBody {
@@ -141,6 +153,9 @@ impl http_body::Body for TimedBody {
         let this = self.get_mut();
         if let Poll::Ready(frame) = Pin::new(&mut this.inner).poll_frame(cx) {
             this.idle_sleep.as_mut().reset(Instant::now() + this.idle);
+            if frame.is_none() || this.inner.is_end_stream() {
+                this.finished.store(true, Ordering::SeqCst);
+            }
             return Poll::Ready(frame);
         }
         let idle = this.idle_sleep.as_mut().poll(cx).is_ready();
