@@ -25,6 +25,8 @@ pub struct Db {
 #[derive(Debug, Clone, FromRow)]
 pub struct CloudRow {
     pub id: String,
+    /// [`super::auth::Owner`]: who uploaded it; nobody else sees it.
+    pub owner: String,
     pub sha256: String,
     pub format: String,
     pub points: i64,
@@ -36,6 +38,8 @@ pub struct CloudRow {
 #[derive(Debug, Clone, FromRow)]
 pub struct JobRow {
     pub id: String,
+    /// [`super::auth::Owner`]: who created it; nobody else sees it.
+    pub owner: String,
     pub seq: i64,
     pub cloud_id: String,
     pub init_job_id: Option<String>,
@@ -106,18 +110,34 @@ impl Db {
             .await
     }
 
-    pub async fn cloud_by_sha(&self, sha: &str) -> Result<Option<CloudRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM clouds WHERE sha256 = ?")
+    /// The owner's cloud with these bytes, if they uploaded them before.
+    pub async fn cloud_by_sha(
+        &self,
+        owner: &str,
+        sha: &str,
+    ) -> Result<Option<CloudRow>, sqlx::Error> {
+        sqlx::query_as("SELECT * FROM clouds WHERE owner = ? AND sha256 = ?")
+            .bind(owner)
             .bind(sha)
             .fetch_optional(&self.pool)
             .await
     }
 
-    /// Inserts a cloud unless one with the same hash exists; returns the row that is stored
-    /// and whether it was created now.
+    /// Whether any owner's cloud still uses the blob with this hash.
+    pub async fn blob_in_use(&self, sha: &str) -> Result<bool, sqlx::Error> {
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM clouds WHERE sha256 = ?")
+            .bind(sha)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(n > 0)
+    }
+
+    /// Inserts a cloud unless its owner has one with the same hash; returns the row that is
+    /// stored and whether it was created now.
     pub async fn insert_cloud(&self, row: &CloudRow) -> Result<(CloudRow, bool), sqlx::Error> {
-        let done = sqlx::query("INSERT INTO clouds (id, sha256, format, points, bbox, bytes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (sha256) DO NOTHING")
+        let done = sqlx::query("INSERT INTO clouds (id, owner, sha256, format, points, bbox, bytes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (owner, sha256) DO NOTHING")
             .bind(&row.id)
+            .bind(&row.owner)
             .bind(&row.sha256)
             .bind(&row.format)
             .bind(row.points)
@@ -127,7 +147,7 @@ impl Db {
             .execute(&self.pool)
             .await?;
         let stored = self
-            .cloud_by_sha(&row.sha256)
+            .cloud_by_sha(&row.owner, &row.sha256)
             .await?
             .ok_or(sqlx::Error::RowNotFound)?;
         Ok((stored, done.rows_affected() == 1))
@@ -200,10 +220,11 @@ impl Db {
             return Ok(false);
         }
         sqlx::query(
-            "INSERT INTO jobs (id, seq, cloud_id, init_job_id, request, params, state, created_at) \
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, 'queued', ?)",
+            "INSERT INTO jobs (id, owner, seq, cloud_id, init_job_id, request, params, state, created_at) \
+             VALUES (?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, 'queued', ?)",
         )
         .bind(&row.id)
+        .bind(&row.owner)
         .bind(&row.cloud_id)
         .bind(&row.init_job_id)
         .bind(&row.request)
@@ -220,17 +241,19 @@ impl Db {
         Ok(true)
     }
 
-    /// Newest first; `before` is the `seq` cursor of the previous page.
+    /// The owner's jobs, newest first; `before` is the `seq` cursor of the previous page.
     pub async fn list_jobs(
         &self,
+        owner: &str,
         state: Option<&str>,
         before: Option<i64>,
         limit: i64,
     ) -> Result<Vec<JobRow>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR seq < ?2) ORDER BY seq DESC LIMIT ?3")
+        sqlx::query_as("SELECT * FROM jobs WHERE owner = ?4 AND (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR seq < ?2) ORDER BY seq DESC LIMIT ?3")
             .bind(state)
             .bind(before)
             .bind(limit)
+            .bind(owner)
             .fetch_all(&self.pool)
             .await
     }
@@ -382,5 +405,71 @@ impl Db {
 
     pub async fn artifacts(&self, job_id: &str) -> Result<Vec<ArtifactRow>, sqlx::Error> {
         sqlx::query_as("SELECT name, path, sha256, bytes, content_type FROM artifacts WHERE job_id = ? ORDER BY name").bind(job_id).fetch_all(&self.pool).await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A database written before access control (only `0001_init.sql` applied) opens with
+    /// its clouds and jobs intact and owned by the anonymous owner, and then takes the same
+    /// bytes from a second owner.
+    #[tokio::test]
+    async fn a_database_from_before_owners_migrates_and_its_rows_become_anonymous() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cssm.sqlite");
+        let opts = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))
+            .unwrap()
+            .create_if_missing(true);
+        let pool = SqlitePool::connect_with(opts).await.unwrap();
+        let mut first = sqlx::migrate!("./migrations");
+        first.migrations = std::borrow::Cow::Owned(first.migrations[..1].to_vec());
+        first.run(&pool).await.unwrap();
+        sqlx::query("INSERT INTO clouds (id, sha256, format, points, bbox, bytes, created_at) VALUES ('c1', 'abc', 'ply', 4, '{}', 10, 't')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        sqlx::query("INSERT INTO jobs (id, seq, cloud_id, request, params, state, created_at) VALUES ('j1', 1, 'c1', '{}', '{}', 'succeeded', 't')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        pool.close().await;
+
+        let db = Db::open(&path).await.unwrap();
+        let c = db.cloud("c1").await.unwrap().unwrap();
+        assert_eq!((c.owner.as_str(), c.sha256.as_str()), ("anonymous", "abc"));
+        let j = db.job("j1").await.unwrap().unwrap();
+        assert_eq!(j.owner, "anonymous");
+        assert_eq!(
+            db.list_jobs("anonymous", None, None, 10)
+                .await
+                .unwrap()
+                .len(),
+            1
+        );
+        assert!(db
+            .list_jobs("someone", None, None, 10)
+            .await
+            .unwrap()
+            .is_empty());
+        let mut other = c.clone();
+        other.id = "c2".into();
+        other.owner = "someone".into();
+        let (stored, new) = db.insert_cloud(&other).await.unwrap();
+        assert!(new && stored.id == "c2");
+        assert_eq!(
+            db.cloud_by_sha("anonymous", "abc")
+                .await
+                .unwrap()
+                .unwrap()
+                .id,
+            "c1"
+        );
+        assert_eq!(db.delete_cloud("c1").await.unwrap(), Some(true));
+        assert!(
+            db.blob_in_use("abc").await.unwrap(),
+            "c2 still uses the blob"
+        );
     }
 }
