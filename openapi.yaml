@@ -34,6 +34,13 @@ info:
       `x-cssm-fallback-responses`. `HEAD` is served wherever `GET` is (same headers, no body).
     * Any operation may answer `500` (`InternalError`) when the server's database or disk
       fails, or a handler panics.
+    * An operation that writes (uploads, job creation, cancel, deletes) answers `507`
+      (`InsufficientStorage`, type `insufficient-storage`) when the data folder's disk is
+      full, its quota is used up or a file-size limit is reached, and `503`
+      (`StorageUnavailable`, type `storage-unavailable`) when the data folder is read-only,
+      not writable or missing; nothing is stored then, and the same request succeeds once
+      the space or the folder is back. A download answers `503` when its file is missing
+      from the data folder.
     * Every response carries `X-Request-Id`: the request's own `X-Request-Id` if it sent one,
       otherwise a fresh UUID.
     * Ids are UUIDv7 strings. Timestamps are RFC 3339 in UTC.
@@ -154,6 +161,10 @@ paths:
           $ref: '#/components/responses/UnprocessableContent'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
+        '507':
+          $ref: '#/components/responses/InsufficientStorage'
 
   /v1/clouds/{id}:
     parameters:
@@ -193,6 +204,10 @@ paths:
           $ref: '#/components/responses/Conflict'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
+        '507':
+          $ref: '#/components/responses/InsufficientStorage'
 
   /v1/jobs:
     post:
@@ -286,6 +301,8 @@ paths:
           $ref: '#/components/responses/TooManyRequests'
         '500':
           $ref: '#/components/responses/InternalError'
+        '507':
+          $ref: '#/components/responses/InsufficientStorage'
         '503':
           $ref: '#/components/responses/ServiceUnavailable'
     get:
@@ -396,6 +413,10 @@ paths:
           $ref: '#/components/responses/Conflict'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
+        '507':
+          $ref: '#/components/responses/InsufficientStorage'
 
   /v1/jobs/{id}/cancel:
     parameters:
@@ -424,6 +445,10 @@ paths:
           $ref: '#/components/responses/Conflict'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
+        '507':
+          $ref: '#/components/responses/InsufficientStorage'
 
   /v1/jobs/{id}/events:
     parameters:
@@ -553,6 +578,8 @@ paths:
           $ref: '#/components/responses/RangeNotSatisfiable'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
 
   /v1/jobs/{id}/mesh.ply:
     x-router-route: /v1/jobs/{id}/{name}
@@ -605,6 +632,8 @@ paths:
           $ref: '#/components/responses/RangeNotSatisfiable'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
 
   /v1/jobs/{id}/mesh.obj:
     x-router-route: /v1/jobs/{id}/{name}
@@ -656,6 +685,8 @@ paths:
           $ref: '#/components/responses/RangeNotSatisfiable'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
 
   /v1/jobs/{id}/report.json:
     x-router-route: /v1/jobs/{id}/{name}
@@ -707,6 +738,8 @@ paths:
           $ref: '#/components/responses/RangeNotSatisfiable'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
 
   /v1/jobs/{id}/report.svg:
     x-router-route: /v1/jobs/{id}/{name}
@@ -758,6 +791,8 @@ paths:
           $ref: '#/components/responses/RangeNotSatisfiable'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
 
   /v1/jobs/{id}/snapshots/{epoch}.glb:
     x-router-route: /v1/jobs/{id}/snapshots/{file}
@@ -804,6 +839,8 @@ paths:
           $ref: '#/components/responses/RangeNotSatisfiable'
         '500':
           $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
 
   /healthz:
     get:
@@ -833,7 +870,7 @@ paths:
       tags: [operations]
       operationId: readyz
       summary: Readiness
-      description: '`200` when the database answers, the job dispatcher runs and the server is not shutting down; `503` (same body) otherwise.'
+      description: '`200` when the database answers, the job dispatcher runs, the data folder takes a small durable write (`storage`) and the server is not shutting down; `503` (same body) otherwise.'
       responses:
         '200':
           description: Ready.
@@ -844,7 +881,7 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Readiness'
-              example: {database: true, workers: true, shutting_down: false}
+              example: {database: true, workers: true, storage: true, shutting_down: false}
         '503':
           description: Not ready. Not a problem document; the body says which check failed.
           headers:
@@ -854,7 +891,7 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Readiness'
-              example: {database: true, workers: true, shutting_down: true}
+              example: {database: true, workers: true, storage: true, shutting_down: true}
         '500':
           $ref: '#/components/responses/InternalError'
 
@@ -1158,7 +1195,7 @@ components:
                   type: {const: 'https://cssm.dev/problems/queue-full'}
                   limit: {const: queue_capacity}
     ServiceUnavailable:
-      description: The server is shutting down and takes no new jobs (type `unavailable`).
+      description: The server is shutting down and takes no new jobs (type `unavailable`), or its data folder cannot be written (type `storage-unavailable`).
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
@@ -1169,7 +1206,35 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 503}
-                  type: {const: 'https://cssm.dev/problems/unavailable'}
+                  type: {enum: ['https://cssm.dev/problems/unavailable', 'https://cssm.dev/problems/storage-unavailable']}
+    StorageUnavailable:
+      description: The data folder is read-only, not writable or missing (type `storage-unavailable`); nothing was stored. Retry once an operator has fixed the folder.
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 503}
+                  type: {const: 'https://cssm.dev/problems/storage-unavailable'}
+          example: {type: 'https://cssm.dev/problems/storage-unavailable', title: Service Unavailable, status: 503, detail: "the server's data folder cannot be written; try again later"}
+    InsufficientStorage:
+      description: The data folder's disk is full, its quota used up, or a file-size limit reached (type `insufficient-storage`); nothing was stored. The same request succeeds once space returns.
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - properties:
+                  status: {const: 507}
+                  type: {const: 'https://cssm.dev/problems/insufficient-storage'}
+          example: {type: 'https://cssm.dev/problems/insufficient-storage', title: Insufficient Storage, status: 507, detail: "the server's data folder is out of space; try again later"}
     InternalError:
       description: A failure of the server's database or disk, or a bug (type `internal`); the detail is generic, the log has the cause.
       headers:
@@ -1439,7 +1504,11 @@ components:
     JobError:
       description: |
         Why a job failed, as a problem document: `status` is 422 when the job's input or
-        parameters were at fault and 500 when the server was.
+        parameters were at fault and 500 when the server was; 507 (type
+        `insufficient-storage`) when a snapshot or a result could not be written for lack of
+        space, 503 (type `storage-unavailable`) when the data folder could not be written at
+        all. A job never succeeds without all its artifacts: it fails, its unlisted files are
+        removed, and the same job can be submitted again once space returns.
       type: object
       required: [type, title, status, detail]
       additionalProperties: false
@@ -1448,7 +1517,7 @@ components:
           type: string
           pattern: '^https://cssm\.dev/problems/[a-z0-9-]+$'
         title: {type: string}
-        status: {type: integer, enum: [422, 500]}
+        status: {type: integer, enum: [422, 500, 503, 507]}
         detail: {type: string}
 
     Timing:
@@ -1484,7 +1553,7 @@ components:
         self_intersecting_pairs: {type: integer, minimum: 0}
         timing: {$ref: '#/components/schemas/Timing'}
         snapshot_error:
-          description: Present when a snapshot could not be written (the job still succeeded).
+          description: Present when a snapshot could not be encoded (the job still succeeded); a snapshot that cannot be stored fails the job instead (`JobError`, 507 or 503).
           type: string
 
     ArtifactName:
@@ -1634,11 +1703,14 @@ components:
 
     Readiness:
       type: object
-      required: [database, workers, shutting_down]
+      required: [database, workers, storage, shutting_down]
       additionalProperties: false
       properties:
         database: {type: boolean}
         workers: {type: boolean}
+        storage:
+          description: The data folder took a 4 KiB write with fsync just now (false when the disk is full, read-only or gone).
+          type: boolean
         shutting_down: {type: boolean}
 
     Report:

@@ -38,6 +38,18 @@ const METHODS: [&str; 8] = [
 /// shutdown began, which the server no longer accepts.
 const NOT_EXERCISED: &[(&str, &str, &str)] = &[("/readyz", "get", "503")];
 
+/// The `507` / `503` of a full or unwritable data folder: `tests/faults.rs` provokes them on a
+/// real full or read-only file system, and checks them against the same response objects.
+fn is_storage_fault(response: &Value) -> bool {
+    matches!(
+        response["$ref"].as_str(),
+        Some(
+            "#/components/responses/InsufficientStorage"
+                | "#/components/responses/StorageUnavailable"
+        )
+    )
+}
+
 // ---------------------------------------------------------------- the server
 
 // ---------------------------------------------------------------- the contract
@@ -1246,7 +1258,9 @@ async fn the_running_server_matches_openapi_yaml() {
         .into_iter()
         .filter(|t| !seen.contains(t))
         .filter(|(p, m, code)| {
-            code != "500" && !NOT_EXERCISED.contains(&(p.as_str(), m.as_str(), code.as_str()))
+            code != "500"
+                && !is_storage_fault(&k.doc["paths"][p][m]["responses"][code])
+                && !NOT_EXERCISED.contains(&(p.as_str(), m.as_str(), code.as_str()))
         })
         .collect();
     assert!(

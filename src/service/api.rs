@@ -137,16 +137,13 @@ pub async fn delete_cloud(
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
     let row = find_cloud(&state, &id).await?;
-    match state.jobs.db.delete_cloud(&id).await? {
+    match super::upload::delete_cloud(&state, &row).await? {
         None => Err(Problem::not_found("cloud", &id)),
         Some(false) => Err(Problem::conflict(
             "cloud-in-use",
             "a queued or running job uses this cloud",
         )),
-        Some(true) => {
-            let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
-            Ok(StatusCode::NO_CONTENT)
-        }
+        Some(true) => Ok(StatusCode::NO_CONTENT),
     }
 }
 
@@ -414,9 +411,7 @@ pub async fn create_job(
         };
         if outcome.is_err() {
             if let Some((row, true)) = &cloud {
-                if state.jobs.db.delete_cloud(&row.id).await.ok().flatten() == Some(true) {
-                    let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
-                }
+                let _ = super::upload::delete_cloud(&state, row).await;
             }
         }
         return outcome;
@@ -832,10 +827,11 @@ pub async fn healthz() -> Json<Value> {
 pub async fn readyz(State(state): State<AppState>) -> Response {
     let db = state.jobs.db.ping().await;
     let workers = state.jobs.is_alive();
+    let storage = state.jobs.storage_writable().await;
     let body = Json(
-        json!({"database": db, "workers": workers, "shutting_down": state.is_shutting_down()}),
+        json!({"database": db, "workers": workers, "storage": storage, "shutting_down": state.is_shutting_down()}),
     );
-    let ok = db && workers && !state.is_shutting_down();
+    let ok = db && workers && storage && !state.is_shutting_down();
     (
         if ok {
             StatusCode::OK

@@ -383,4 +383,95 @@ impl Db {
     pub async fn artifacts(&self, job_id: &str) -> Result<Vec<ArtifactRow>, sqlx::Error> {
         sqlx::query_as("SELECT name, path, sha256, bytes, content_type FROM artifacts WHERE job_id = ? ORDER BY name").bind(job_id).fetch_all(&self.pool).await
     }
+
+    // ---- the end of a job, and the start-up sweep ----
+
+    /// Ends a running job in one transaction: its artifact rows, its new state and its
+    /// terminal `state` event (`event`), so that a job is never finished without them.
+    /// Returns the event's id, or `None` when the job was no longer running.
+    pub async fn finish_job(
+        &self,
+        id: &str,
+        to: &str,
+        error: Option<&str>,
+        result: Option<&str>,
+        artifacts: &[ArtifactRow],
+        event: &str,
+    ) -> Result<Option<i64>, sqlx::Error> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let done = sqlx::query(
+            "UPDATE jobs SET state = ?, error = COALESCE(?, error), result = COALESCE(?, result), finished_at = ?, version = version + 1 \
+             WHERE id = ? AND state = 'running'",
+        )
+        .bind(to)
+        .bind(error)
+        .bind(result)
+        .bind(now())
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() != 1 {
+            return Ok(None);
+        }
+        for a in artifacts {
+            sqlx::query("INSERT OR REPLACE INTO artifacts (job_id, name, path, sha256, bytes, content_type) VALUES (?, ?, ?, ?, ?, ?)")
+                .bind(id)
+                .bind(&a.name)
+                .bind(&a.path)
+                .bind(&a.sha256)
+                .bind(a.bytes)
+                .bind(&a.content_type)
+                .execute(&mut *tx)
+                .await?;
+        }
+        let (seq,): (i64,) = sqlx::query_as(
+            "INSERT INTO job_events (job_id, seq, kind, data) VALUES (?1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = ?1), 'state', ?2) RETURNING seq",
+        )
+        .bind(id)
+        .bind(event)
+        .fetch_one(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Some(seq))
+    }
+
+    /// The files the rows name: every cloud's SHA-256, and each job's state and artifact
+    /// names (what [`super::store::Store::sweep`] keeps).
+    pub async fn files_in_use(
+        &self,
+    ) -> Result<
+        (
+            std::collections::HashSet<String>,
+            std::collections::HashMap<String, super::store::JobFiles>,
+        ),
+        sqlx::Error,
+    > {
+        let shas: Vec<(String,)> = sqlx::query_as("SELECT sha256 FROM clouds")
+            .fetch_all(&self.pool)
+            .await?;
+        let states: Vec<(String, String)> = sqlx::query_as("SELECT id, state FROM jobs")
+            .fetch_all(&self.pool)
+            .await?;
+        let names: Vec<(String, String)> = sqlx::query_as("SELECT job_id, name FROM artifacts")
+            .fetch_all(&self.pool)
+            .await?;
+        let mut jobs: std::collections::HashMap<String, super::store::JobFiles> = states
+            .into_iter()
+            .map(|(id, state)| {
+                (
+                    id,
+                    super::store::JobFiles {
+                        state,
+                        ..Default::default()
+                    },
+                )
+            })
+            .collect();
+        for (job, name) in names {
+            if let Some(j) = jobs.get_mut(&job) {
+                j.artifacts.insert(name);
+            }
+        }
+        Ok((shas.into_iter().map(|r| r.0).collect(), jobs))
+    }
 }

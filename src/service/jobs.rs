@@ -12,6 +12,16 @@
 //! Durability: every epoch the worker writes `checkpoint.bin` atomically. A job found
 //! `running` at start-up (a crash) or interrupted by a shutdown goes back to `queued` and
 //! resumes from its checkpoint, which the training makes bit-identical to an uninterrupted run.
+//! A job ends in one transaction (its artifact rows, its state, its terminal event), after
+//! every artifact file is complete; files a crash left without rows are swept at start-up.
+//!
+//! Storage faults: a checkpoint that cannot be written is skipped (it only shortens a resume;
+//! the previous one stays whole). A snapshot or final artifact that cannot be written for
+//! lack of space fails the job with an `insufficient-storage` error (status 507; 503
+//! `storage-unavailable` for an unwritable folder), its unlisted files removed: a job never
+//! succeeds without all its artifacts, and a client resubmits once space returns. A job whose
+//! end cannot be recorded (the database's disk is full) stays `running` while the sink retries
+//! every few seconds, so it reaches its terminal state when space returns.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -25,6 +35,7 @@ use tokio::sync::{mpsc, Notify};
 
 use super::db::{ArtifactRow, CloudRow, Db, JobRow};
 use super::hub::{Hub, JobEvent};
+use super::problem::StorageFault;
 use super::store::Store;
 use crate::engine::reconstruct::{Event, Params, ReconstructError, Start};
 use crate::engine::train::{Checkpoint, TrainError};
@@ -104,6 +115,14 @@ impl Jobs {
             .num_threads(threads)
             .thread_name(|i| format!("cssm-worker-{i}"))
             .build()?;
+        let (shas, files) = db.files_in_use().await?;
+        let swept = store.sweep(&shas, &files)?;
+        if swept != Default::default() {
+            tracing::warn!(
+                ?swept,
+                "removed files an interrupted write or delete left without rows"
+            );
+        }
         let (tx, rx) = mpsc::unbounded_channel();
         let jobs = Arc::new(Jobs {
             db,
@@ -126,6 +145,19 @@ impl Jobs {
         tokio::spawn(Jobs::sink(jobs.clone(), rx));
         tokio::spawn(Jobs::dispatch(jobs.clone()));
         Ok(jobs)
+    }
+
+    /// Whether the data folder takes a small durable write now (for `/readyz`).
+    pub async fn storage_writable(&self) -> bool {
+        let store = self.store.clone();
+        match tokio::task::spawn_blocking(move || store.probe_writable()).await {
+            Ok(Ok(())) => true,
+            Ok(Err(e)) => {
+                tracing::warn!(error = %e, "the data folder cannot be written");
+                false
+            }
+            Err(_) => false,
+        }
     }
 
     pub fn is_alive(&self) -> bool {
@@ -266,6 +298,8 @@ impl Jobs {
         let fail = |kind: &str, detail: String| {
             let status = match kind {
                 "internal" | "storage" => 500,
+                "insufficient-storage" => 507,
+                "storage-unavailable" => 503,
                 _ => 422,
             };
             Msg::Failed(json!({
@@ -279,9 +313,17 @@ impl Jobs {
             Ok(p) => p,
             Err(e) => return fail("internal", format!("stored parameters unreadable: {e}")),
         };
+        // A write of ours that failed: its kind names the fault (507 / 503 / 500).
+        let storage_kind = |e: &std::io::Error| match StorageFault::of_io(e) {
+            Some(f) => f.kind_and_status().0,
+            None => "storage",
+        };
         let dir = self.store.job_dir(&job.id);
         if let Err(e) = std::fs::create_dir_all(&dir) {
-            return fail("storage", format!("cannot create the job folder: {e}"));
+            return fail(
+                storage_kind(&e),
+                format!("cannot create the job folder: {e}"),
+            );
         }
         let cloud = match cloud {
             Some(c) => c,
@@ -322,6 +364,8 @@ impl Jobs {
 
         let began = Instant::now();
         let mut snapshot_err = None;
+        // A snapshot that could not be stored: the job stops and fails (see the module doc).
+        let mut snapshot_io_err: Option<std::io::Error> = None;
         // Built once for the snapshots' triangles and sphere map.
         let dome = crate::engine::dome::Dome::new(params.frequency);
         let mut last_refine = Instant::now();
@@ -364,20 +408,25 @@ impl Jobs {
                     crate::engine::reconstruct::Stage::Measuring => "measuring",
                 })),
                 Event::Snapshot { epoch, weights } => {
+                    if snapshot_io_err.is_some() {
+                        return;
+                    }
                     let mesh = report::snapshot_mesh(&dome, &weights, json!({"epoch": epoch}));
-                    match write::glb_bytes(&mesh)
-                        .map_err(|e| e.to_string())
-                        .and_then(|b| {
-                            self.put(
-                                &dir,
-                                &format!("snapshots/{epoch}.glb"),
-                                "model/gltf-binary",
-                                &b,
-                            )
-                            .map_err(|e| e.to_string())
-                        }) {
-                        Ok(artifact) => send(Msg::Snapshot { epoch, artifact }),
-                        Err(e) => snapshot_err = Some(e),
+                    match write::glb_bytes(&mesh) {
+                        Err(e) => snapshot_err = Some(e.to_string()),
+                        Ok(b) => match self.put(
+                            &dir,
+                            &format!("snapshots/{epoch}.glb"),
+                            "model/gltf-binary",
+                            &b,
+                        ) {
+                            Ok(artifact) => send(Msg::Snapshot { epoch, artifact }),
+                            Err(e) => {
+                                tracing::warn!(job = %job.id, error = %e, "cannot write a snapshot; the job stops");
+                                snapshot_io_err = Some(e);
+                                control.cancel.store(true, Ordering::SeqCst);
+                            }
+                        },
                     }
                 }
                 Event::Checkpoint(ck) => {
@@ -390,6 +439,9 @@ impl Jobs {
                 }
             },
         );
+        if let Some(e) = snapshot_io_err {
+            return fail(storage_kind(&e), format!("cannot write a snapshot: {e}"));
+        }
         match result {
             Ok(rec) => {
                 self.counters.points_processed.fetch_add(
@@ -398,7 +450,6 @@ impl Jobs {
                 );
                 match self.write_artifacts(&dir, &params, job, &cloud, &rec) {
                     Ok(artifacts) => {
-                        let _ = std::fs::remove_file(&checkpoint_path);
                         let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
                         summary["timing"] = json!(rec.timing);
                         if let Some(e) = snapshot_err {
@@ -406,7 +457,17 @@ impl Jobs {
                         }
                         Msg::Succeeded { artifacts, summary }
                     }
-                    Err(e) => fail("storage", format!("cannot write the results: {e}")),
+                    Err(e) => {
+                        // Nothing of a failed job's results stays (none of them has a row).
+                        for name in ARTIFACT_FILES.iter().chain(["weights.bin"].iter()) {
+                            let _ = std::fs::remove_file(dir.join(name));
+                        }
+                        let kind = match e.downcast_ref::<std::io::Error>() {
+                            Some(io) => storage_kind(io),
+                            None => "storage",
+                        };
+                        fail(kind, format!("cannot write the results: {e}"))
+                    }
                 }
             }
             Err(ReconstructError::Train(TrainError::Cancelled))
@@ -437,6 +498,8 @@ impl Jobs {
         })
     }
 
+    /// Writes the final artifacts (each atomically, see [`Store::persist`]) and returns
+    /// their rows, in [`ARTIFACT_FILES`] order.
     fn write_artifacts(
         &self,
         dir: &Path,
@@ -486,6 +549,9 @@ impl Jobs {
     async fn sink(self: Arc<Jobs>, mut rx: mpsc::UnboundedReceiver<(String, Msg)>) {
         let mut last_progress: HashMap<String, Value> = HashMap::new();
         while let Some((id, msg)) = rx.recv().await {
+            if matches!(msg, Msg::Succeeded { .. } | Msg::Failed(_) | Msg::Cancelled) {
+                last_progress.remove(&id);
+            }
             match msg {
                 Msg::Progress(p) => {
                     let _ = self.db.set_progress(&id, &p.to_string()).await;
@@ -522,27 +588,23 @@ impl Jobs {
                     }
                 }
                 Msg::Succeeded { artifacts, summary } => {
-                    let mut ok = true;
-                    for a in &artifacts {
-                        ok &= self.db.insert_artifact(&id, a).await.is_ok();
-                    }
-                    let (state, err) = if ok {
-                        ("succeeded", None)
-                    } else {
-                        ("failed", Some(json!({"type": "https://cssm.dev/problems/storage", "title": "Job failed", "status": 500, "detail": "cannot record the artifacts"}).to_string()))
-                    };
-                    self.finish(&id, state, err.as_deref(), Some(&summary.to_string()))
-                        .await;
-                    last_progress.remove(&id);
+                    let me = self.clone();
+                    tokio::spawn(async move {
+                        me.finish(&id, "succeeded", None, Some(summary), artifacts)
+                            .await
+                    });
                 }
                 Msg::Failed(problem) => {
-                    self.finish(&id, "failed", Some(&problem.to_string()), None)
-                        .await;
-                    last_progress.remove(&id);
+                    let me = self.clone();
+                    tokio::spawn(async move {
+                        me.finish(&id, "failed", Some(problem), None, vec![]).await
+                    });
                 }
                 Msg::Cancelled => {
-                    self.finish(&id, "cancelled", None, None).await;
-                    last_progress.remove(&id);
+                    let me = self.clone();
+                    tokio::spawn(
+                        async move { me.finish(&id, "cancelled", None, None, vec![]).await },
+                    );
                 }
                 Msg::Interrupted => {
                     let _ = self
@@ -556,28 +618,69 @@ impl Jobs {
         }
     }
 
-    async fn finish(&self, id: &str, state: &str, error: Option<&str>, result: Option<&str>) {
-        match self
-            .db
-            .transition(id, &["running"], state, error, result)
-            .await
-        {
-            Ok(true) => {
-                let mut data = json!({"state": state});
-                if let Some(r) = result {
-                    data["result"] = serde_json::from_str(r).unwrap_or(Value::Null);
+    /// Records the end of a job (its artifacts, state and terminal event, in one
+    /// transaction), retrying while the database cannot be written; then frees its worker.
+    async fn finish(
+        &self,
+        id: &str,
+        state: &str,
+        error: Option<Value>,
+        result: Option<Value>,
+        artifacts: Vec<ArtifactRow>,
+    ) {
+        let mut data = json!({"state": state});
+        if let Some(r) = &result {
+            data["result"] = r.clone();
+        }
+        if let Some(e) = &error {
+            data["error"] = e.clone();
+        }
+        let (error, result, data) = (
+            error.map(|e| e.to_string()),
+            result.map(|r| r.to_string()),
+            data.to_string(),
+        );
+        let mut backoff = Duration::from_millis(250);
+        loop {
+            match self
+                .db
+                .finish_job(
+                    id,
+                    state,
+                    error.as_deref(),
+                    result.as_deref(),
+                    &artifacts,
+                    &data,
+                )
+                .await
+            {
+                Ok(Some(seq)) => {
+                    self.hub.publish(
+                        id,
+                        JobEvent {
+                            seq,
+                            kind: "state".into(),
+                            data,
+                        },
+                    );
+                    // The checkpoint has served its purpose once the end is recorded.
+                    let _ = std::fs::remove_file(self.store.job_dir(id).join("checkpoint.bin"));
+                    if let Ok(Some(job)) = self.db.job(id).await {
+                        self.record_duration(&job);
+                    }
+                    tracing::info!(job = %id, state, "job finished");
+                    break;
                 }
-                if let Some(e) = error {
-                    data["error"] = serde_json::from_str(e).unwrap_or(Value::Null);
+                Ok(None) => {
+                    tracing::warn!(job = %id, state, "job was no longer running");
+                    break;
                 }
-                self.emit(id, "state", data).await;
-                if let Ok(Some(job)) = self.db.job(id).await {
-                    self.record_duration(&job);
+                Err(e) => {
+                    tracing::error!(job = %id, error = %e, retry_in_s = backoff.as_secs_f64(), "cannot record the end of a job; retrying");
+                    tokio::time::sleep(backoff).await;
+                    backoff = (backoff * 2).min(Duration::from_secs(5));
                 }
-                tracing::info!(job = %id, state, "job finished");
             }
-            Ok(false) => tracing::warn!(job = %id, state, "job was no longer running"),
-            Err(e) => tracing::error!(job = %id, error = %e, "cannot record the end of a job"),
         }
         self.release(id);
     }
@@ -607,6 +710,15 @@ impl Jobs {
         }
     }
 }
+
+/// The files every succeeded job has, besides its snapshots and `weights.bin`.
+const ARTIFACT_FILES: [&str; 5] = [
+    "mesh.glb",
+    "mesh.ply",
+    "mesh.obj",
+    "report.json",
+    "report.svg",
+];
 
 // ---- binary blobs of points and checkpoints (little-endian f64) ----
 

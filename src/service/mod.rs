@@ -109,6 +109,7 @@ pub fn init_logging(json: bool) {
 /// Runs the service until SIGTERM or SIGINT.
 pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     init_logging(args.log_json);
+    store::ignore_file_size_signal();
     let store = store::Store::open(&args.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
     let db = db::Db::open(&store.database_path()).await?;

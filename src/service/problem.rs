@@ -185,14 +185,81 @@ pub async fn problemize(resp: Response) -> Response {
     out
 }
 
+/// What a failed write says about the data folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StorageFault {
+    /// No space left, quota exceeded, or the file-size limit reached (ENOSPC, EDQUOT, EFBIG):
+    /// `507`, and the same request may succeed once space returns.
+    Full,
+    /// The folder cannot be written at all (EROFS, EACCES, EPERM) or is missing (ENOENT):
+    /// `503` until an operator fixes it.
+    Unavailable,
+}
+
+impl StorageFault {
+    /// The fault an I/O error means, or `None` for any other failure (a bug, a bad disk).
+    pub fn of_io(e: &std::io::Error) -> Option<StorageFault> {
+        use std::io::ErrorKind::*;
+        match e.kind() {
+            StorageFull | QuotaExceeded | FileTooLarge => Some(StorageFault::Full),
+            ReadOnlyFilesystem | PermissionDenied | NotFound => Some(StorageFault::Unavailable),
+            _ => None,
+        }
+    }
+
+    /// The fault an SQLite error means: `SQLITE_FULL` (13) is a full disk; `SQLITE_READONLY`
+    /// (8) and `SQLITE_CANTOPEN` (14) an unwritable folder. Extended codes keep the primary
+    /// code in their low byte.
+    pub fn of_sqlx(e: &sqlx::Error) -> Option<StorageFault> {
+        match e {
+            sqlx::Error::Io(io) => StorageFault::of_io(io),
+            sqlx::Error::Database(db) => {
+                let code: i64 = db.code()?.parse().ok()?;
+                match code & 0xff {
+                    13 => Some(StorageFault::Full),
+                    8 | 14 => Some(StorageFault::Unavailable),
+                    _ => None,
+                }
+            }
+            _ => None,
+        }
+    }
+
+    /// The problem `type` kind and HTTP status of this fault.
+    pub fn kind_and_status(self) -> (&'static str, StatusCode) {
+        match self {
+            StorageFault::Full => ("insufficient-storage", StatusCode::INSUFFICIENT_STORAGE),
+            StorageFault::Unavailable => ("storage-unavailable", StatusCode::SERVICE_UNAVAILABLE),
+        }
+    }
+
+    fn problem(self, what: &str, cause: &dyn std::fmt::Display) -> Problem {
+        tracing::warn!(error = %cause, fault = ?self, "{what} failed: the data folder cannot take the write");
+        let (kind, status) = self.kind_and_status();
+        let detail = match self {
+            StorageFault::Full => "the server's data folder is out of space; try again later",
+            StorageFault::Unavailable => {
+                "the server's data folder cannot be written; try again later"
+            }
+        };
+        Problem::new(status, kind, detail)
+    }
+}
+
 impl From<sqlx::Error> for Problem {
     fn from(e: sqlx::Error) -> Problem {
-        Problem::internal(format!("database: {e}"))
+        match StorageFault::of_sqlx(&e) {
+            Some(f) => f.problem("database", &e),
+            None => Problem::internal(format!("database: {e}")),
+        }
     }
 }
 
 impl From<std::io::Error> for Problem {
     fn from(e: std::io::Error) -> Problem {
-        Problem::internal(format!("storage: {e}"))
+        match StorageFault::of_io(&e) {
+            Some(f) => f.problem("storage", &e),
+            None => Problem::internal(format!("storage: {e}")),
+        }
     }
 }

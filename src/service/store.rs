@@ -7,15 +7,43 @@
 //! data/jobs/<id>/…            artifacts, checkpoint and weights of one job
 //! data/tmp/                   uploads and writes in progress (emptied at start-up)
 //! ```
+//!
+//! A file gets its database row only after its rename, so a crash at any point leaves at
+//! worst a file without a row; [`Store::sweep`] removes those at start-up, before the server
+//! answers anything. A write that fails (a full disk, a read-only folder) leaves nothing
+//! behind: the temporary file is deleted when it is dropped.
 
+use std::collections::{HashMap, HashSet};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use sha2::{Digest, Sha256};
+
+/// What the database says a job may keep in its folder (for [`Store::sweep`]).
+#[derive(Debug, Default)]
+pub struct JobFiles {
+    /// The job's state.
+    pub state: String,
+    /// Names of its artifact rows (`mesh.glb`, `snapshots/3.glb`, …).
+    pub artifacts: HashSet<String>,
+}
+
+/// What [`Store::sweep`] removed.
+#[derive(Debug, Default, PartialEq, Eq)]
+pub struct Swept {
+    pub clouds: usize,
+    pub job_files: usize,
+    pub job_dirs: usize,
+}
 
 #[derive(Debug, Clone)]
 pub struct Store {
     root: PathBuf,
+    /// Held while a cloud's file and row change together (upload: check, rename, insert;
+    /// delete: row, then file), so that a delete and an upload of the same bytes cannot
+    /// interleave into a row without its file.
+    clouds: Arc<tokio::sync::Mutex<()>>,
 }
 
 impl Store {
@@ -29,7 +57,58 @@ impl Store {
         }
         Ok(Store {
             root: root.to_path_buf(),
+            clouds: Arc::new(tokio::sync::Mutex::new(())),
         })
+    }
+
+    /// The lock of cloud files and rows (see the field).
+    pub async fn lock_clouds(&self) -> tokio::sync::MutexGuard<'_, ()> {
+        self.clouds.lock().await
+    }
+
+    /// Removes what no row names: cloud files without a cloud, folders of jobs that do not
+    /// exist, and inside a job's folder every file that is not one of its artifacts, except
+    /// `checkpoint.bin` of a job that will run again and `weights.bin` of a succeeded job
+    /// (the start of jobs with `init_job_id`). Run at start-up, before serving.
+    pub fn sweep(
+        &self,
+        cloud_shas: &HashSet<String>,
+        jobs: &HashMap<String, JobFiles>,
+    ) -> std::io::Result<Swept> {
+        let mut swept = Swept::default();
+        for entry in std::fs::read_dir(self.root.join("clouds"))? {
+            let entry = entry?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if !cloud_shas.contains(&name) {
+                remove_any(&entry.path())?;
+                swept.clouds += 1;
+            }
+        }
+        for entry in std::fs::read_dir(self.root.join("jobs"))? {
+            let entry = entry?;
+            let id = entry.file_name().to_string_lossy().into_owned();
+            let Some(job) = jobs.get(&id) else {
+                remove_any(&entry.path())?;
+                swept.job_dirs += 1;
+                continue;
+            };
+            let keep = |rel: &str| {
+                job.artifacts.contains(rel)
+                    || (rel == "checkpoint.bin"
+                        && matches!(job.state.as_str(), "queued" | "running"))
+                    || (rel == "weights.bin" && job.state == "succeeded")
+            };
+            swept.job_files += sweep_dir(&entry.path(), "", &keep)?;
+        }
+        Ok(swept)
+    }
+
+    /// Checks that the data folder takes a small durable write (for `/readyz`).
+    pub fn probe_writable(&self) -> std::io::Result<()> {
+        let mut tmp = self.temp_file()?;
+        tmp.write_all(&[0u8; 4096])?;
+        tmp.as_file().sync_all()?;
+        tmp.close()
     }
 
     pub fn root(&self) -> &Path {
@@ -57,7 +136,10 @@ impl Store {
     pub fn persist(&self, tmp: tempfile::NamedTempFile, dest: &Path) -> std::io::Result<()> {
         tmp.as_file().sync_all()?;
         if let Some(dir) = dest.parent() {
-            std::fs::create_dir_all(dir)?;
+            if !dir.is_dir() {
+                std::fs::create_dir_all(dir)?;
+                sync_dir(dir.parent().unwrap_or(&self.root))?;
+            }
         }
         tmp.persist(dest).map_err(|e| e.error)?;
         sync_dir(dest.parent().unwrap_or(&self.root))
@@ -69,6 +151,42 @@ impl Store {
         tmp.write_all(bytes)?;
         self.persist(tmp, dest)?;
         Ok(sha256_hex(bytes))
+    }
+}
+
+/// Removes every file under `dir` whose path relative to the job folder `keep` rejects;
+/// returns how many.
+fn sweep_dir(dir: &Path, prefix: &str, keep: &dyn Fn(&str) -> bool) -> std::io::Result<usize> {
+    let mut removed = 0;
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        let rel = format!("{prefix}{}", entry.file_name().to_string_lossy());
+        if entry.file_type()?.is_dir() {
+            removed += sweep_dir(&entry.path(), &format!("{rel}/"), keep)?;
+        } else if !keep(&rel) {
+            std::fs::remove_file(entry.path())?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
+fn remove_any(path: &Path) -> std::io::Result<()> {
+    if path.is_dir() {
+        std::fs::remove_dir_all(path)
+    } else {
+        std::fs::remove_file(path)
+    }
+}
+
+/// A file-size limit (`RLIMIT_FSIZE`) makes a write past it raise SIGXFSZ, whose default
+/// action kills the process; ignored, the write fails with EFBIG instead, which the service
+/// answers like a full disk. Called once at start-up.
+pub fn ignore_file_size_signal() {
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN touches no memory of ours.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
 }
 

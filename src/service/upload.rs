@@ -65,7 +65,14 @@ where
     E: std::fmt::Display,
 {
     let limit = state.config.max_upload_bytes;
-    let mut tmp = state.jobs.store.temp_file()?;
+    let store = state.jobs.store.clone();
+    // A write that fails (full disk, unwritable folder) does not end the request at once:
+    // the rest of the body is read and dropped (still held to the limit) so that the client
+    // gets its 507 / 503 instead of a connection reset mid-send.
+    let (mut tmp, mut write_err) = match store.temp_file() {
+        Ok(t) => (Some(t), None),
+        Err(e) => (None, Some(e)),
+    };
     let mut hasher = Sha256::new();
     let mut size: u64 = 0;
     while let Some(chunk) = body.next().await {
@@ -88,8 +95,17 @@ where
             ));
         }
         hasher.update(&chunk);
-        tmp.write_all(&chunk)?;
+        if let Some(file) = tmp.as_mut() {
+            if let Err(e) = file.write_all(&chunk) {
+                write_err = Some(e);
+                tmp = None; // deletes the partial file now, freeing its space
+            }
+        }
     }
+    if let Some(e) = write_err {
+        return Err(e.into());
+    }
+    let tmp = tmp.expect("a temporary file when no write failed");
     if size == 0 {
         return Err(Problem::new(
             axum::http::StatusCode::UNPROCESSABLE_ENTITY,
@@ -102,10 +118,8 @@ where
         return Ok((existing, false));
     }
     let max_points = state.config.max_points;
-    let store = state.jobs.store.clone();
-    let dest = store.cloud_path(&sha);
-    let parsed =
-        tokio::task::spawn_blocking(move || -> ApiResult<(usize, [f64; 3], [f64; 3], Format)> {
+    let parsed = tokio::task::spawn_blocking(
+        move || -> ApiResult<(usize, [f64; 3], [f64; 3], Format, _)> {
             let bytes = std::fs::read(tmp.path())?;
             let (cloud, fmt) =
                 read::read_cloud(&bytes, format).map_err(|e| Problem::unreadable_cloud(&e))?;
@@ -121,12 +135,23 @@ where
                 .with_limit("max_points"));
             }
             let (lo, hi) = crate::engine::measures::bbox(&cloud.points);
-            store.persist(tmp, &dest)?;
-            Ok((cloud.points.len(), lo.to_array(), hi.to_array(), fmt))
-        })
+            Ok((cloud.points.len(), lo.to_array(), hi.to_array(), fmt, tmp))
+        },
+    )
+    .await
+    .map_err(Problem::internal)??;
+    let (points, lo, hi, fmt, tmp) = parsed;
+    // The file is renamed into place and its row inserted under the clouds lock, so that a
+    // concurrent delete of the same bytes cannot remove the file under the new row.
+    let _clouds = store.lock_clouds().await;
+    if let Some(existing) = state.jobs.db.cloud_by_sha(&sha).await? {
+        return Ok((existing, false));
+    }
+    let dest = store.cloud_path(&sha);
+    let persisting = store.clone();
+    tokio::task::spawn_blocking(move || persisting.persist(tmp, &dest))
         .await
         .map_err(Problem::internal)??;
-    let (points, lo, hi, fmt) = parsed;
     let row = CloudRow {
         id: uuid::Uuid::now_v7().to_string(),
         sha256: sha,
@@ -137,4 +162,17 @@ where
         created_at: now(),
     };
     Ok(state.jobs.db.insert_cloud(&row).await?)
+}
+
+/// Deletes a cloud's row and then its file (under the clouds lock, see [`store_cloud`]):
+/// `Ok(None)` when unknown, `Ok(Some(false))` when a queued or running job uses it.
+pub async fn delete_cloud(state: &AppState, row: &CloudRow) -> ApiResult<Option<bool>> {
+    let store = &state.jobs.store;
+    let _clouds = store.lock_clouds().await;
+    let outcome = state.jobs.db.delete_cloud(&row.id).await?;
+    if outcome == Some(true) {
+        // A failure here leaves a file without a row, which the next start-up removes.
+        let _ = std::fs::remove_file(store.cloud_path(&row.sha256));
+    }
+    Ok(outcome)
 }
