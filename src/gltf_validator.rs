@@ -90,3 +90,44 @@ pub fn assert_valid(path: &Path) -> Value {
     );
     report
 }
+
+/// Runs the validator once on many files (one `node` start); returns each file's error count
+/// and summary, or an error when the validator cannot run or a file cannot be read.
+pub fn validate_all(paths: &[PathBuf]) -> Result<Vec<(PathBuf, Value)>, String> {
+    if paths.is_empty() {
+        return Ok(Vec::new());
+    }
+    ensure_installed()?;
+    let out = Command::new("node")
+        .arg(tool_dir().join("validate.mjs"))
+        .args(paths)
+        .output()
+        .map_err(|e| format!("cannot run node ({e}): install Node.js (>= 16)"))?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let reports: Vec<Value> = stdout
+        .lines()
+        .map(|l| {
+            serde_json::from_str(l).map_err(|e| format!("unreadable validator output ({e}): {l}"))
+        })
+        .collect::<Result<_, _>>()?;
+    if reports.len() != paths.len() || reports.iter().any(|r| r.get("numErrors").is_none()) {
+        return Err(format!(
+            "validator failed ({}): {}{stdout}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    Ok(paths.iter().cloned().zip(reports).collect())
+}
+
+/// Panics unless every file passes the validator with zero errors (for tests).
+pub fn assert_all_valid(paths: &[PathBuf]) {
+    for (path, report) in validate_all(paths).unwrap_or_else(|e| panic!("{e}")) {
+        assert_eq!(
+            report["numErrors"],
+            0,
+            "glTF validator errors in {}: {report:#}",
+            path.display()
+        );
+    }
+}

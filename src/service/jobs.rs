@@ -23,7 +23,7 @@
 //! end cannot be recorded (the database's disk is full) stays `running` while the sink retries
 //! every few seconds, so it reaches its terminal state when space returns.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -270,11 +270,19 @@ impl Jobs {
         .await;
         tracing::info!(job = %job.id, attempt = job.attempts, "job started");
         let cloud = self.db.cloud(&job.cloud_id).await.ok().flatten();
+        // What is already listed, so that a resumed job lists the snapshots a crash left
+        // without rows (see `run`).
+        let listed: HashSet<String> = self
+            .db
+            .artifacts(&job.id)
+            .await
+            .map(|rows| rows.into_iter().map(|a| a.name).collect())
+            .unwrap_or_default();
         let me = self.clone();
         self.pool.spawn(move || {
             let tx = me.tx.clone();
             let id = job.id.clone();
-            let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud, &control, &tx))) {
+            let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud, &listed, &control, &tx))) {
                 Ok(m) => m,
                 Err(_) => Msg::Failed(json!({"type": "https://cssm.dev/problems/internal", "title": "Internal error", "status": 500, "detail": "the engine panicked; this is a bug"})),
             };
@@ -287,6 +295,7 @@ impl Jobs {
         &self,
         job: &JobRow,
         cloud: Option<CloudRow>,
+        listed: &HashSet<String>,
         control: &Control,
         tx: &mpsc::UnboundedSender<(String, Msg)>,
     ) -> Msg {
@@ -346,6 +355,26 @@ impl Jobs {
         let start = match read_checkpoint(&checkpoint_path, params.frequency) {
             Some(ck) => {
                 send(Msg::Resumed(ck.epoch));
+                // Snapshots up to the checkpoint are not made again: list those a crash
+                // left on disk (whole: they were renamed into place) without their rows.
+                for epoch in 1..=ck.epoch {
+                    let name = format!("snapshots/{epoch}.glb");
+                    if listed.contains(&name) {
+                        continue;
+                    }
+                    if let Ok(bytes) = std::fs::read(dir.join(&name)) {
+                        send(Msg::Snapshot {
+                            epoch,
+                            artifact: ArtifactRow {
+                                path: dir.join(&name).display().to_string(),
+                                name,
+                                sha256: super::store::sha256_hex(&bytes),
+                                bytes: bytes.len() as i64,
+                                content_type: "model/gltf-binary".into(),
+                            },
+                        });
+                    }
+                }
                 Start::Resume(ck)
             }
             None => match &job.init_job_id {

@@ -149,11 +149,13 @@ impl IntoResponse for Problem {
 /// extractor's plain-text rejection, say) becomes one, with the original text as its detail.
 pub async fn problemize(resp: Response) -> Response {
     let status = resp.status();
-    let is_problem = resp
-        .headers()
-        .get(header::CONTENT_TYPE)
-        .is_some_and(|v| v.as_bytes().starts_with(b"application/problem+json"));
-    if !(status.is_client_error() || status.is_server_error()) || is_problem {
+    // A JSON error body is deliberate (problem+json, or `/readyz`'s 503 with its checks);
+    // only the plain-text rejections of extractors and fallbacks need rewriting.
+    let is_json = resp.headers().get(header::CONTENT_TYPE).is_some_and(|v| {
+        v.as_bytes().starts_with(b"application/problem+json")
+            || v.as_bytes().starts_with(b"application/json")
+    });
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
         return resp;
     }
     let (parts, body) = resp.into_parts();

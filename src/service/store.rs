@@ -68,7 +68,8 @@ impl Store {
 
     /// Removes what no row names: cloud files without a cloud, folders of jobs that do not
     /// exist, and inside a job's folder every file that is not one of its artifacts, except
-    /// `checkpoint.bin` of a job that will run again and `weights.bin` of a succeeded job
+    /// `checkpoint.bin` and the snapshots of a job that will run again (its resume lists the
+    /// snapshots up to its checkpoint that lack rows) and `weights.bin` of a succeeded job
     /// (the start of jobs with `init_job_id`). Run at start-up, before serving.
     pub fn sweep(
         &self,
@@ -92,10 +93,10 @@ impl Store {
                 swept.job_dirs += 1;
                 continue;
             };
+            let unfinished = matches!(job.state.as_str(), "queued" | "running");
             let keep = |rel: &str| {
                 job.artifacts.contains(rel)
-                    || (rel == "checkpoint.bin"
-                        && matches!(job.state.as_str(), "queued" | "running"))
+                    || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
                     || (rel == "weights.bin" && job.state == "succeeded")
             };
             swept.job_files += sweep_dir(&entry.path(), "", &keep)?;
@@ -197,4 +198,71 @@ pub fn sync_dir(dir: &Path) -> std::io::Result<()> {
 
 pub fn sha256_hex(bytes: &[u8]) -> String {
     hex::encode(Sha256::digest(bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sweep_removes_exactly_the_files_no_row_names() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let put = |rel: &str| {
+            let p = dir.path().join(rel);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, b"x").unwrap();
+        };
+        for f in [
+            "clouds/aaa",
+            "clouds/orphan",
+            "jobs/done/mesh.glb",
+            "jobs/done/mesh.ply",
+            "jobs/done/weights.bin",
+            "jobs/done/checkpoint.bin",
+            "jobs/done/snapshots/1.glb",
+            "jobs/run/checkpoint.bin",
+            "jobs/run/snapshots/2.glb",
+            "jobs/run/mesh.glb",
+            "jobs/run/weights.bin",
+            "jobs/gone/mesh.glb",
+        ] {
+            put(f);
+        }
+        let shas: HashSet<String> = ["aaa".to_string()].into();
+        let jobs: HashMap<String, JobFiles> = [
+            (
+                "done".to_string(),
+                JobFiles {
+                    state: "succeeded".into(),
+                    artifacts: ["mesh.glb".to_string()].into(),
+                },
+            ),
+            (
+                "run".to_string(),
+                JobFiles {
+                    state: "running".into(),
+                    artifacts: HashSet::new(),
+                },
+            ),
+        ]
+        .into();
+        let swept = store.sweep(&shas, &jobs).unwrap();
+        assert_eq!(
+            swept,
+            Swept {
+                clouds: 1,
+                job_files: 5,
+                job_dirs: 1
+            }
+        );
+        let left = |rel: &str| dir.path().join(rel).exists();
+        assert!(left("clouds/aaa") && !left("clouds/orphan"));
+        assert!(left("jobs/done/mesh.glb") && left("jobs/done/weights.bin"));
+        assert!(!left("jobs/done/mesh.ply") && !left("jobs/done/checkpoint.bin"));
+        assert!(!left("jobs/done/snapshots/1.glb"));
+        assert!(left("jobs/run/checkpoint.bin") && left("jobs/run/snapshots/2.glb"));
+        assert!(!left("jobs/run/mesh.glb") && !left("jobs/run/weights.bin"));
+        assert!(!left("jobs/gone"));
+    }
 }
