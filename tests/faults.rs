@@ -20,32 +20,8 @@ use std::time::{Duration, Instant};
 use common::*;
 use reqwest::{header, Client, StatusCode};
 use serde_json::{json, Value};
-use sha2::{Digest, Sha256};
 
 // ---------------------------------------------------------------- helpers
-
-fn sha_hex(bytes: &[u8]) -> String {
-    hex::encode(Sha256::digest(bytes))
-}
-
-/// A small closed cloud (a bumpy ellipsoid) as XYZ text; `seed` makes the bytes distinct.
-fn cloud_xyz(points: usize, seed: u64) -> Vec<u8> {
-    let mut s = String::new();
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    for i in 0..points {
-        let y = 1.0 - 2.0 * (i as f64 + 0.5) / points as f64;
-        let r = (1.0 - y * y).sqrt();
-        let t = golden * i as f64 + seed as f64 * 0.001;
-        let bump = 1.0 + 0.05 * (3.0 * t).sin() * y;
-        s.push_str(&format!(
-            "{:.6} {:.6} {:.6}\n",
-            2.0 * r * t.cos() * bump,
-            y * bump,
-            1.5 * r * t.sin() * bump
-        ));
-    }
-    s.into_bytes()
-}
 
 async fn upload_bytes(
     c: &Client,
@@ -175,22 +151,6 @@ fn set_file_size_limit(pid: u32, bytes: u64) {
     assert_eq!(rc, 0, "prlimit (set): {}", std::io::Error::last_os_error());
 }
 
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    if let Ok(rd) = std::fs::read_dir(dir) {
-        for e in rd.map_while(Result::ok) {
-            let p = e.path();
-            if p.is_dir() {
-                out.extend(files_under(&p));
-            } else {
-                out.push(p);
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 fn assert_storage_problem(st: StatusCode, h: &header::HeaderMap, body: &Value, want: StatusCode) {
     assert_problem(st, h, body, want);
     let kind = if want == StatusCode::INSUFFICIENT_STORAGE {
@@ -209,59 +169,14 @@ async fn readiness(c: &Client, s: &Server) -> (StatusCode, Value) {
     get_json(c, s, "/readyz").await
 }
 
-/// The on-disk invariants, read with the server's own database code while it runs: every
-/// cloud row has its file with that hash and every cloud file has a row; `tmp/` holds no
-/// leftovers (only right after a start); every artifact row's file has the listed size and
-/// hash; no job folder holds a file that no row names, other than `checkpoint.bin` of an
-/// unfinished job and `weights.bin` of a succeeded one. Returns the `.glb` artifacts.
+/// Panics unless the data folder holds its invariants (see `data_folder_problems`); returns
+/// the `.glb` artifacts.
 async fn assert_data_folder_consistent(data: &Path, after_start: bool) -> Vec<PathBuf> {
-    let db = cssm::service::db::Db::open(&data.join("cssm.sqlite"))
-        .await
-        .unwrap();
-    let (shas, jobs) = db.files_in_use().await.unwrap();
-    for sha in &shas {
-        let bytes = std::fs::read(data.join("clouds").join(sha))
-            .unwrap_or_else(|e| panic!("cloud {sha} has a row but no file: {e}"));
-        assert_eq!(&sha_hex(&bytes), sha, "cloud file {sha} is not whole");
-    }
-    for f in files_under(&data.join("clouds")) {
-        let name = f.file_name().unwrap().to_string_lossy().into_owned();
-        assert!(shas.contains(&name), "cloud file {name} has no row");
-    }
-    if after_start {
-        assert_eq!(
-            files_under(&data.join("tmp")),
-            Vec::<PathBuf>::new(),
-            "tmp/ was not swept"
-        );
-    }
-    let mut glbs = Vec::new();
-    for (id, job) in &jobs {
-        for a in db.artifacts(id).await.unwrap() {
-            let bytes = std::fs::read(&a.path)
-                .unwrap_or_else(|e| panic!("artifact {id}/{} is listed but missing: {e}", a.name));
-            assert_eq!(bytes.len() as i64, a.bytes, "artifact {id}/{} size", a.name);
-            assert_eq!(sha_hex(&bytes), a.sha256, "artifact {id}/{} hash", a.name);
-            if a.name.ends_with(".glb") {
-                glbs.push(PathBuf::from(&a.path));
-            }
-        }
-        if after_start {
-            let dir = data.join("jobs").join(id);
-            for f in files_under(&dir) {
-                let rel = f.strip_prefix(&dir).unwrap().to_string_lossy().into_owned();
-                let unfinished = matches!(job.state.as_str(), "queued" | "running");
-                let allowed = job.artifacts.contains(&rel)
-                    || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
-                    || (rel == "weights.bin" && job.state == "succeeded");
-                assert!(
-                    allowed,
-                    "job {id} ({}) holds {rel}, which no row names",
-                    job.state
-                );
-            }
-        }
-    }
+    let (problems, glbs) = data_folder_problems(data, after_start).await;
+    assert!(
+        problems.is_empty(),
+        "data folder inconsistent: {problems:#?}"
+    );
     glbs
 }
 

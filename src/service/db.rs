@@ -136,7 +136,7 @@ impl Db {
     /// Deletes a cloud unless an unfinished job uses it: `Ok(None)` when unknown,
     /// `Ok(Some(false))` when in use.
     pub async fn delete_cloud(&self, id: &str) -> Result<Option<bool>, sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let exists: Option<(String,)> = sqlx::query_as("SELECT id FROM clouds WHERE id = ?")
             .bind(id)
             .fetch_optional(&mut *tx)

@@ -13,6 +13,7 @@ use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use reqwest::{header, Client, StatusCode};
 use serde_json::Value;
+use sha2::{Digest, Sha256};
 
 pub const IGEA: &str = "../shared/data/igea-50k.ply";
 
@@ -215,4 +216,110 @@ pub fn assert_problem(
         assert!(body.get(key).is_some(), "problem lacks {key}: {body}");
     }
     assert_eq!(body["status"], want.as_u16());
+}
+
+pub fn sha_hex(bytes: &[u8]) -> String {
+    hex::encode(Sha256::digest(bytes))
+}
+
+/// A small closed cloud (a bumpy ellipsoid) as XYZ text; `seed` makes the bytes distinct.
+pub fn cloud_xyz(points: usize, seed: u64) -> Vec<u8> {
+    let mut s = String::new();
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    for i in 0..points {
+        let y = 1.0 - 2.0 * (i as f64 + 0.5) / points as f64;
+        let r = (1.0 - y * y).sqrt();
+        let t = golden * i as f64 + seed as f64 * 0.001;
+        let bump = 1.0 + 0.05 * (3.0 * t).sin() * y;
+        s.push_str(&format!(
+            "{:.6} {:.6} {:.6}\n",
+            2.0 * r * t.cos() * bump,
+            y * bump,
+            1.5 * r * t.sin() * bump
+        ));
+    }
+    s.into_bytes()
+}
+
+/// Every file under `dir`, sorted.
+pub fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.map_while(Result::ok) {
+            let p = e.path();
+            if p.is_dir() {
+                out.extend(files_under(&p));
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The data folder's invariants, read with the server's own database code (the server may
+/// be running): every cloud row has its file with that hash and every cloud file has a row;
+/// every artifact row's file has the listed size and hash. With `after_start` (right after a
+/// start, nothing running yet) also: `tmp/` is empty, and no job folder holds a file no row
+/// names, other than `checkpoint.bin` and snapshots of an unfinished job and `weights.bin`
+/// of a succeeded one. Returns what is wrong, and the listed `.glb` files.
+pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String>, Vec<PathBuf>) {
+    let mut problems = Vec::new();
+    let db = cssm::service::db::Db::open(&data.join("cssm.sqlite"))
+        .await
+        .unwrap();
+    let (shas, jobs) = db.files_in_use().await.unwrap();
+    for sha in &shas {
+        match std::fs::read(data.join("clouds").join(sha)) {
+            Ok(bytes) if &sha_hex(&bytes) == sha => {}
+            Ok(_) => problems.push(format!("cloud file {sha} is not whole")),
+            Err(e) => problems.push(format!("cloud {sha} has a row but no file: {e}")),
+        }
+    }
+    for f in files_under(&data.join("clouds")) {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        if !shas.contains(&name) {
+            problems.push(format!("cloud file {name} has no row"));
+        }
+    }
+    if after_start {
+        for f in files_under(&data.join("tmp")) {
+            problems.push(format!("{} was not swept", f.display()));
+        }
+    }
+    let mut glbs = Vec::new();
+    for (id, job) in &jobs {
+        for a in db.artifacts(id).await.unwrap() {
+            match std::fs::read(&a.path) {
+                Ok(bytes) if bytes.len() as i64 == a.bytes && sha_hex(&bytes) == a.sha256 => {}
+                Ok(_) => problems.push(format!("artifact {id}/{} is not whole", a.name)),
+                Err(e) => problems.push(format!(
+                    "artifact {id}/{} is listed but missing: {e}",
+                    a.name
+                )),
+            }
+            if a.name.ends_with(".glb") {
+                glbs.push(PathBuf::from(&a.path));
+            }
+        }
+        if after_start {
+            let dir = data.join("jobs").join(id);
+            for f in files_under(&dir) {
+                let rel = f.strip_prefix(&dir).unwrap().to_string_lossy().into_owned();
+                let unfinished = matches!(job.state.as_str(), "queued" | "running");
+                let allowed = job.artifacts.contains(&rel)
+                    || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
+                    || (rel == "weights.bin" && job.state == "succeeded");
+                if !allowed {
+                    problems.push(format!(
+                        "job {id} ({}) holds {rel}, which no row names",
+                        job.state
+                    ));
+                }
+            }
+        }
+    }
+    drop(db);
+    (problems, glbs)
 }
