@@ -347,6 +347,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobList'
+        '400':
+          $ref: '#/components/responses/BadRequest'
         '422':
           $ref: '#/components/responses/UnprocessableContent'
         '500':
@@ -1038,7 +1040,7 @@ components:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
     BadRequest:
-      description: Malformed request (type `malformed-request`) — JSON that does not parse, a broken multipart body, an interrupted upload, an unusable `Last-Event-ID`.
+      description: Malformed request (type `malformed-request`) — JSON that does not parse, a broken multipart body, an interrupted upload, an unusable `Last-Event-ID`, a query string that does not parse (a repeated parameter).
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'

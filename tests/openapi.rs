@@ -842,6 +842,14 @@ async fn the_running_server_matches_openapi_yaml() {
         .await;
     assert_eq!(got.json()["items"].as_array().unwrap().len(), 2);
     assert!(got.json()["next_cursor"].is_null());
+    // A query string that does not parse (a repeated parameter): 400, found by schemathesis.
+    k.expect(
+        "/v1/jobs",
+        "get",
+        400,
+        c.get(s.url("/v1/jobs?state=queued&state=queued")),
+    )
+    .await;
     for q in ["limit=0", "limit=x", "state=done", "cursor=abc"] {
         k.expect(
             "/v1/jobs",

@@ -149,7 +149,7 @@ async fn client_loop(sh: Arc<Shared>, c: Client, seed: u64, budget: u64) {
         };
         if my_clouds.is_empty() || roll < 12 {
             // Upload a new cloud (now and then the same bytes again: 200).
-            let bytes = if roll % 5 == 0 {
+            let bytes = if roll.is_multiple_of(5) {
                 cloud_xyz(400, seed * 1_000_000)
             } else {
                 cloud_xyz(rng.gen_range(300..2500), seed * 1_000_000 + n)
