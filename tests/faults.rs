@@ -441,8 +441,18 @@ async fn a_read_only_data_folder_answers_503_fails_jobs_with_503_and_recovers() 
     let (st, _) = get_json(&c, &s, &format!("/v1/clouds/{id}")).await;
     assert_eq!(st, StatusCode::OK, "reads still work");
     drop(ro);
-    let (st, _, job) = new_job(&c, &s, small_job(id)).await;
-    assert_eq!(st, StatusCode::ACCEPTED, "{job}");
+    // A database connection that SQLite opened read-only meanwhile is replaced within its
+    // pool lifetime (15 s): poll until the writes are taken again.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let job = loop {
+        let (st, h, job) = new_job(&c, &s, small_job(id)).await;
+        if st == StatusCode::ACCEPTED {
+            break job;
+        }
+        assert_storage_problem(st, &h, &job, StatusCode::SERVICE_UNAVAILABLE);
+        assert!(Instant::now() < deadline, "writes never recovered: {job}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
     let j = wait_state(
         &c,
         &s,

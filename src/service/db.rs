@@ -87,6 +87,19 @@ impl Db {
             .busy_timeout(Duration::from_secs(10));
         let pool = SqlitePoolOptions::new()
             .max_connections(8)
+            // SQLite silently falls back to read-only when the folder cannot be written at
+            // that moment, and such a connection would stay in the pool, failing every
+            // write after the folder is fine again (503s forever). So a new connection
+            // must take a write lock or it is not kept, and every connection is replaced
+            // after a while: a folder made writable again is written within that time.
+            .max_lifetime(Duration::from_secs(15))
+            .after_connect(|conn, _| {
+                Box::pin(async move {
+                    sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+                    sqlx::query("ROLLBACK").execute(&mut *conn).await?;
+                    Ok(())
+                })
+            })
             .connect_with(opts)
             .await?;
         sqlx::migrate!("./migrations").run(&pool).await?;
