@@ -21,7 +21,9 @@ if [ ! -x "$venv/bin/schemathesis" ] || ! cmp -s "$here/requirements.txt" "$venv
   cp "$here/requirements.txt" "$venv/requirements.txt"
 fi
 
-cargo build --release --quiet --bin cssm
+# The binary exactly as `cargo test --release` builds it (a plain `cargo build` resolves
+# other dependency features and would rebuild, and make the next test run rebuild again).
+cargo test --release --no-run --quiet 2>/dev/null
 data=$(mktemp -d)
 log="$data/server.log"
 server=
