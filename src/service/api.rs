@@ -59,17 +59,6 @@ async fn find_job(state: &AppState, owner: &Owner, id: &str) -> ApiResult<JobRow
         .ok_or_else(|| Problem::not_found("job", id))
 }
 
-/// Deletes a cloud row unless a queued or running job uses it (`Some(false)`); its blob goes
-/// too once no other owner's cloud shares it.
-async fn remove_cloud(state: &AppState, row: &super::db::CloudRow) -> ApiResult<Option<bool>> {
-    let _blob = state.blobs.write().await;
-    let done = state.jobs.db.delete_cloud(&row.id).await?;
-    if done == Some(true) && !state.jobs.db.blob_in_use(&row.sha256).await? {
-        let _ = std::fs::remove_file(state.jobs.store.cloud_path(&row.sha256));
-    }
-    Ok(done)
-}
-
 #[derive(Deserialize)]
 pub struct FormatQuery {
     format: Option<String>,
@@ -172,7 +161,7 @@ pub async fn delete_cloud(
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
     let row = find_cloud(&state, &owner, &id).await?;
-    match remove_cloud(&state, &row).await? {
+    match super::upload::delete_cloud(&state, &row).await? {
         None => Err(Problem::not_found("cloud", &id)),
         Some(false) => Err(Problem::conflict(
             "cloud-in-use",
@@ -468,7 +457,7 @@ pub async fn create_job(
         };
         if outcome.is_err() {
             if let Some((row, true)) = &cloud {
-                let _ = remove_cloud(&state, row).await;
+                let _ = super::upload::delete_cloud(&state, row).await;
             }
         }
         return outcome;
@@ -892,10 +881,11 @@ pub async fn healthz() -> Json<Value> {
 pub async fn readyz(State(state): State<AppState>) -> Response {
     let db = state.jobs.db.ping().await;
     let workers = state.jobs.is_alive();
+    let storage = state.jobs.storage_writable().await;
     let body = Json(
-        json!({"database": db, "workers": workers, "shutting_down": state.is_shutting_down()}),
+        json!({"database": db, "workers": workers, "storage": storage, "shutting_down": state.is_shutting_down()}),
     );
-    let ok = db && workers && !state.is_shutting_down();
+    let ok = db && workers && storage && !state.is_shutting_down();
     (
         if ok {
             StatusCode::OK

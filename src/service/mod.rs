@@ -33,7 +33,7 @@ use axum::http::{header, HeaderName, HeaderValue, Method, StatusCode};
 use axum::middleware::from_fn_with_state;
 use axum::routing::{get, post};
 use axum::Router;
-use tokio::sync::{watch, RwLock, Semaphore};
+use tokio::sync::{watch, Semaphore};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -54,9 +54,6 @@ pub struct AppState {
     pub keys: Arc<auth::ApiKeys>,
     /// One permit per upload being read (`--max-concurrent-uploads`).
     pub uploads: Arc<Semaphore>,
-    /// Cloud blobs are shared by every owner who uploaded the same bytes: storing one (read)
-    /// and deleting the last cloud row of one (write) exclude each other.
-    pub blobs: Arc<RwLock<()>>,
 }
 
 impl AppState {
@@ -221,6 +218,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     } else {
         tracing::info!(keys = keys.len(), "API keys required on /v1");
     }
+    store::ignore_file_size_signal();
     let store = store::Store::open(&args.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
     let db = db::Db::open(&store.database_path()).await?;
@@ -235,7 +233,6 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         shutting_down: shutting_down.clone(),
         keys: Arc::new(keys),
         uploads: Arc::new(Semaphore::new(args.max_concurrent_uploads)),
-        blobs: Arc::new(RwLock::new(())),
     };
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await
