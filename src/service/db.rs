@@ -422,12 +422,15 @@ impl Db {
 
     // ---- the end of a job, and the start-up sweep ----
 
-    /// Ends a running job in one transaction: its artifact rows, its new state and its
-    /// terminal `state` event (`event`), so that a job is never finished without them.
-    /// Returns the event's id, or `None` when the job was no longer running.
+    /// Ends a job that is in state `from` (`running`, or `queued` for a cancel) in one
+    /// transaction: its artifact rows, its new state and its terminal `state` event
+    /// (`event`), so that a job is never finished without them. Returns the event's id, or
+    /// `None` when the job was no longer in `from`.
+    #[allow(clippy::too_many_arguments)]
     pub async fn finish_job(
         &self,
         id: &str,
+        from: &str,
         to: &str,
         error: Option<&str>,
         result: Option<&str>,
@@ -437,13 +440,14 @@ impl Db {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let done = sqlx::query(
             "UPDATE jobs SET state = ?, error = COALESCE(?, error), result = COALESCE(?, result), finished_at = ?, version = version + 1 \
-             WHERE id = ? AND state = 'running'",
+             WHERE id = ? AND state = ?",
         )
         .bind(to)
         .bind(error)
         .bind(result)
         .bind(now())
         .bind(id)
+        .bind(from)
         .execute(&mut *tx)
         .await?;
         if done.rows_affected() != 1 {

@@ -192,13 +192,22 @@ impl Jobs {
     /// Cancels a job: a queued one at once, a running one at its next check (≤ 1024 steps).
     /// Returns the state the job is in afterwards, or `None` if it was already finished.
     pub async fn cancel(&self, job: &JobRow) -> Result<Option<&'static str>, sqlx::Error> {
-        if self
+        // State and terminal event in one transaction: a crash between the two would leave
+        // a cancelled job whose stream never ends.
+        let data = json!({"state": "cancelled"}).to_string();
+        if let Some(seq) = self
             .db
-            .transition(&job.id, &["queued"], "cancelled", None, None)
+            .finish_job(&job.id, "queued", "cancelled", None, None, &[], &data)
             .await?
         {
-            self.emit(&job.id, "state", json!({"state": "cancelled"}))
-                .await;
+            self.hub.publish(
+                &job.id,
+                JobEvent {
+                    seq,
+                    kind: "state".into(),
+                    data,
+                },
+            );
             return Ok(Some("cancelled"));
         }
         if job.state == "running"
@@ -675,6 +684,7 @@ impl Jobs {
                 .db
                 .finish_job(
                     id,
+                    "running",
                     state,
                     error.as_deref(),
                     result.as_deref(),
