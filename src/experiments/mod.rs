@@ -147,6 +147,8 @@ struct Lab {
     validator: Vec<(String, ValidatorResult)>,
     /// The load average when the runs began and ended.
     load: (Option<f64>, Option<f64>),
+    /// The commit the runs were made with (read when they began).
+    commit: String,
 }
 
 impl Lab {
@@ -578,6 +580,7 @@ pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
         gts: BTreeMap::new(),
         validator: Vec::new(),
         load: (load_average(), None),
+        commit: git_commit(),
     };
     let sc = |p| lab_scale(args.quick, p);
     let mut doc = String::new();
@@ -1412,7 +1415,7 @@ fn header(lab: &Lab, args: &ExperimentsArgs, total_s: f64) -> String {
          figure below comes from that run; only the paper's own values are quoted, and say \
          so. Rerunning gives the same document apart from the times.\n",
         if args.quick { " --quick" } else { "" },
-        git_commit(),
+        lab.commit,
         m["cpu"].as_str().unwrap_or("unknown CPU"),
         m["threads"],
         lab.runs.len(),
