@@ -16,6 +16,8 @@
 pub mod bench;
 pub mod cli;
 pub mod engine;
+#[doc(hidden)]
+pub mod fuzz_checks;
 pub mod gltf_validator;
 pub mod io;
 pub mod report;

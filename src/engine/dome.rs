@@ -367,4 +367,100 @@ mod tests {
         let d = Dome::new(MAX_FREQUENCY);
         assert_eq!(d.positions.len(), 163_842);
     }
+
+    mod props {
+        use super::super::*;
+        use proptest::prelude::*;
+        use std::collections::HashMap;
+
+        /// Inradius over circumradius of the regular icosahedron, `φ² / (√3 · √(φ² + 1))`,
+        /// from its closed form (not from the dome).
+        fn icosahedron_in_over_circumradius() -> f64 {
+            let phi = (1.0 + 5f64.sqrt()) / 2.0;
+            phi * phi / (3f64.sqrt() * (phi * phi + 1.0).sqrt())
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(24))]
+
+            /// Everything SPEC §1 promises, for a random frequency, checked from the triangle
+            /// list alone (not from the construction's own grid).
+            #[test]
+            fn dome_of_any_frequency_is_a_closed_outward_genus_zero_sphere(f in 1u32..=40) {
+                let d = Dome::new(f);
+                let (v, n) = (d.positions.len(), d.triangles.len());
+                let f2 = (f as usize) * (f as usize);
+                prop_assert_eq!(v, 10 * f2 + 2);
+                prop_assert_eq!(n, 20 * f2);
+
+                // Every directed edge once, and its reverse once: each undirected edge lies in
+                // exactly two triangles, which traverse it in opposite directions.
+                let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
+                for t in &d.triangles {
+                    prop_assert!(t[0] != t[1] && t[1] != t[2] && t[0] != t[2]);
+                    for e in 0..3 {
+                        *directed.entry((t[e], t[(e + 1) % 3])).or_default() += 1;
+                    }
+                }
+                for (&(a, b), &c) in &directed {
+                    prop_assert_eq!(c, 1, "edge {}->{} used {} times", a, b, c);
+                    prop_assert_eq!(directed.get(&(b, a)).copied(), Some(1), "edge {}->{} has no twin", a, b);
+                }
+                let edges = directed.len() / 2;
+                prop_assert_eq!(v as i64 - edges as i64 + n as i64, 2, "Euler characteristic");
+
+                // Valence from the edges: exactly 12 fives (the corners 0..12), the rest six.
+                let mut valence = vec![0usize; v];
+                for &(a, _) in directed.keys() {
+                    valence[a as usize] += 1;
+                }
+                prop_assert_eq!(valence.iter().filter(|&&k| k == 5).count(), 12);
+                prop_assert!(valence.iter().all(|&k| k == 5 || k == 6));
+                prop_assert!(valence[..12].iter().all(|&k| k == 5));
+                for (i, fan) in d.fans.iter().enumerate() {
+                    prop_assert_eq!(fan.len(), valence[i]);
+                }
+
+                for p in &d.positions {
+                    prop_assert!((p.length() - 1.0).abs() < 1e-12);
+                }
+                // Outward: each triangle's normal points away from the centre.
+                for t in &d.triangles {
+                    let [a, b, c] = t.map(|i| d.positions[i as usize]);
+                    prop_assert!((b - a).cross(c - a).dot(a + b + c) > 0.0);
+                }
+
+                // Fans: triangle k around i is (i, ring[k], ring[k+1]) and the ring turns
+                // counter-clockwise about the outward normal.
+                for i in 0..v {
+                    let (fan, ring) = (&d.fans[i], &d.ring[i]);
+                    prop_assert_eq!(fan.len(), ring.len());
+                    let m = ring.len();
+                    for k in 0..m {
+                        let t = d.triangles[fan[k] as usize];
+                        let r = t.iter().position(|&x| x == i as u32);
+                        prop_assert!(r.is_some(), "fan triangle without its vertex");
+                        let r = r.unwrap();
+                        prop_assert_eq!([t[r], t[(r + 1) % 3], t[(r + 2) % 3]], [i as u32, ring[k], ring[(k + 1) % m]]);
+                        let n = d.positions[i];
+                        let a = d.positions[ring[k] as usize] - n;
+                        let b = d.positions[ring[(k + 1) % m] as usize] - n;
+                        prop_assert!(a.cross(b).dot(n) > 0.0, "fan of {} turns clockwise", i);
+                    }
+                }
+
+                // Edge lengths: a flat grid edge of length ℓ at distance ρ ∈ [r, 1] from the
+                // centre projects to an arc between ℓ·r/ρ² ≥ ℓ·r and ℓ/ρ ≤ ℓ/r, so arcs differ
+                // by at most 1/r²; chords are within 5% of arcs (arcs ≤ 1.11 rad).
+                let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+                for &(a, b) in directed.keys() {
+                    let l = d.positions[a as usize].distance(d.positions[b as usize]);
+                    lo = lo.min(l);
+                    hi = hi.max(l);
+                }
+                let r = icosahedron_in_over_circumradius();
+                prop_assert!(hi / lo <= 1.0 / (r * r) / 0.95, "edge ratio {} at f = {}", hi / lo, f);
+            }
+        }
+    }
 }

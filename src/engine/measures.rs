@@ -635,4 +635,219 @@ mod tests {
         assert!(m.Q_total >= 1.0 && m.K_total >= 1.0 && m.E_total >= 0.0);
         assert!(m.outside_fan_share >= 0.0 && m.outside_fan_share <= 1.0);
     }
+
+    mod props {
+        use super::super::*;
+        use glam::DQuat;
+        use proptest::prelude::*;
+        use std::f64::consts::PI;
+
+        fn arb_point(r: f64) -> impl Strategy<Value = DVec3> {
+            (-r..r, -r..r, -r..r).prop_map(|(x, y, z)| DVec3::new(x, y, z))
+        }
+
+        /// Distance from `p` to triangle `(a, b, c)` written independently of `fan`: the plane
+        /// distance when the projection falls inside, else the nearest of the three edges.
+        fn brute_triangle_distance(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> f64 {
+            let seg = |u: DVec3, v: DVec3| {
+                let d = v - u;
+                let t = ((p - u).dot(d) / d.length_squared()).clamp(0.0, 1.0);
+                (u + d * t).distance(p)
+            };
+            let n = (b - a).cross(c - a);
+            let edges = seg(a, b).min(seg(b, c)).min(seg(c, a));
+            if n.length_squared() == 0.0 {
+                return edges;
+            }
+            let n = n.normalize();
+            let q = p - n * (p - a).dot(n);
+            let inside = [(a, b), (b, c), (c, a)]
+                .iter()
+                .all(|&(u, v)| (v - u).cross(q - u).dot(n) >= 0.0);
+            if inside {
+                (p - a).dot(n).abs()
+            } else {
+                edges
+            }
+        }
+
+        /// A torus of `n × m` quads split into triangles, wound consistently.
+        fn torus(n: usize, m: usize) -> (Vec<DVec3>, Vec<[u32; 3]>) {
+            let mut pos = Vec::new();
+            for i in 0..n {
+                for j in 0..m {
+                    let (u, v) = (2.0 * PI * i as f64 / n as f64, 2.0 * PI * j as f64 / m as f64);
+                    let r = 2.0 + 0.7 * v.cos();
+                    pos.push(DVec3::new(r * u.cos(), r * u.sin(), 0.7 * v.sin()));
+                }
+            }
+            let id = |i: usize, j: usize| ((i % n) * m + (j % m)) as u32;
+            let mut tris = Vec::new();
+            for i in 0..n {
+                for j in 0..m {
+                    tris.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                    tris.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+                }
+            }
+            (pos, tris)
+        }
+
+        /// A flat patch of equilateral triangles (rows of a triangular lattice).
+        fn equilateral_patch(k: usize, side: f64) -> (Vec<DVec3>, Vec<[u32; 3]>) {
+            let h = side * 3f64.sqrt() / 2.0;
+            let mut pos = Vec::new();
+            let mut row_start = Vec::new();
+            for r in 0..=k {
+                row_start.push(pos.len() as u32);
+                for c in 0..=(k - r) {
+                    pos.push(DVec3::new(side * (c as f64 + 0.5 * r as f64), h * r as f64, 0.0));
+                }
+            }
+            let mut tris = Vec::new();
+            for r in 0..k {
+                for c in 0..(k - r) {
+                    let (a, b) = (row_start[r] + c as u32, row_start[r] + c as u32 + 1);
+                    let up = row_start[r + 1] + c as u32;
+                    tris.push([a, b, up]);
+                    if c + 1 < k - r {
+                        tris.push([b, up + 1, up]);
+                    }
+                }
+            }
+            (pos, tris)
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(128))]
+
+            #[test]
+            fn angles_of_any_triangle_sum_to_pi(a in arb_point(10.0), b in arb_point(10.0), c in arb_point(10.0)) {
+                let n = (b - a).cross(c - a).length();
+                prop_assume!(n > 1e-6 * (b - a).length().max((c - a).length()).powi(2));
+                let t = triangle_angles(a, b, c);
+                prop_assert!(t.iter().all(|&x| x > 0.0 && x < PI));
+                prop_assert!((t.iter().sum::<f64>() - PI).abs() < 1e-12, "{:?}", t);
+                // The law of sines, an independent check of which angle is which.
+                let (la, lb, lc) = ((b - c).length(), (c - a).length(), (a - b).length());
+                let k = la / t[0].sin();
+                prop_assert!((lb / t[1].sin() - k).abs() < 1e-6 * k);
+                prop_assert!((lc / t[2].sin() - k).abs() < 1e-6 * k);
+            }
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(24))]
+
+            #[test]
+            fn an_equilateral_mesh_has_only_sixty_degree_angles(k in 1usize..12, side in 0.01..100.0f64) {
+                let (pos, tris) = equilateral_patch(k, side);
+                prop_assert_eq!(tris.len(), k * k);
+                let a = angles(&pos, &pos, &tris);
+                let n = 3 * tris.len() as u64;
+                // 60° sits on the boundary of bins 11 and 12; rounding may put it in either.
+                prop_assert_eq!(a.histogram_5deg[11] + a.histogram_5deg[12], n);
+                prop_assert_eq!(a.below_30_share, 0.0);
+                prop_assert!((a.min_deg - 60.0).abs() < 1e-9);
+                prop_assert!(a.mean_abs_dev_from_60_deg < 1e-9);
+                prop_assert!(a.angle_distortion_deg.max < 1e-9);
+                let d = distortion(&pos, &pos, &tris);
+                prop_assert!((d.quasi_conformal.max - 1.0).abs() < 1e-9);
+            }
+
+            /// `fit` (R*-tree, fan's closest point) against brute force over every triangle and
+            /// every point, on a jittered dome and a random cloud.
+            #[test]
+            fn fit_matches_brute_force_nearest_distances(
+                f in 1u32..4,
+                jitter in proptest::collection::vec(arb_point(0.2), 162),
+                cloud in proptest::collection::vec(arb_point(1.5), 1..60),
+            ) {
+                let d = Dome::new(f);
+                let mesh: Vec<DVec3> = d.positions.iter().zip(&jitter).map(|(p, j)| *p + *j).collect();
+                let got = fit(&cloud, &mesh, &d.triangles);
+                let c2m: Vec<f64> = cloud.iter().map(|&p| {
+                    d.triangles.iter().map(|t| {
+                        let [a, b, c] = t.map(|i| mesh[i as usize]);
+                        brute_triangle_distance(p, a, b, c)
+                    }).fold(f64::INFINITY, f64::min)
+                }).collect();
+                let m2c: Vec<f64> = mesh.iter().map(|&q| {
+                    cloud.iter().map(|p| p.distance(q)).fold(f64::INFINITY, f64::min)
+                }).collect();
+                let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * (1.0 + y.abs());
+                let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+                let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+                prop_assert!(close(got.cloud_to_mesh.mean, mean(&c2m)), "{} vs {}", got.cloud_to_mesh.mean, mean(&c2m));
+                prop_assert!(close(got.cloud_to_mesh.max, max(&c2m)));
+                prop_assert!(close(got.mesh_to_cloud.mean, mean(&m2c)));
+                prop_assert!(close(got.mesh_to_cloud.max, max(&m2c)));
+                let diag = bbox_diagonal(&cloud).max(f64::MIN_POSITIVE);
+                let pooled = (c2m.iter().sum::<f64>() + m2c.iter().sum::<f64>()) / (c2m.len() + m2c.len()) as f64;
+                prop_assert!(close(got.two_sided_mean_rel, pooled / diag));
+            }
+
+            /// Scale-free measures do not change under a rotation, a uniform scaling and a
+            /// translation of the mesh (and, for the fit, of the cloud with it).
+            #[test]
+            fn scale_free_measures_are_invariant_under_similarity(
+                jitter in proptest::collection::vec(arb_point(0.1), 92),
+                axis in arb_point(1.0),
+                angle in 0.0..(2.0 * PI),
+                scale in 0.01..100.0f64,
+                shift in arb_point(50.0),
+                cloud in proptest::collection::vec(arb_point(1.2), 8..40),
+            ) {
+                prop_assume!(axis.length() > 0.1);
+                let d = Dome::new(3);
+                let mesh: Vec<DVec3> = d.positions.iter().zip(&jitter).map(|(p, j)| *p + *j).collect();
+                let q = DQuat::from_axis_angle(axis.normalize(), angle);
+                let tf = |p: &DVec3| q * *p * scale + shift;
+                let mesh2: Vec<DVec3> = mesh.iter().map(tf).collect();
+                let cloud2: Vec<DVec3> = cloud.iter().map(tf).collect();
+                let rel = |x: f64, y: f64| (x - y).abs() <= 1e-7 * (1.0 + x.abs());
+
+                let (d1, d2) = (distortion(&d.positions, &mesh, &d.triangles), distortion(&d.positions, &mesh2, &d.triangles));
+                prop_assert!(rel(d1.quasi_conformal.mean, d2.quasi_conformal.mean));
+                prop_assert!(rel(d1.quasi_conformal.max, d2.quasi_conformal.max));
+                prop_assert!(rel(d1.log_area_ratio.mean, d2.log_area_ratio.mean));
+                prop_assert!(rel(d1.log_area_ratio.max, d2.log_area_ratio.max));
+                let (a1, a2) = (angles(&d.positions, &mesh, &d.triangles), angles(&d.positions, &mesh2, &d.triangles));
+                prop_assert!(rel(a1.min_deg, a2.min_deg));
+                prop_assert!(rel(a1.mean_abs_dev_from_60_deg, a2.mean_abs_dev_from_60_deg));
+                prop_assert!(rel(a1.angle_distortion_deg.mean, a2.angle_distortion_deg.mean));
+                let (f1, f2) = (fit(&cloud, &mesh, &d.triangles), fit(&cloud2, &mesh2, &d.triangles));
+                prop_assert!(rel(f1.cloud_to_mesh.mean_rel, f2.cloud_to_mesh.mean_rel));
+                prop_assert!(rel(f1.cloud_to_mesh.max_rel, f2.cloud_to_mesh.max_rel));
+                prop_assert!(rel(f1.mesh_to_cloud.rms_rel, f2.mesh_to_cloud.rms_rel));
+                let (t1, t2) = (topology(&mesh, &d.triangles), topology(&mesh2, &d.triangles));
+                prop_assert_eq!(t1.euler_characteristic, t2.euler_characteristic);
+                prop_assert_eq!(t1.genus, t2.genus);
+                prop_assert_eq!(t1.folded_edges, t2.folded_edges);
+            }
+
+            #[test]
+            fn topology_of_known_meshes(f in 1u32..8, n in 3usize..12, m in 3usize..12, drop in 0usize..80) {
+                let d = Dome::new(f);
+                let t = topology(&d.positions, &d.triangles);
+                prop_assert!(t.closed);
+                prop_assert_eq!((t.euler_characteristic, t.genus), (2, Some(0)));
+                prop_assert_eq!(t.edges, 30 * (f as usize).pow(2));
+                prop_assert_eq!(t.self_intersecting_pairs, 0);
+
+                let (pos, tris) = torus(n, m);
+                let t = topology(&pos, &tris);
+                prop_assert!(t.closed);
+                prop_assert_eq!((t.vertices, t.edges, t.faces), (n * m, 3 * n * m, 2 * n * m));
+                prop_assert_eq!((t.euler_characteristic, t.genus), (0, Some(1)));
+
+                // An open mesh: the dome with one triangle removed has a boundary.
+                let mut open = d.triangles.clone();
+                open.remove(drop % open.len());
+                let t = topology(&d.positions, &open);
+                prop_assert!(!t.closed);
+                prop_assert_eq!(t.euler_characteristic, 1);
+                prop_assert_eq!(t.genus, None);
+            }
+        }
+    }
 }

@@ -1506,6 +1506,71 @@ mod tests {
         }
     }
 
+    /// The image of a point, resolvable when it is not within `1e-4` of an image vertex (near
+    /// a sharp vertex the map contracts like `|z − v|^(1/(3a))`).
+    fn resolvable(r: [f64; 3]) -> bool {
+        r.iter().all(|&x| x < 1.0 - 1e-4)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+
+        #[test]
+        fn sc_map_sends_every_vertex_to_its_vertex(p in arb_triangle(0.01), k in 0usize..3) {
+            let (a, b, cc) = (p[0].extend(0.0), p[1].extend(0.0), p[2].extend(0.0));
+            let mut l = [0.0; 3];
+            l[k] = 1.0;
+            prop_assert_eq!(conformal_barycentric(a, b, cc, l), l);
+            // Through the 2D map the vertex's barycentric coordinates carry rounding (~1e-16),
+            // which a vertex of angle near π expands like |z − v|^(1/(3a)) ≈ |z − v|^(1/3).
+            let m = ScTriangleMap::new(p[0], p[1], p[2]);
+            let e3 = DVec2::new(0.5, 3f64.sqrt() / 2.0);
+            prop_assert!(m.map(p[k]).distance([DVec2::ZERO, DVec2::X, e3][k]) < 1e-4);
+        }
+
+        /// Orientation: a small counter-clockwise triangle of barycentric coordinates maps onto a
+        /// counter-clockwise one (whatever the input triangle's own orientation or placement).
+        #[test]
+        fn sc_map_preserves_orientation(v in proptest::array::uniform9(-5.0..5.0f64), l in arb_bary(0.02)) {
+            let (a, b, cc) = (DVec3::new(v[0], v[1], v[2]), DVec3::new(v[3], v[4], v[5]), DVec3::new(v[6], v[7], v[8]));
+            let n = (b - a).cross(cc - a).length();
+            let longest = (b - a).length().max((cc - a).length()).max((cc - b).length());
+            prop_assume!(n > 0.05 * longest * longest);
+            let h = 1e-5;
+            let l1 = [l[0] - h, l[1] + h, l[2]];
+            let l2 = [l[0] - h, l[1], l[2] + h];
+            let r = [l, l1, l2].map(|x| conformal_barycentric(a, b, cc, x));
+            prop_assume!(r.iter().all(|&x| resolvable(x)));
+            let w = r.map(bary_to_equilateral);
+            prop_assert!((w[1] - w[0]).perp_dot(w[2] - w[0]) > 0.0, "{:?}", w);
+        }
+
+        /// Injective: distinct points have distinct images.
+        #[test]
+        fn sc_map_is_injective_on_random_pairs(p in arb_triangle(0.05), l1 in arb_bary(1e-3), l2 in arb_bary(1e-3)) {
+            let gap = (0..3).map(|k| (l1[k] - l2[k]).abs()).fold(0.0, f64::max);
+            prop_assume!(gap > 1e-6);
+            let (a, b, cc) = (p[0].extend(0.0), p[1].extend(0.0), p[2].extend(0.0));
+            let (r1, r2) = (conformal_barycentric(a, b, cc, l1), conformal_barycentric(a, b, cc, l2));
+            prop_assert!(r1 != r2, "{:?} and {:?} both map to {:?}", l1, l2, r1);
+        }
+
+        /// The conformal map fixing three vertices is unique, and the equilateral target is
+        /// symmetric, so relabelling the input's vertices (a rotation or a reflection) relabels
+        /// the image's coordinates the same way.
+        #[test]
+        fn sc_map_commutes_with_relabelling_the_vertices(p in arb_triangle(0.05), l in arb_bary(1e-3)) {
+            let (a, b, cc) = (p[0].extend(0.0), p[1].extend(0.0), p[2].extend(0.0));
+            let r = conformal_barycentric(a, b, cc, l);
+            let rot = conformal_barycentric(b, cc, a, [l[1], l[2], l[0]]);
+            let refl = conformal_barycentric(a, cc, b, [l[0], l[2], l[1]]);
+            for k in 0..3 {
+                prop_assert!((rot[k] - r[(k + 1) % 3]).abs() < 1e-9, "{:?} vs {:?}", rot, r);
+            }
+            prop_assert!((refl[0] - r[0]).abs() < 1e-9 && (refl[1] - r[2]).abs() < 1e-9 && (refl[2] - r[1]).abs() < 1e-9, "{:?} vs {:?}", refl, r);
+        }
+    }
+
     #[test]
     fn needle_interior_maps_near_the_sharp_vertex() {
         let p = tri_from_angles(1e-4, 0.5);

@@ -1565,6 +1565,12 @@ fn read_gltf(
         }
         buffers.push(data);
     }
+    // Memory follows the buffers' real size: primitives may share an accessor (read once),
+    // but accessors that alias the same bytes, or primitives that re-read the same indices,
+    // could otherwise multiply the output without bound.
+    let buffer_bytes: usize = buffers.iter().map(|b| b.len()).sum();
+    let mut index_budget = buffer_bytes;
+    let mut read_positions: Vec<(usize, usize, usize)> = Vec::new(); // (accessor, first, count)
     let mut points: Vec<DVec3> = Vec::new();
     let mut tb = TriBuilder::new(0);
     let mut any_position = false;
@@ -1575,35 +1581,49 @@ fn read_gltf(
             };
             let ai = ai.value();
             any_position = true;
-            let acc = root
-                .accessors
-                .get(ai)
-                .ok_or_else(|| gltf_err(format!("accessor {ai} does not exist")))?;
-            let ok = matches!(acc.component_type, Checked::Valid(c) if c.0 == ComponentType::F32)
-                && matches!(acc.type_, Checked::Valid(Type::Vec3));
-            if !ok {
-                return Err(gltf_err(format!(
-                    "POSITION accessor {ai} is not float32 VEC3 (the only supported layout)"
-                )));
-            }
-            let (data, stride, count) = accessor_bytes(root, ai, 12, &buffers)?;
-            let first = points.len();
-            points.reserve(count);
-            for e in 0..count {
-                let r = &data[e * stride..];
-                let f = |o: usize| f32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]) as f64;
-                let p = DVec3::new(f(0), f(4), f(8));
-                if !p.is_finite() {
-                    return Err(ReadError::NonFinite {
-                        index: points.len(),
-                        at: Some(Position::Accessor {
-                            accessor: ai,
-                            element: e,
-                        }),
-                    });
+            let (first, count) = match read_positions.iter().find(|r| r.0 == ai) {
+                Some(&(_, first, count)) => (first, count),
+                None => {
+                    let acc = root
+                        .accessors
+                        .get(ai)
+                        .ok_or_else(|| gltf_err(format!("accessor {ai} does not exist")))?;
+                    let ok = matches!(acc.component_type, Checked::Valid(c) if c.0 == ComponentType::F32)
+                        && matches!(acc.type_, Checked::Valid(Type::Vec3));
+                    if !ok {
+                        return Err(gltf_err(format!(
+                            "POSITION accessor {ai} is not float32 VEC3 (the only supported layout)"
+                        )));
+                    }
+                    let (data, stride, count) = accessor_bytes(root, ai, 12, &buffers)?;
+                    if (points.len() + count).saturating_mul(12) > buffer_bytes {
+                        return Err(gltf_err(format!(
+                            "POSITION accessor {ai} overlaps other POSITION accessors: together \
+                             they hold more points than the buffers' {buffer_bytes} bytes"
+                        )));
+                    }
+                    let first = points.len();
+                    points.reserve(count);
+                    for e in 0..count {
+                        let r = &data[e * stride..];
+                        let f =
+                            |o: usize| f32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]) as f64;
+                        let p = DVec3::new(f(0), f(4), f(8));
+                        if !p.is_finite() {
+                            return Err(ReadError::NonFinite {
+                                index: points.len(),
+                                at: Some(Position::Accessor {
+                                    accessor: ai,
+                                    element: e,
+                                }),
+                            });
+                        }
+                        points.push(p);
+                    }
+                    read_positions.push((ai, first, count));
+                    (first, count)
                 }
-                points.push(p);
-            }
+            };
             if !faces {
                 continue;
             }
@@ -1613,9 +1633,10 @@ fn read_gltf(
                 Checked::Valid(Mode::TriangleFan) => Some(false),
                 _ => continue,
             };
-            tb.vertices = points.len() as u64;
+            tb.vertices = (first + count) as u64;
             tb.offset = first as u64;
-            let idx: Vec<(u64, Position)> = match prim.indices {
+            // The primitive's vertex references: an index accessor, or 0..count.
+            let (d, st, n, isz, ia) = match prim.indices {
                 Some(ii) => {
                     let ii = ii.value();
                     let ia = root
@@ -1632,48 +1653,47 @@ fn read_gltf(
                         return Err(gltf_err(format!("index accessor {ii} is not SCALAR")));
                     }
                     let (d, st, n) = accessor_bytes(root, ii, isz, &buffers)?;
-                    (0..n)
-                        .map(|e| {
-                            let r = &d[e * st..];
-                            let v = match isz {
-                                1 => r[0] as u64,
-                                2 => u16::from_le_bytes([r[0], r[1]]) as u64,
-                                _ => u32::from_le_bytes([r[0], r[1], r[2], r[3]]) as u64,
-                            };
-                            (
-                                v,
-                                Position::Accessor {
-                                    accessor: ii,
-                                    element: e,
-                                },
-                            )
-                        })
-                        .collect()
+                    (d, st, n, isz, ii)
                 }
-                None => (0..count as u64)
-                    .map(|e| {
-                        (
-                            e,
-                            Position::Accessor {
-                                accessor: ai,
-                                element: e as usize,
-                            },
-                        )
-                    })
-                    .collect(),
+                None => (&[][..], 0, count, 12, ai),
+            };
+            index_budget = index_budget.checked_sub(n * isz).ok_or_else(|| {
+                gltf_err(format!(
+                    "the primitives re-read their indices (accessor {ia}) beyond the buffers' \
+                     {buffer_bytes} bytes"
+                ))
+            })?;
+            let index = |e: usize| -> (i64, Position) {
+                let v = if d.is_empty() {
+                    e as u64
+                } else {
+                    let r = &d[e * st..];
+                    match isz {
+                        1 => r[0] as u64,
+                        2 => u16::from_le_bytes([r[0], r[1]]) as u64,
+                        _ => u32::from_le_bytes([r[0], r[1], r[2], r[3]]) as u64,
+                    }
+                };
+                let at = Position::Accessor {
+                    accessor: ia,
+                    element: e,
+                };
+                (v as i64, at)
             };
             match strip {
                 Some(s) => {
                     tb.begin(s);
-                    for (v, at) in idx {
-                        tb.push(v as i64, at)?;
+                    for e in 0..n {
+                        let (v, at) = index(e);
+                        tb.push(v, at)?;
                     }
                 }
                 None => {
-                    for c in idx.chunks_exact(3) {
+                    for c in 0..n / 3 {
                         tb.begin(false);
-                        for &(v, at) in c {
-                            tb.push(v as i64, at)?;
+                        for e in 3 * c..3 * c + 3 {
+                            let (v, at) = index(e);
+                            tb.push(v, at)?;
                         }
                     }
                 }

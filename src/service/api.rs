@@ -18,7 +18,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use super::db::{now, JobRow};
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, store_cloud, CloudView};
-use super::AppState;
+use super::{AppState, ServeArgs};
 use crate::engine::reconstruct::{Overrides, Params, Preset, ReconstructError};
 use crate::engine::train::{Mapping, Method};
 
@@ -192,8 +192,18 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
     })
 }
 
+/// The body of `POST /v1/jobs` alone → the request and its checked parameters under `config`'s
+/// limits, or the problem the service answers (always 4xx). Nothing is looked up: the cloud and
+/// the init job are checked afterwards. The fuzz target `job_json` and its regression tests
+/// call this.
+pub fn job_params(bytes: &[u8], config: &ServeArgs) -> ApiResult<(JobRequest, Params)> {
+    let r = parse_job_request(bytes)?;
+    let p = resolve(config, &r)?;
+    Ok((r, p))
+}
+
 /// Resolves a request into engine parameters, enforcing the service's limits.
-fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
+fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
     let overrides = Overrides {
         preset: r.preset,
         method: r.method,
@@ -217,7 +227,6 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
         }
         other => Problem::invalid("params", other.to_string()),
     })?;
-    let cfg = &state.config;
     if p.frequency > cfg.max_frequency {
         return Err(Problem::invalid(
             "frequency",
@@ -283,7 +292,7 @@ async fn create_job_from(state: &AppState, req: JobRequest) -> ApiResult<Respons
         .cloud_id
         .clone()
         .ok_or_else(|| Problem::invalid("cloud_id", "cloud_id is required"))?;
-    let params = resolve(state, &req)?;
+    let params = resolve(&state.config, &req)?;
     if state.jobs.db.cloud(&cloud_id).await?.is_none() {
         return Err(Problem::invalid(
             "cloud_id",
