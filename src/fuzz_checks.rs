@@ -136,9 +136,9 @@ fn check_alloc(what: &str, len: usize, peak: Option<usize>) {
 /// The fewest input bytes one point can take in a format (a bound on the point count).
 fn min_point_bytes(f: Format) -> usize {
     match f {
-        Format::Ply => 3,  // binary, three 1-byte coordinates
-        Format::Obj => 7,  // `v 0 0 0`
-        Format::Xyz => 5,  // `0 0 0`
+        Format::Ply => 3,   // binary, three 1-byte coordinates
+        Format::Obj => 7,   // `v 0 0 0`
+        Format::Xyz => 5,   // `0 0 0`
         Format::Gltf => 12, // float32 VEC3, whatever the container
     }
 }
@@ -242,7 +242,10 @@ fn detect(data: &[u8]) {
         Some(f) => {
             let named = read::read_cloud(data, Some(f)).map(|(c, _)| c.points.len());
             let auto_n = read::read_cloud(data, None).map(|(c, _)| c.points.len());
-            assert_eq!(auto_n, named, "detected {f} but reading differs from naming it");
+            assert_eq!(
+                auto_n, named,
+                "detected {f} but reading differs from naming it"
+            );
         }
     }
     read_mesh_checked(data, None);
@@ -284,6 +287,7 @@ pub fn glb_container(data: &[u8]) -> Vec<u8> {
 
 /// The body of `POST /v1/jobs` under the default limits: valid parameters within the limits,
 /// or a 4xx problem that serializes.
+#[allow(clippy::result_large_err)] // `Problem` is the service's error type as it is
 fn job_json(data: &[u8]) {
     let config = ServeArgs::default();
     let (r, peak) = peak_during(|| job_params(data, &config));
@@ -307,6 +311,9 @@ fn check_params(p: &Params, config: &ServeArgs) {
     if let Err(e) = validate(p) {
         panic!("job_params accepted invalid parameters: {e}");
     }
-    assert!(p.frequency <= config.max_frequency, "frequency over the limit");
+    assert!(
+        p.frequency <= config.max_frequency,
+        "frequency over the limit"
+    );
     assert!(p.train.epochs <= config.max_epochs, "epochs over the limit");
 }

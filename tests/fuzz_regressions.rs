@@ -50,7 +50,9 @@ fn every_fuzz_target_has_a_regression_test() {
     assert_eq!(TARGETS.to_vec(), here);
     for t in TARGETS {
         assert!(
-            Path::new("fuzz/fuzz_targets").join(format!("{t}.rs")).is_file(),
+            Path::new("fuzz/fuzz_targets")
+                .join(format!("{t}.rs"))
+                .is_file(),
             "fuzz/fuzz_targets/{t}.rs is missing"
         );
     }

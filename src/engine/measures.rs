@@ -676,7 +676,10 @@ mod tests {
             let mut pos = Vec::new();
             for i in 0..n {
                 for j in 0..m {
-                    let (u, v) = (2.0 * PI * i as f64 / n as f64, 2.0 * PI * j as f64 / m as f64);
+                    let (u, v) = (
+                        2.0 * PI * i as f64 / n as f64,
+                        2.0 * PI * j as f64 / m as f64,
+                    );
                     let r = 2.0 + 0.7 * v.cos();
                     pos.push(DVec3::new(r * u.cos(), r * u.sin(), 0.7 * v.sin()));
                 }
@@ -700,7 +703,11 @@ mod tests {
             for r in 0..=k {
                 row_start.push(pos.len() as u32);
                 for c in 0..=(k - r) {
-                    pos.push(DVec3::new(side * (c as f64 + 0.5 * r as f64), h * r as f64, 0.0));
+                    pos.push(DVec3::new(
+                        side * (c as f64 + 0.5 * r as f64),
+                        h * r as f64,
+                        0.0,
+                    ));
                 }
             }
             let mut tris = Vec::new();
@@ -815,10 +822,20 @@ mod tests {
                 prop_assert!(rel(a1.min_deg, a2.min_deg));
                 prop_assert!(rel(a1.mean_abs_dev_from_60_deg, a2.mean_abs_dev_from_60_deg));
                 prop_assert!(rel(a1.angle_distortion_deg.mean, a2.angle_distortion_deg.mean));
+                // Fit distances scale with the similarity; the *_rel ones divide by the
+                // axis-aligned bounding box's diagonal, which a rotation changes, so they are
+                // invariant under scaling and translation only.
                 let (f1, f2) = (fit(&cloud, &mesh, &d.triangles), fit(&cloud2, &mesh2, &d.triangles));
-                prop_assert!(rel(f1.cloud_to_mesh.mean_rel, f2.cloud_to_mesh.mean_rel));
-                prop_assert!(rel(f1.cloud_to_mesh.max_rel, f2.cloud_to_mesh.max_rel));
-                prop_assert!(rel(f1.mesh_to_cloud.rms_rel, f2.mesh_to_cloud.rms_rel));
+                prop_assert!(rel(f1.cloud_to_mesh.mean * scale, f2.cloud_to_mesh.mean));
+                prop_assert!(rel(f1.cloud_to_mesh.max * scale, f2.cloud_to_mesh.max));
+                prop_assert!(rel(f1.mesh_to_cloud.rms * scale, f2.mesh_to_cloud.rms));
+                let st = |p: &DVec3| *p * scale + shift;
+                let (mesh3, cloud3): (Vec<DVec3>, Vec<DVec3>) = (mesh.iter().map(st).collect(), cloud.iter().map(st).collect());
+                let f3 = fit(&cloud3, &mesh3, &d.triangles);
+                prop_assert!(rel(f1.cloud_to_mesh.mean_rel, f3.cloud_to_mesh.mean_rel));
+                prop_assert!(rel(f1.cloud_to_mesh.max_rel, f3.cloud_to_mesh.max_rel));
+                prop_assert!(rel(f1.mesh_to_cloud.rms_rel, f3.mesh_to_cloud.rms_rel));
+                prop_assert!(rel(f1.two_sided_mean_rel, f3.two_sided_mean_rel));
                 let (t1, t2) = (topology(&mesh, &d.triangles), topology(&mesh2, &d.triangles));
                 prop_assert_eq!(t1.euler_characteristic, t2.euler_characteristic);
                 prop_assert_eq!(t1.genus, t2.genus);

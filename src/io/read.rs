@@ -1606,8 +1606,9 @@ fn read_gltf(
                     points.reserve(count);
                     for e in 0..count {
                         let r = &data[e * stride..];
-                        let f =
-                            |o: usize| f32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]) as f64;
+                        let f = |o: usize| {
+                            f32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]) as f64
+                        };
                         let p = DVec3::new(f(0), f(4), f(8));
                         if !p.is_finite() {
                             return Err(ReadError::NonFinite {

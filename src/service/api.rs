@@ -176,9 +176,13 @@ pub struct JobRequest {
 fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(de).map_err(|e| {
-        let field = e.path().to_string();
+        let field = clip(e.path().to_string());
         let inner = e.into_inner();
-        match inner.classify() {
+        let category = inner.classify();
+        // serde quotes an unknown key or variant whole: a megabyte-long key must not come
+        // back as a megabyte-long detail.
+        let inner = clip(inner.to_string());
+        match category {
             serde_json::error::Category::Data if field == "." => Problem::new(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "invalid-parameter",
@@ -190,6 +194,14 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
             _ => Problem::bad_request(format!("the body is not valid JSON: {inner}")),
         }
     })
+}
+
+/// At most 256 bytes of `s` (on a character boundary), marked when cut.
+fn clip(s: String) -> String {
+    if s.len() <= 256 {
+        return s;
+    }
+    format!("{}…", &s[..s.floor_char_boundary(256)])
 }
 
 /// The body of `POST /v1/jobs` alone → the request and its checked parameters under `config`'s
