@@ -500,6 +500,15 @@ fn clip(s: &str) -> String {
     }
 }
 
+/// At most 256 bytes of a message (on a character boundary), marked when cut: serde quotes an
+/// offending string whole, and an input's megabyte-long string must not become the error.
+fn clip_message(s: &str) -> String {
+    if s.len() <= 256 {
+        return s.to_string();
+    }
+    format!("{}…", &s[..s.floor_char_boundary(256)])
+}
+
 /// Turns index lists into triangles: polygon fans or strips with `-1` restarts; drops
 /// degenerate triangles; checks every index against the vertex count.
 struct TriBuilder {
@@ -742,8 +751,10 @@ fn parse_ply_header(b: &[u8]) -> Result<Header, ReadError> {
                         ),
                     )
                 })?;
+                // Names reach error messages: clipped (no real name is 40 characters long,
+                // and a clipped one ends in `…`, so it matches none of ours).
                 elements.push(Element {
-                    name: name.to_string(),
+                    name: clip(name),
                     count,
                     props: Vec::new(),
                 });
@@ -781,7 +792,7 @@ fn parse_ply_header(b: &[u8]) -> Result<Header, ReadError> {
                     return Err(syntax(at, "property without a name"));
                 };
                 el.props.push(Prop {
-                    name: name.to_string(),
+                    name: clip(name),
                     kind,
                 });
             }
@@ -1527,8 +1538,8 @@ fn read_gltf(
     }
     // gltf's own validation can panic on dangling indices, so it is skipped and every index is
     // checked here instead.
-    let g =
-        gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| gltf_err(e.to_string()))?;
+    let g = gltf::Gltf::from_slice_without_validation(bytes)
+        .map_err(|e| gltf_err(clip_message(&e.to_string())))?;
     let root = g.document.as_json();
     let mut buffers: Vec<Cow<[u8]>> = Vec::new();
     for (bi, buf) in root.buffers.iter().enumerate() {
