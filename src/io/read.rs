@@ -23,7 +23,9 @@
 //!
 //! Memory follows the real input size: no buffer is ever reserved from a header count beyond what
 //! the remaining bytes can hold, and a header that declares more records than the data can hold
-//! is rejected before any allocation ([`ReadError::HeaderCountTooLarge`]).
+//! is rejected before any allocation ([`ReadError::HeaderCountTooLarge`]). In glTF, primitives that share
+//! a `POSITION` accessor read it once, and neither aliased accessors nor re-read index
+//! accessors can yield more points or indices than the buffers' bytes hold.
 //!
 //! Every error says what is wrong and where ([`Position`]: line for text, byte offset for binary
 //! PLY, accessor/element for glTF). [`ReadError::kind`] gives a stable snake_case code.
