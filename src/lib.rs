@@ -20,6 +20,8 @@ pub mod cli;
 pub mod engine;
 pub mod experiments;
 pub mod figures;
+#[doc(hidden)]
+pub mod fuzz_checks;
 pub mod gltf_validator;
 pub mod io;
 pub mod report;

@@ -19,7 +19,7 @@ use super::auth::Owner;
 use super::db::{now, JobRow};
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, store_cloud, CloudView};
-use super::AppState;
+use super::{AppState, ServeArgs};
 use crate::engine::reconstruct::{Overrides, Params, Preset, ReconstructError};
 use crate::engine::train::{Mapping, Method};
 
@@ -200,9 +200,13 @@ pub struct JobRequest {
 fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(de).map_err(|e| {
-        let field = e.path().to_string();
+        let field = clip(e.path().to_string());
         let inner = e.into_inner();
-        match inner.classify() {
+        let category = inner.classify();
+        // serde quotes an unknown key or variant whole: a megabyte-long key must not come
+        // back as a megabyte-long detail.
+        let inner = clip(inner.to_string());
+        match category {
             serde_json::error::Category::Data if field == "." => Problem::new(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "invalid-parameter",
@@ -222,8 +226,26 @@ fn parse_job_request(bytes: &[u8]) -> ApiResult<JobRequest> {
     })
 }
 
+/// At most 256 bytes of `s` (on a character boundary), marked when cut.
+fn clip(s: String) -> String {
+    if s.len() <= 256 {
+        return s;
+    }
+    format!("{}…", &s[..s.floor_char_boundary(256)])
+}
+
+/// The body of `POST /v1/jobs` alone → the request and its checked parameters under `config`'s
+/// limits, or the problem the service answers (always 4xx). Nothing is looked up: the cloud and
+/// the init job are checked afterwards. The fuzz target `job_json` and its regression tests
+/// call this.
+pub fn job_params(bytes: &[u8], config: &ServeArgs) -> ApiResult<(JobRequest, Params)> {
+    let r = parse_job_request(bytes)?;
+    let p = resolve(config, &r)?;
+    Ok((r, p))
+}
+
 /// Resolves a request into engine parameters, enforcing the service's limits.
-fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
+fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
     let overrides = Overrides {
         preset: r.preset,
         method: r.method,
@@ -247,7 +269,6 @@ fn resolve(state: &AppState, r: &JobRequest) -> ApiResult<Params> {
         }
         other => Problem::invalid("params", other.to_string()),
     })?;
-    let cfg = &state.config;
     if p.frequency > cfg.max_frequency {
         return Err(Problem::invalid(
             "frequency",
@@ -313,7 +334,7 @@ async fn create_job_from(state: &AppState, owner: &Owner, req: JobRequest) -> Ap
         .cloud_id
         .clone()
         .ok_or_else(|| Problem::invalid("cloud_id", "cloud_id is required"))?;
-    let params = resolve(state, &req)?;
+    let params = resolve(&state.config, &req)?;
     if owned_cloud(state, owner, &cloud_id).await?.is_none() {
         return Err(Problem::invalid(
             "cloud_id",
