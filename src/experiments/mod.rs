@@ -1084,10 +1084,20 @@ fn section_hole(lab: &mut Lab, doc: &mut String, defaults: &[usize]) -> Result<(
             .as_bytes(),
         )?,
     ));
+    distance_grid(
+        lab,
+        doc,
+        &[paper_run, default_run],
+        &[SIDE, FRONT, OTHER_SIDE],
+    )
+}
+
+/// A table of renderings coloured by each vertex's distance to the ground truth.
+fn distance_grid(lab: &Lab, doc: &mut String, runs: &[usize], views: &[View]) -> Result<()> {
     let mut rows = Vec::new();
-    for &i in &[paper_run, default_run] {
+    for &i in runs {
         let run = &lab.runs[i];
-        let path = lab.views(run, &[SIDE, FRONT, OTHER_SIDE], lab.distance_colors(run))?;
+        let path = lab.views(run, views, lab.distance_colors(run))?;
         rows.push(vec![run.label.clone(), format!("![{}]({path})", run.label)]);
     }
     doc.push_str(&table(&["run", "mesh"], &rows));
@@ -1246,19 +1256,11 @@ fn section_noise(lab: &mut Lab, doc: &mut String) -> Result<()> {
         &rows,
     ));
     doc.push('\n');
-    let mut rows = Vec::new();
-    for &i in &runs {
-        let run = &lab.runs[i];
-        let path = lab.views(run, &[FRONT, SIDE], lab.distance_colors(run))?;
-        rows.push(vec![run.label.clone(), format!("![{}]({path})", run.label)]);
-    }
     let _ = writeln!(
         doc,
         "Coloured by the distance to the ground truth (colour bar in section 5):\n"
     );
-    doc.push_str(&table(&["run", "mesh"], &rows));
-    doc.push('\n');
-    Ok(())
+    distance_grid(lab, doc, &runs, &[FRONT, SIDE])
 }
 
 fn section_beyond(lab: &mut Lab, doc: &mut String) -> Result<()> {
@@ -1349,19 +1351,11 @@ fn section_beyond(lab: &mut Lab, doc: &mut String) -> Result<()> {
         &rows,
     ));
     doc.push('\n');
-    let mut rows = Vec::new();
-    for &i in &runs {
-        let run = &lab.runs[i];
-        let path = lab.views(run, &[FRONT, SIDE], lab.distance_colors(run))?;
-        rows.push(vec![run.label.clone(), format!("![{}]({path})", run.label)]);
-    }
     let _ = writeln!(
         doc,
         "Coloured by the distance to the ground truth (colour bar in section 5):\n"
     );
-    doc.push_str(&table(&["run", "mesh"], &rows));
-    doc.push('\n');
-    Ok(())
+    distance_grid(lab, doc, &runs, &[FRONT, SIDE])
 }
 
 fn git_commit() -> String {
