@@ -474,8 +474,8 @@ fn runs_table(lab: &Lab, runs: &[usize]) -> String {
                 } else {
                     "none".into()
                 },
-                format!("{:.5}", m.paper.Q_total),
-                format!("{:.5}", m.paper.K_total),
+                one_plus(m.paper.Q_total),
+                one_plus(m.paper.K_total),
                 format!("{:.4e}", m.paper.E_total),
                 format!("{:.4}", m.distortion.quasi_conformal.mean),
                 format!("{:.2}", m.angles.angle_distortion_deg.mean),
@@ -509,12 +509,27 @@ fn paper_comparison(lab: &Lab, table_no: usize, ours: &[usize]) -> String {
         ]);
         out.push(vec![
             format!("here: {}", r.label),
-            format!("{:.5}", m.Q_total),
-            format!("{:.5}", m.K_total),
+            one_plus(m.Q_total),
+            one_plus(m.K_total),
             format!("{:.4e}", m.E_total),
         ]);
     }
     table(&["", "Q_total", "K_total", "E_total"], &out)
+}
+
+/// A measure close to 1 as `1 + x` (x in scientific notation), so that its digits show.
+fn one_plus(v: f64) -> String {
+    if !v.is_finite() {
+        return "–".into();
+    }
+    let d = v - 1.0;
+    if d.abs() >= 0.01 {
+        format!("{v:.4}")
+    } else if d >= 0.0 {
+        format!("1 + {d:.2e}")
+    } else {
+        format!("1 − {:.2e}", -d)
+    }
 }
 
 fn img(alt: &str, path: &str) -> String {
@@ -839,6 +854,46 @@ fn section_spot(lab: &Lab, doc: &mut String, t3: &[usize]) -> Result<()> {
     doc.push('\n');
     doc.push_str(&paper_comparison(lab, 2, &[t3[0], t3[2]]));
     doc.push('\n');
+    for &k in &t3[1..3] {
+        let (c, s) = (&lab.runs[t3[0]], &lab.runs[k]);
+        let t = &s.rec.measures.topology;
+        let _ = writeln!(
+            doc,
+            "- {} vs {}: the SSOM {} ({} self-intersecting pairs, {} folded edges, distance to \
+             the ground truth {}%); the CSSM's mean angle distortion is {} ({:.2}° vs {:.2}°), \
+             its K_total {} ({} vs {}), its distance to the ground truth {} ({}% vs {}%).",
+            c.label,
+            s.label,
+            if t.self_intersecting_pairs == 0 && gt_mean(s) < 2.0 * gt_mean(c) {
+                "learned the shape (unlike the paper's at σ0 = 0.3)"
+            } else {
+                "did not learn the shape cleanly"
+            },
+            t.self_intersecting_pairs,
+            t.folded_edges,
+            pct(gt_mean(s)),
+            cmp_word(
+                c.rec.measures.angles.angle_distortion_deg.mean,
+                s.rec.measures.angles.angle_distortion_deg.mean
+            ),
+            c.rec.measures.angles.angle_distortion_deg.mean,
+            s.rec.measures.angles.angle_distortion_deg.mean,
+            cmp_word(c.rec.measures.paper.K_total, s.rec.measures.paper.K_total),
+            one_plus(c.rec.measures.paper.K_total),
+            one_plus(s.rec.measures.paper.K_total),
+            cmp_word(gt_mean(c), gt_mean(s)),
+            pct(gt_mean(c)),
+            pct(gt_mean(s)),
+        );
+    }
+    let _ = writeln!(
+        doc,
+        "\nThe paper saw a large gap between the two methods on its second model; whether the \
+         gap appears here can be read from the rows above. Neither method reaches Spot's legs \
+         and horns fully at f = {} (the paper's conclusion says protrusions need extra nodes), \
+         which the distance maxima and the renderings show.\n",
+        lab.runs[t3[0]].params.frequency
+    );
     doc.push_str(&img(
         "fit of the Spot runs",
         &lab.fit_chart(
