@@ -161,6 +161,18 @@ fn unauthorized(detail: &str) -> Response {
     resp
 }
 
+/// How much of a refused request's body is read (and dropped) before the `401`, and for how
+/// long: a client that is still sending an upload would otherwise get a broken pipe instead
+/// of the answer. Beyond either, the answer goes out and the connection closes.
+const DRAIN_BYTES: usize = 4 << 20;
+const DRAIN_TIME: std::time::Duration = std::time::Duration::from_secs(5);
+
+async fn refuse(req: Request, detail: &str) -> Response {
+    let body = req.into_body();
+    let _ = tokio::time::timeout(DRAIN_TIME, axum::body::to_bytes(body, DRAIN_BYTES)).await;
+    unauthorized(detail)
+}
+
 /// The middleware of `/v1`: finds the caller's owner or answers `401`.
 pub async fn require_key(State(state): State<AppState>, mut req: Request, next: Next) -> Response {
     let keys = &state.keys;
@@ -169,19 +181,26 @@ pub async fn require_key(State(state): State<AppState>, mut req: Request, next: 
         return next.run(req).await;
     }
     let Some(value) = req.headers().get(header::AUTHORIZATION) else {
-        return unauthorized("this server needs an API key: send Authorization: Bearer KEY");
+        return refuse(
+            req,
+            "this server needs an API key: send Authorization: Bearer KEY",
+        )
+        .await;
     };
     let token = value.as_bytes();
-    let token = match token.iter().position(|&b| b == b' ') {
-        Some(i) if token[..i].eq_ignore_ascii_case(b"bearer") => token[i + 1..].trim_ascii(),
-        _ => return unauthorized("the Authorization header must be `Bearer KEY`"),
+    let owner = match token.iter().position(|&b| b == b' ') {
+        Some(i) if token[..i].eq_ignore_ascii_case(b"bearer") => {
+            Ok(keys.owner_of(token[i + 1..].trim_ascii()))
+        }
+        _ => Err(()),
     };
-    match keys.owner_of(token) {
-        Some(owner) => {
+    match owner {
+        Ok(Some(owner)) => {
             req.extensions_mut().insert(owner);
             next.run(req).await
         }
-        None => unauthorized("the API key is not valid"),
+        Ok(None) => refuse(req, "the API key is not valid").await,
+        Err(()) => refuse(req, "the Authorization header must be `Bearer KEY`").await,
     }
 }
 
