@@ -211,14 +211,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
     // Metrics count, but never name, the jobs.
-    let metrics = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics(&c, &s).await;
     assert!(!metrics.contains(&job) && !metrics.contains(a_id));
 
     // Bob deletes his cloud: Alice's cloud and the shared blob stay.

@@ -23,22 +23,6 @@ use serde_json::{json, Value};
 
 // ---------------------------------------------------------------- helpers
 
-async fn upload_bytes(
-    c: &Client,
-    s: &Server,
-    bytes: Vec<u8>,
-) -> (StatusCode, header::HeaderMap, Value) {
-    let r = c
-        .post(s.url("/v1/clouds"))
-        .header(header::CONTENT_TYPE, "application/octet-stream")
-        .body(bytes)
-        .send()
-        .await
-        .unwrap();
-    let (st, h) = (r.status(), r.headers().clone());
-    (st, h, r.json().await.unwrap())
-}
-
 async fn get_json(c: &Client, s: &Server, path: &str) -> (StatusCode, Value) {
     let r = c.get(s.url(path)).send().await.unwrap();
     let st = r.status();

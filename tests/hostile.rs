@@ -295,14 +295,7 @@ async fn far_too_many_concurrent_uploads_are_turned_away_with_retry_after() {
     let c = client();
     let (st, body) = upload(&c, &s, IGEA).await;
     assert_eq!(st, StatusCode::CREATED, "{body}");
-    let m = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics(&c, &s).await;
     assert!(m.contains("cssm_uploads_in_progress 0"), "{m}");
 }
 

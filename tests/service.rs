@@ -4,8 +4,6 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
-
 use common::*;
 use reqwest::{header, StatusCode};
 use serde_json::{json, Value};
@@ -164,14 +162,7 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     std::fs::write(&spath, snap.bytes().await.unwrap()).unwrap();
     cssm::gltf_validator::assert_valid(&spath);
 
-    let metrics = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics(&c, &s).await;
     assert!(
         metrics.contains("cssm_jobs{state=\"succeeded\"} 1"),
         "{metrics}"
@@ -549,22 +540,10 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
         .unwrap()
         .to_string();
     // Wait until at least two epochs (and so a checkpoint) are done.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let j: Value = c
-            .get(s.url(&format!("/v1/jobs/{id}")))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
-        if j["progress"]["epoch"].as_u64().unwrap_or(0) >= 2 {
-            break;
-        }
-        assert!(Instant::now() < deadline);
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_job(&c, &s, &id, |j| {
+        j["progress"]["epoch"].as_u64().unwrap_or(0) >= 2
+    })
+    .await;
     s.kill9();
     let s = Server::start(&s.data, &[]);
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;

@@ -391,15 +391,7 @@ impl Db {
     // ---- artifacts ----
 
     pub async fn insert_artifact(&self, job_id: &str, a: &ArtifactRow) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT OR REPLACE INTO artifacts (job_id, name, path, sha256, bytes, content_type) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(job_id)
-            .bind(&a.name)
-            .bind(&a.path)
-            .bind(&a.sha256)
-            .bind(a.bytes)
-            .bind(&a.content_type)
-            .execute(&self.pool)
-            .await?;
+        put_artifact(&self.pool, job_id, a).await?;
         // A new artifact changes the job's view (its artifact list): a new ETag.
         sqlx::query("UPDATE jobs SET version = version + 1 WHERE id = ?")
             .bind(job_id)
@@ -454,15 +446,7 @@ impl Db {
             return Ok(None);
         }
         for a in artifacts {
-            sqlx::query("INSERT OR REPLACE INTO artifacts (job_id, name, path, sha256, bytes, content_type) VALUES (?, ?, ?, ?, ?, ?)")
-                .bind(id)
-                .bind(&a.name)
-                .bind(&a.path)
-                .bind(&a.sha256)
-                .bind(a.bytes)
-                .bind(&a.content_type)
-                .execute(&mut *tx)
-                .await?;
+            put_artifact(&mut *tx, id, a).await?;
         }
         let (seq,): (i64,) = sqlx::query_as(
             "INSERT INTO job_events (job_id, seq, kind, data) VALUES (?1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = ?1), 'state', ?2) RETURNING seq",
@@ -514,6 +498,24 @@ impl Db {
         }
         Ok((shas.into_iter().map(|r| r.0).collect(), jobs))
     }
+}
+
+/// The one statement that stores an artifact row, on the pool or inside a transaction.
+async fn put_artifact<'e>(
+    db: impl sqlx::SqliteExecutor<'e>,
+    job_id: &str,
+    a: &ArtifactRow,
+) -> Result<(), sqlx::Error> {
+    sqlx::query("INSERT OR REPLACE INTO artifacts (job_id, name, path, sha256, bytes, content_type) VALUES (?, ?, ?, ?, ?, ?)")
+        .bind(job_id)
+        .bind(&a.name)
+        .bind(&a.path)
+        .bind(&a.sha256)
+        .bind(a.bytes)
+        .bind(&a.content_type)
+        .execute(db)
+        .await?;
+    Ok(())
 }
 
 #[cfg(test)]

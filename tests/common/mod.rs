@@ -135,8 +135,18 @@ pub fn client() -> Client {
         .unwrap()
 }
 
+/// Uploads the file at `path` as a raw body.
 pub async fn upload(c: &Client, s: &Server, path: &str) -> (StatusCode, Value) {
-    let bytes = std::fs::read(path).unwrap();
+    let (status, _, body) = upload_bytes(c, s, std::fs::read(path).unwrap()).await;
+    (status, body)
+}
+
+/// Uploads `bytes` as a raw body; the answer's status, headers and JSON body.
+pub async fn upload_bytes(
+    c: &Client,
+    s: &Server,
+    bytes: Vec<u8>,
+) -> (StatusCode, header::HeaderMap, Value) {
     let r = c
         .post(s.url("/v1/clouds"))
         .header(header::CONTENT_TYPE, "application/octet-stream")
@@ -144,8 +154,19 @@ pub async fn upload(c: &Client, s: &Server, path: &str) -> (StatusCode, Value) {
         .send()
         .await
         .unwrap();
-    let status = r.status();
-    (status, r.json().await.unwrap())
+    let (status, headers) = (r.status(), r.headers().clone());
+    (status, headers, r.json().await.unwrap())
+}
+
+/// The text of `/metrics`.
+pub async fn metrics(c: &Client, s: &Server) -> String {
+    c.get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
 }
 
 pub async fn create_job(c: &Client, s: &Server, body: Value) -> reqwest::Response {
@@ -189,7 +210,16 @@ pub async fn read_events(
     out
 }
 
+/// Polls the job (at most 120 s) until it is in one of the `want` states.
 pub async fn wait_state(c: &Client, s: &Server, job: &str, want: &[&str]) -> Value {
+    wait_job(c, s, job, |j| {
+        want.contains(&j["state"].as_str().unwrap_or(""))
+    })
+    .await
+}
+
+/// Polls the job (at most 120 s) until `done` holds for its JSON, and returns that JSON.
+pub async fn wait_job(c: &Client, s: &Server, job: &str, done: impl Fn(&Value) -> bool) -> Value {
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let j: Value = c
@@ -200,7 +230,7 @@ pub async fn wait_state(c: &Client, s: &Server, job: &str, want: &[&str]) -> Val
             .json()
             .await
             .unwrap();
-        if want.contains(&j["state"].as_str().unwrap_or("")) {
+        if done(&j) {
             return j;
         }
         assert!(
