@@ -16,6 +16,7 @@ use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
 use super::normalize::Normalization;
 use super::refine::{self, RefineParams};
 use super::train::{self, Checkpoint, Mapping, Method, Progress, TrainError, TrainParams};
+use super::wrap::{self, WrapInfo, WrapParams};
 
 /// Everything a reconstruction job asks for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -23,6 +24,10 @@ pub struct Params {
     pub frequency: u32,
     pub train: TrainParams,
     pub refine: RefineParams,
+    /// The wrapping stage ([`wrap`]) that starts the dome on the surface; `None` starts from
+    /// the sphere (the paper, and jobs stored before the stage existed).
+    #[serde(default)]
+    pub wrap: Option<WrapParams>,
 }
 
 /// Named parameter sets.
@@ -52,6 +57,7 @@ impl Params {
                 frequency: 16,
                 train: paper_train,
                 refine: RefineParams::OFF,
+                wrap: None,
             },
             // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
             // as in the paper's hole, noise and mixed-cloud runs), then the fitting stage.
@@ -62,8 +68,31 @@ impl Params {
                     ..paper_train
                 },
                 refine: RefineParams::DEFAULT,
+                wrap: None,
             },
         }
+    }
+}
+
+impl Params {
+    /// Work in progress (issue 9), not yet a preset: the wrapping stage ([`wrap`]) puts the
+    /// dome on the cloud's own closed surface, then a short, local CSSM and a shrink-wrapping
+    /// fit (vertices also pulled along their normals onto the data). On limbed shapes it
+    /// removes the webs between limbs; thin tips (a horse's cannon bones) are still lost and
+    /// the angles are worse than the default's, so the default does not use it yet.
+    pub fn wrapped(frequency: u32) -> Params {
+        let mut p = Params::preset(Preset::Default);
+        p.frequency = frequency;
+        p.wrap = Some(WrapParams::DEFAULT);
+        p.train.epochs = 1;
+        p.train.alpha = (1e-6, 1e-6);
+        p.refine = RefineParams {
+            iterations: 60,
+            smoothing: (0.3, 0.05),
+            attract: 0.5,
+            ..RefineParams::DEFAULT
+        };
+        p
     }
 }
 
@@ -205,6 +234,8 @@ pub struct Reconstruction {
     pub log_m: Vec<f64>,
     pub measures: Measures,
     pub timing: Timing,
+    /// What the wrapping stage found (`None` when it did not run).
+    pub wrap: Option<WrapInfo>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -250,8 +281,8 @@ pub fn validate(params: &Params) -> Result<(), ReconstructError> {
     }
     let r = &params.refine;
     let unit = |x: f64| x.is_finite() && (0.0..=1.0).contains(&x);
-    if !(unit(r.step) && unit(r.smoothing.0) && unit(r.smoothing.1)) {
-        return bad("refine", "step and smoothing must be in [0, 1]");
+    if !(unit(r.step) && unit(r.smoothing.0) && unit(r.smoothing.1) && unit(r.attract)) {
+        return bad("refine", "step, smoothing and attract must be in [0, 1]");
     }
     if r.iterations > 1000 {
         return bad("refine_iterations", "at most 1000");
@@ -274,12 +305,23 @@ pub fn reconstruct(
     let points = normalization.normalize_all(cloud);
     let dome = Dome::new(params.frequency);
     let v = dome.vertex_count();
+    let mut wrap_info = None;
     let start = match start {
-        Start::Sphere => Checkpoint {
-            epoch: 0,
-            weights: dome.positions.clone(),
-            log_m: vec![0.0; v],
-        },
+        Start::Sphere => {
+            let mut weights = dome.positions.clone();
+            if let Some(wp) = &params.wrap {
+                let (w, info) = wrap::wrap(&dome, &points, wp, params.train.seed);
+                if let Some(w) = w {
+                    weights = w;
+                }
+                wrap_info = Some(info);
+            }
+            Checkpoint {
+                epoch: 0,
+                weights,
+                log_m: vec![0.0; v],
+            }
+        }
         Start::Weights(w) => Checkpoint {
             epoch: 0,
             weights: normalization.normalize_all(&w),
@@ -359,5 +401,6 @@ pub fn reconstruct(
             total_s: began.elapsed().as_secs_f64(),
             steps: trained.steps,
         },
+        wrap: wrap_info,
     })
 }

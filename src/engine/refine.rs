@@ -43,6 +43,11 @@ pub struct RefineParams {
     /// Fraction of the tangential step to the ring centroid, at the first and the last
     /// iteration (0..=1 each).
     pub smoothing: (f64, f64),
+    /// Shrink-wrapping: each vertex also moves this fraction of the way, along its normal, to
+    /// its nearest input point (0 = off). Pulls vertices that no point chose (a membrane
+    /// over a concavity) down onto the data.
+    #[serde(default)]
+    pub attract: f64,
 }
 
 impl RefineParams {
@@ -55,6 +60,7 @@ impl RefineParams {
         iterations: 30,
         step: 1.0,
         smoothing: (0.2, 0.0),
+        attract: 0.0,
     };
 }
 
@@ -76,6 +82,8 @@ pub fn refine(
     // mesh goes back and the stage ends there.
     let baseline = self_intersecting_pairs(weights, tris);
     let mut good = weights.to_vec();
+    let cloud_tree = (params.attract > 0.0)
+        .then(|| rstar::RTree::bulk_load(points.iter().map(|p| p.to_array()).collect()));
     for it in 0..params.iterations {
         if cancel.load(Ordering::Relaxed) {
             return false;
@@ -112,6 +120,19 @@ pub fn refine(
             }
         }
         let old = weights.to_vec();
+        let attract: Vec<DVec3> = match &cloud_tree {
+            Some(tree) => old
+                .par_iter()
+                .zip(normals.par_iter())
+                .map(|(w, n)| {
+                    tree.nearest_neighbor(&w.to_array())
+                        .map_or(DVec3::ZERO, |q| {
+                            *n * (DVec3::from_array(*q) - *w).dot(*n) * params.attract
+                        })
+                })
+                .collect(),
+            None => vec![DVec3::ZERO; old.len()],
+        };
         for v in 0..weights.len() {
             let ring = &dome.ring[v];
             let centroid = ring.iter().map(|&j| old[j as usize]).sum::<DVec3>() / ring.len() as f64;
@@ -126,9 +147,18 @@ pub fn refine(
                     .sum::<f64>()
                     / ring.len() as f64
                     / 3.0;
-                let data = (num[v] / den[v] * params.step).clamp_length_max(reach);
+                let data = (num[v] / den[v] * params.step + attract[v]).clamp_length_max(reach);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing;
                 weights[v] = old[v] + data + tangential;
+            } else if params.attract > 0.0 {
+                let reach = ring
+                    .iter()
+                    .map(|&j| (old[j as usize] - old[v]).length())
+                    .sum::<f64>()
+                    / ring.len() as f64
+                    / 3.0;
+                let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing.max(0.2);
+                weights[v] = old[v] + attract[v].clamp_length_max(reach) + tangential;
             } else {
                 weights[v] = old[v] + to_centroid * smoothing.max(0.5);
             }
@@ -254,6 +284,7 @@ mod tests {
             iterations: 10,
             step: 1.0,
             smoothing: (0.5, 0.5),
+            attract: 0.0,
         };
         assert!(refine(
             &dome,
@@ -286,6 +317,7 @@ mod tests {
             iterations: 5,
             step: 1.0,
             smoothing: (0.5, 0.5),
+            attract: 0.0,
         };
         refine(
             &dome,

@@ -1,0 +1,165 @@
+//! Development harness for the default schedule on shapes with limbs: runs the engine on one
+//! cloud, measures the mesh against the ground-truth mesh (the experiments' measure) and
+//! renders four views coloured by that distance (0 blue … 0.5% of the diagonal red).
+//!
+//! `cargo run --release --example shape_lab -- CLOUD GROUND_TRUTH [FREQUENCY] [OUT.png] [paper]`
+//!
+//! `LAB_WRAP=1` runs `Params::wrapped` (the wrapping stage, work in progress) instead of the
+//! preset; the other `LAB_*` variables (see below) override single parameters.
+//!
+//! Prints one JSON line: time, the fit against the ground truth (pooled mean, max, both
+//! sides, % of the diagonal), angle quality and topology.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use cssm::engine::{self, Params, Preset, Start};
+use cssm::experiments::surface::GroundTruthFit;
+use cssm::figures::render::{colormap, render_views_png, View};
+use cssm::io::read;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let cloud = PathBuf::from(&args[0]);
+    let gt_path = PathBuf::from(&args[1]);
+    let f: u32 = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(16);
+    let png = args.get(3).cloned();
+    let preset = if args.get(4).map(String::as_str) == Some("paper") {
+        Preset::Paper
+    } else {
+        Preset::Default
+    };
+    let (points, _) = cssm::cli::read_input(&cloud).expect("cloud");
+    let gt = read::read_mesh(&std::fs::read(&gt_path).expect("gt"), None).expect("gt mesh");
+    let mut params = Params::preset(preset);
+    params.frequency = f;
+    if std::env::var("LAB_WRAP").as_deref() == Ok("1") {
+        params = Params::wrapped(f);
+    }
+    // Experiment knobs: LAB_EPOCHS, LAB_SIGMA=a:b, LAB_ALPHA=a:b, LAB_REFINE, LAB_WRAP=0,
+    // LAB_EQ (equalize epochs), LAB_RADIUS (spacings), LAB_CELLS.
+    let env = |k: &str| std::env::var(k).ok();
+    let pair = |s: String| {
+        let (a, b) = s.split_once(':').unwrap();
+        (a.parse().unwrap(), b.parse().unwrap())
+    };
+    if let Some(e) = env("LAB_EPOCHS") {
+        params.train.epochs = e.parse().unwrap();
+    }
+    if let Some(s) = env("LAB_SIGMA") {
+        params.train.sigma = pair(s);
+    }
+    if let Some(s) = env("LAB_ALPHA") {
+        params.train.alpha = pair(s);
+    }
+    if let Some(s) = env("LAB_REFINE") {
+        params.refine.iterations = s.parse().unwrap();
+    }
+    if let Some(s) = env("LAB_ATTRACT") {
+        params.refine.attract = s.parse().unwrap();
+    }
+    if let Some(s) = env("LAB_SMOOTH") {
+        params.refine.smoothing = pair(s);
+    }
+    if env("LAB_WRAP").as_deref() == Some("0") {
+        params.wrap = None;
+    }
+    if let Some(w) = params.wrap.as_mut() {
+        if let Some(s) = env("LAB_EQ") {
+            w.equalize_epochs = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_RADIUS") {
+            w.radius_spacings = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_EQA") {
+            w.equalize_alpha = pair(s);
+        }
+        if let Some(s) = env("LAB_EQS") {
+            w.equalize_sigma = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_ROUND") {
+            w.roundness = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_ERODE") {
+            w.erode_margin = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_RCELLS") {
+            w.radius_cells = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_CELLS") {
+            w.max_cells = s.parse().unwrap();
+        }
+    }
+    let t = Instant::now();
+    let rec = engine::reconstruct(
+        &points,
+        &params,
+        Start::Sphere,
+        &AtomicBool::new(false),
+        Duration::from_secs(3600),
+        &mut |ev| {
+            if let engine::Event::Stage(s) = ev {
+                eprintln!("  {:.2} s: {s:?}", t.elapsed().as_secs_f64());
+            }
+        },
+    )
+    .expect("reconstruct");
+    let wall = t.elapsed().as_secs_f64();
+    let fit = GroundTruthFit::measure(&rec.vertices, &rec.dome.triangles, &gt, 1);
+    let (two, mesh, gts) = (fit.two_sided(), fit.mesh_side(), fit.gt_side());
+    let m = &rec.measures;
+    println!(
+        "{}",
+        serde_json::json!({
+            "cloud": cloud.file_name().unwrap().to_string_lossy(),
+            "f": f,
+            "wall_s": (wall * 100.0).round() / 100.0,
+            "timing": rec.timing,
+            "gt_mean_pct": 100.0 * two.mean_rel,
+            "gt_max_pct": 100.0 * two.max_rel,
+            "mesh_to_gt_mean_pct": 100.0 * mesh.mean_rel,
+            "mesh_to_gt_max_pct": 100.0 * mesh.max_rel,
+            "gt_to_mesh_mean_pct": 100.0 * gts.mean_rel,
+            "gt_to_mesh_max_pct": 100.0 * gts.max_rel,
+            "below_30_pct": 100.0 * m.angles.below_30_share,
+            "dev60": m.angles.mean_abs_dev_from_60_deg,
+            "min_angle": m.angles.min_deg,
+            "self_int": m.topology.self_intersecting_pairs,
+            "folded": m.topology.folded_edges,
+            "genus": m.topology.genus,
+            "wrap": rec.wrap,
+        })
+    );
+    if let Ok(path) = std::env::var("LAB_GTPNG") {
+        let rel: Vec<f64> = fit.gt_to_mesh.iter().map(|d| d / fit.diagonal).collect();
+        let colors = colormap(&rel, 0.0, 0.005);
+        let pos: Vec<[f64; 3]> = gt.points.iter().map(|v| v.to_array()).collect();
+        let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
+            yaw_deg,
+            pitch_deg: 0.0,
+        });
+        let bytes = render_views_png(&pos, &gt.triangles, Some(&colors), &views, 400, false);
+        std::fs::write(path, bytes).expect("png");
+    }
+    if let Some(png) = png {
+        // Per-vertex colour: the larger of the vertex's own distance to the ground truth and
+        // the distance of the nearest ground-truth vertex to the mesh, so webs show either way.
+        let rel: Vec<f64> = fit.mesh_to_gt.iter().map(|d| d / fit.diagonal).collect();
+        let colors = colormap(&rel, 0.0, 0.005);
+        let pos: Vec<[f64; 3]> = rec.vertices.iter().map(|v| v.to_array()).collect();
+        let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
+            yaw_deg,
+            pitch_deg: 0.0,
+        });
+        let bytes = render_views_png(
+            &pos,
+            &rec.dome.triangles,
+            Some(&colors),
+            &views,
+            400,
+            f <= 24,
+        );
+        std::fs::write(png, bytes).expect("png");
+    }
+}

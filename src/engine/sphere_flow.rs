@@ -1,0 +1,245 @@
+//! A map from a closed genus-0 mesh onto the unit sphere by conformalized mean-curvature flow
+//! (Kazhdan, Solomon and Ben-Chen 2012, "Can mean-curvature flow be modified to be
+//! non-singular?"): each step solves `(M_t + τ L_0) x_{t+1} = M_t x_t`, with `L_0` the
+//! cotangent stiffness matrix of the *initial* mesh (so the flow cannot pinch) and `M_t` the
+//! lumped vertex areas of the current one. The surface rounds out to a sphere; the map sends
+//! vertex `i` to the direction of `x_i` from the area centroid. Between steps the mesh is
+//! centred and scaled to the unit sphere's area, so `τ` is in units of that sphere.
+//!
+//! The systems are symmetric positive definite and stiff (vertex areas against cotangent
+//! weights); each is solved directly by faer's sparse Cholesky factorization. Cotangents are clamped to `[0, COT_MAX]`: the
+//! marching-tetrahedra meshes this runs on have slivers, whose huge weights would make the
+//! system needlessly stiff, and non-negative weights keep `L` a graph Laplacian (positive
+//! semi-definite, with a maximum principle that keeps triangles from folding over).
+
+use glam::DVec3;
+
+use super::isosurface::SurfaceMesh;
+
+const COT_MAX: f64 = 20.0;
+
+/// A symmetric sparse matrix in CSR form (both triangles stored).
+struct Csr {
+    start: Vec<u32>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+}
+
+impl Csr {
+    #[cfg(test)]
+    fn mul(&self, x: &[DVec3], out: &mut [DVec3]) {
+        out.iter_mut().enumerate().for_each(|(i, o)| {
+            let (a, b) = (self.start[i] as usize, self.start[i + 1] as usize);
+            let mut s = DVec3::ZERO;
+            for k in a..b {
+                s += x[self.col[k] as usize] * self.val[k];
+            }
+            *o = s;
+        });
+    }
+}
+
+/// The cotangent stiffness matrix `L` (positive semi-definite: `L_ii = Σ w_ij`,
+/// `L_ij = −w_ij`, `w_ij = ½ (cot α + cot β)`).
+fn stiffness(mesh: &SurfaceMesh) -> Csr {
+    let n = mesh.positions.len();
+    let mut entries: Vec<(u32, u32, f64)> = Vec::with_capacity(mesh.triangles.len() * 6);
+    for t in &mesh.triangles {
+        for c in 0..3 {
+            let (i, j, k) = (t[c], t[(c + 1) % 3], t[(c + 2) % 3]);
+            let [pi, pj, pk] = [i, j, k].map(|v| mesh.positions[v as usize]);
+            // The angle at k, opposite edge (i, j).
+            let (u, v) = (pi - pk, pj - pk);
+            let cross = u.cross(v).length();
+            let cot = if cross > 1e-300 {
+                (u.dot(v) / cross).clamp(0.0, COT_MAX)
+            } else {
+                COT_MAX
+            };
+            entries.push((i, j, 0.5 * cot));
+            entries.push((j, i, 0.5 * cot));
+        }
+    }
+    entries.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    let mut start = vec![0u32; n + 1];
+    let mut col = Vec::new();
+    let mut val = Vec::new();
+    let mut e = 0;
+    for i in 0..n {
+        let row_begin = col.len();
+        col.push(i as u32);
+        val.push(0.0);
+        let mut diag = 0.0;
+        while e < entries.len() && entries[e].0 as usize == i {
+            let j = entries[e].1;
+            let mut w = 0.0;
+            while e < entries.len() && entries[e].0 as usize == i && entries[e].1 == j {
+                w += entries[e].2;
+                e += 1;
+            }
+            col.push(j);
+            val.push(-w);
+            diag += w;
+        }
+        val[row_begin] = diag;
+        start[i + 1] = col.len() as u32;
+    }
+    Csr { start, col, val }
+}
+
+/// Lumped vertex areas (a third of each incident triangle's area).
+fn vertex_areas(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+    let mut m = vec![0.0; positions.len()];
+    for t in triangles {
+        let [a, b, c] = t.map(|v| positions[v as usize]);
+        let area = 0.5 * (b - a).cross(c - a).length();
+        for &v in t {
+            m[v as usize] += area / 3.0;
+        }
+    }
+    m
+}
+
+/// Centre at the area centroid and scale to total area 4π, in place; returns the areas.
+fn normalize(positions: &mut [DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+    let m = vertex_areas(positions, triangles);
+    let total: f64 = m.iter().sum();
+    let centroid = positions
+        .iter()
+        .zip(&m)
+        .map(|(p, &a)| *p * a)
+        .sum::<DVec3>()
+        / total.max(f64::MIN_POSITIVE);
+    let s = (4.0 * std::f64::consts::PI / total.max(f64::MIN_POSITIVE)).sqrt();
+    for p in positions.iter_mut() {
+        *p = (*p - centroid) * s;
+    }
+    m.iter().map(|a| a * s * s).collect()
+}
+
+/// Solves `(diag(m) + τ L) x = m ∘ x` in place by a sparse Cholesky factorization
+/// (faer); returns `false` if the matrix was not positive definite.
+fn step(l: &Csr, m: &[f64], tau: f64, x: &mut [DVec3]) -> bool {
+    use faer::linalg::solvers::Solve;
+    use faer::sparse::{SparseColMat, Triplet};
+    let n = x.len();
+    let mut entries = Vec::with_capacity(l.col.len() / 2 + n);
+    for i in 0..n {
+        for k in l.start[i] as usize..l.start[i + 1] as usize {
+            let j = l.col[k] as usize;
+            // Lower triangle only (the factorization reads one side).
+            if j > i {
+                continue;
+            }
+            let v = tau * l.val[k] + if j == i { m[i] } else { 0.0 };
+            entries.push(Triplet::new(i, j, v));
+        }
+    }
+    let Ok(a) = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries) else {
+        return false;
+    };
+    let Ok(llt) = a.sp_cholesky(faer::Side::Lower) else {
+        return false;
+    };
+    let mut rhs = faer::Mat::<f64>::from_fn(n, 3, |i, c| x[i][c] * m[i]);
+    llt.solve_in_place(rhs.as_mut());
+    for (i, p) in x.iter_mut().enumerate() {
+        *p = DVec3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
+    }
+    p_finite(x)
+}
+
+fn p_finite(x: &[DVec3]) -> bool {
+    x.iter().all(|p| p.is_finite())
+}
+
+/// How many triangles of the mesh, mapped to the sphere by `u`, are wound clockwise seen
+/// from outside (0 for a valid spherical embedding of an outward-wound mesh).
+pub fn flipped(u: &[DVec3], triangles: &[[u32; 3]]) -> usize {
+    triangles
+        .iter()
+        .filter(|t| {
+            let [a, b, c] = t.map(|v| u[v as usize]);
+            a.dot(b.cross(c)) <= 0.0
+        })
+        .count()
+}
+
+/// Unit vectors: the sphere map of a closed genus-0, outward-wound mesh after `steps` steps of
+/// the flow with step `tau` (stops early once no triangle is flipped and the surface is
+/// round to `roundness`: every vertex within that relative distance of the unit sphere).
+pub fn sphere_map(mesh: &SurfaceMesh, steps: usize, tau: f64, roundness: f64) -> Vec<DVec3> {
+    let l = stiffness(mesh);
+    let mut x = mesh.positions.clone();
+    let mut m = normalize(&mut x, &mesh.triangles);
+    for _ in 0..steps {
+        let before = x.clone();
+        if !step(&l, &m, tau, &mut x) {
+            x = before;
+            break;
+        }
+        m = normalize(&mut x, &mesh.triangles);
+        let round = x.iter().all(|p| (p.length() - 1.0).abs() < roundness);
+        if round {
+            let u: Vec<DVec3> = x.iter().map(|p| p.normalize_or_zero()).collect();
+            if flipped(&u, &mesh.triangles) == 0 {
+                return u;
+            }
+        }
+    }
+    x.iter().map(|p| p.normalize_or_zero()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::isosurface::boundary;
+    use super::super::solid::{Lattice, Solid};
+    use super::*;
+
+    fn solid_of(dims: [usize; 3], f: impl Fn(DVec3) -> bool) -> Solid {
+        let lattice = Lattice {
+            origin: DVec3::splat(-1.5),
+            h: 3.0 / (dims[0] - 1) as f64,
+            dims,
+        };
+        let inside = (0..lattice.len()).map(|i| f(lattice.point(i))).collect();
+        Solid {
+            lattice,
+            inside,
+            field: None,
+        }
+    }
+
+    #[test]
+    fn stiffness_rows_sum_to_zero_and_it_is_psd_on_a_test_vector() {
+        let mesh = boundary(&solid_of([17, 17, 17], |p| p.length() < 1.0));
+        let l = stiffness(&mesh);
+        for i in 0..mesh.positions.len() {
+            let s: f64 = (l.start[i]..l.start[i + 1])
+                .map(|k| l.val[k as usize])
+                .sum();
+            assert!(s.abs() < 1e-9, "row {i} sums to {s}");
+        }
+        let x: Vec<DVec3> = mesh.positions.iter().map(|p| *p * p.x).collect();
+        let mut lx = vec![DVec3::ZERO; x.len()];
+        l.mul(&x, &mut lx);
+        let q: f64 = x.iter().zip(&lx).map(|(a, b)| a.dot(*b)).sum();
+        assert!(q >= 0.0, "xᵀLx = {q}");
+    }
+
+    #[test]
+    fn a_dumbbell_maps_onto_the_sphere_without_flips() {
+        // Two balls joined by a thin bar: the flow must not pinch the bar.
+        let mesh = boundary(&solid_of([49, 49, 49], |p| {
+            let a = (p - DVec3::new(-0.8, 0.0, 0.0)).length() < 0.55;
+            let b = (p - DVec3::new(0.8, 0.0, 0.0)).length() < 0.55;
+            let bar = p.x.abs() < 0.8 && (p.y * p.y + p.z * p.z).sqrt() < 0.15;
+            a || b || bar
+        }));
+        assert_eq!(mesh.genus(), 0);
+        let u = sphere_map(&mesh, 40, 0.5, 0.05);
+        assert!(u.iter().all(|v| (v.length() - 1.0).abs() < 1e-9));
+        let f = flipped(&u, &mesh.triangles);
+        assert_eq!(f, 0, "{f} of {} triangles flipped", mesh.triangles.len());
+    }
+}
