@@ -1,6 +1,9 @@
 //! `cssm bench`: the performance and quality targets measured on a real cloud,
 //! printed as JSON (or a readable table). Figures, not pass/fail: the targets are judged by
-//! whoever reads them, never by a timed test.
+//! whoever reads them, never by a timed test. `--shapes` (in [`shapes`]) benchmarks four
+//! shapes against their ground truths and, with `--anchor`, against Open3D's screened Poisson.
+
+pub mod shapes;
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -29,6 +32,24 @@ pub struct BenchArgs {
     /// Print JSON (default: a short table).
     #[arg(long)]
     pub json: bool,
+    /// Benchmark the default job on igea, spot, horse and armadillo (`--data`), each mesh
+    /// measured against its ground-truth mesh, instead of the one-cloud benchmark.
+    #[arg(long, conflicts_with_all = ["input", "compare"])]
+    pub shapes: bool,
+    /// With --shapes: also run Open3D's screened Poisson on each cloud (tools/anchor/run.sh;
+    /// installs Open3D into tools/anchor/.venv on first use) and report ratios to it.
+    #[arg(long, requires = "shapes")]
+    pub anchor: bool,
+    /// With --shapes: the dome frequencies, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "16", requires = "shapes")]
+    pub frequencies: Vec<u32>,
+    /// With --shapes: the folder with the clouds and ground-truth meshes.
+    #[arg(long, default_value = "../shared/data", requires = "shapes")]
+    pub data: PathBuf,
+    /// With --anchor: keep the decimated Poisson meshes in this folder (default: a temporary
+    /// folder, removed at the end).
+    #[arg(long, requires = "anchor")]
+    pub anchor_out: Option<PathBuf>,
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), in MiB.
@@ -112,6 +133,9 @@ pub fn machine() -> Value {
 }
 
 pub fn run_bench(args: &BenchArgs) -> Result<()> {
+    if args.shapes {
+        return shapes::run_shapes(args);
+    }
     let params = args.train.to_params()?;
     let (points, _) = read_input(&args.input)?;
     let sc_rate = scmap::bench_throughput(200_000);
