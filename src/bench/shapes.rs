@@ -459,12 +459,12 @@ mod tests {
                        flags\t\t: fpu sse2 fma4 avx avx512fp16 avx512dq\nbugs\t\t: avx2\n\n\
                        processor\t: 1\nflags\t\t: avx2 avx512f fma\n";
         let x = vector_extensions(cpuinfo);
-        assert_eq!(
-            x["avx2"], false,
+        assert!(
+            !x["avx2"],
             "only the first flags line counts, not names or bugs"
         );
-        assert_eq!(x["avx512f"], false, "avx512fp16 is not avx512f");
-        assert_eq!(x["fma"], false, "fma4 is not fma");
+        assert!(!x["avx512f"], "avx512fp16 is not avx512f");
+        assert!(!x["fma"], "fma4 is not fma");
         let y = vector_extensions("flags : sse4_2 avx2 fma avx512f avx512bw\n");
         assert!(y.values().all(|&b| b), "{y:?}");
         assert!(vector_extensions("").values().all(|&b| !b));
