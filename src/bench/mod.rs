@@ -46,6 +46,10 @@ pub struct BenchArgs {
     /// With --shapes: the folder with the clouds and ground-truth meshes.
     #[arg(long, default_value = "../shared/data", requires = "shapes")]
     pub data: PathBuf,
+    /// With --shapes: run `Params::wrapped` (the wrapping stage, issue 9's work in progress)
+    /// instead of the preset.
+    #[arg(long, requires = "shapes")]
+    pub wrapped: bool,
     /// With --anchor: keep the decimated Poisson meshes in this folder (default: a temporary
     /// folder, removed at the end).
     #[arg(long, requires = "anchor")]

@@ -222,7 +222,11 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
     for &f in &args.frequencies {
         let mut train = args.train.clone();
         train.frequency = Some(f);
-        runs_params.push(train.to_params()?);
+        runs_params.push(if args.wrapped {
+            engine::Params::wrapped(f)
+        } else {
+            train.to_params()?
+        });
     }
     let script = anchor_script();
     if args.anchor && !script.exists() {
@@ -383,6 +387,7 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
         "load_average": { "start": load_start, "end": load_averages(), "units": "1, 5, 15 minutes" },
         "data": args.data.display().to_string(),
         "frequencies": args.frequencies,
+        "schedule": if args.wrapped { "wrapped" } else { "preset" },
         "params": runs_params,
         "anchor_script": args.anchor.then(|| script.display().to_string()),
         "anchor_meshes": if args.anchor_out.is_some() { json!(anchor_out) } else { Value::Null },
