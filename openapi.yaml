@@ -1690,10 +1690,50 @@ components:
       description: A number, or `null` where it is not finite.
       type: [number, 'null']
 
+    Warning:
+      description: |
+        Something the reconstruction did not capture. A client that needs a faithful mesh rejects
+        a result with any warning (or with the codes it cares about). A warning is raised exactly
+        when `value > threshold`; the codes are stable, the messages are for people:
+
+        - `genus`: the cloud's own genus, estimated without the mesh (the Euler characteristic of
+          a voxel closing of the cloud at twice its sample spacing; see the report's
+          `cloud_topology`), is above 0: a sphere cannot be mapped onto the object without a web
+          across its through-hole. `value` is the estimated genus, `threshold` 0.
+        - `web`: more than 1% of the mesh's area (`fit.surface_to_cloud.far_area_share`) is
+          farther than `fit.surface_to_cloud.far_distance` (0.5% of the cloud's bounding-box
+          diagonal, or 2 sample spacings where that is more) from every input point: a membrane
+          spans a concavity or a hole. `value` is the share, `threshold` 0.01.
+        - `not_closed`: `value` edges are not shared by exactly two triangles (`threshold` 0).
+        - `self_intersections`: `value` pairs of triangles intersect (`threshold` 0).
+        - `folded_edges`: at `value` edges the two triangles face opposite ways (normals with
+          dot < −0.5; `threshold` 0).
+      type: object
+      required: [code, message, value, threshold]
+      additionalProperties: false
+      properties:
+        code:
+          type: string
+          enum: [genus, web, not_closed, self_intersections, folded_edges]
+        message: {type: string}
+        value:
+          description: What was measured.
+          type: number
+        threshold:
+          description: The limit `value` exceeded.
+          type: number
+      example: {code: web, message: 3.1% of the mesh area is more than 0.83% of the diagonal from the data, value: 0.031, threshold: 0.01}
+
+    Warnings:
+      description: Every warning raised, in the order `genus`, `web`, `not_closed`, `self_intersections`, `folded_edges`; empty when nothing is amiss.
+      type: array
+      maxItems: 5
+      items: {$ref: '#/components/schemas/Warning'}
+
     JobResult:
       description: Summary of a succeeded job (the full measures are in `report.json`).
       type: object
-      required: [Q_total, K_total, E_total, quasi_conformal_mean, angles_below_30_share, mean_abs_dev_from_60_deg, fit_two_sided_mean_rel, closed, genus, self_intersecting_pairs, timing]
+      required: [Q_total, K_total, E_total, quasi_conformal_mean, angles_below_30_share, mean_abs_dev_from_60_deg, fit_two_sided_mean_rel, closed, genus, self_intersecting_pairs, fit_far_area_share, cloud_genus, warnings, timing]
       additionalProperties: false
       properties:
         Q_total: {$ref: '#/components/schemas/MaybeNumber'}
@@ -1704,8 +1744,18 @@ components:
         mean_abs_dev_from_60_deg: {$ref: '#/components/schemas/MaybeNumber'}
         fit_two_sided_mean_rel: {$ref: '#/components/schemas/MaybeNumber'}
         closed: {type: boolean}
-        genus: {type: [integer, 'null']}
+        genus:
+          description: The mesh's genus (always 0 for a closed result; a sphere's mesh).
+          type: [integer, 'null']
         self_intersecting_pairs: {type: integer, minimum: 0}
+        fit_far_area_share:
+          description: '`fit.surface_to_cloud.far_area_share` of the report: the share of the mesh area far from every input point.'
+          allOf: [{$ref: '#/components/schemas/MaybeNumber'}]
+        cloud_genus:
+          description: The cloud's own genus as estimated without the mesh (`cloud_topology.genus` of the report); `null` for a degenerate cloud.
+          type: [integer, 'null']
+          minimum: 0
+        warnings: {$ref: '#/components/schemas/Warnings'}
         timing: {$ref: '#/components/schemas/Timing'}
         snapshot_error:
           description: Present when a snapshot could not be encoded (the job still succeeded); a snapshot that cannot be stored fails the job instead (`JobError`, 507 or 503).
@@ -1869,9 +1919,9 @@ components:
         shutting_down: {type: boolean}
 
     Report:
-      description: The run report (SPEC §6). Only the top level and `params`, `timing` and `topology` are pinned down here.
+      description: The run report (SPEC §6). Only the top level and `params`, `timing`, `topology`, `fit.surface_to_cloud`, `cloud_topology` and `warnings` are pinned down here.
       type: object
-      required: [params, paper, distortion, angles, fit, topology, timing, input, normalization, generator]
+      required: [params, paper, distortion, angles, fit, topology, cloud_topology, warnings, timing, input, normalization, generator]
       additionalProperties: false
       properties:
         params: {$ref: '#/components/schemas/Params'}
@@ -1886,19 +1936,68 @@ components:
           required: [histogram_5deg, below_30_share, min_deg, mean_abs_dev_from_60_deg, angle_distortion_deg, units]
         fit:
           type: object
-          required: [cloud_to_mesh, mesh_to_cloud, two_sided_mean_rel]
+          required: [cloud_to_mesh, mesh_to_cloud, two_sided_mean_rel, surface_to_cloud, bbox_diagonal]
+          properties:
+            surface_to_cloud:
+              description: |
+                The worst region of the fit: the mesh *surface* (4 fixed barycentric samples per
+                triangle, the centroid and the midpoints between it and each corner, each standing
+                for a quarter of its triangle's area) to the nearest input point. Distances in the
+                cloud's units, `*_rel` divided by the bounding-box diagonal.
+              type: object
+              required: [p99, max, p99_rel, max_rel, far_area_share, far_distance, far_distance_rel, sample_spacing, samples_per_triangle]
+              additionalProperties: false
+              properties:
+                p99: {description: Area-weighted 99th percentile of the samples' distances., type: number, minimum: 0}
+                max: {description: Largest distance over the samples and the vertices., type: number, minimum: 0}
+                p99_rel: {type: number, minimum: 0}
+                max_rel: {type: number, minimum: 0}
+                far_area_share: {description: Share of the mesh area farther than `far_distance` from every input point (the `web` warning above 0.01)., type: number, minimum: 0, maximum: 1}
+                far_distance: {description: 'The larger of 0.5% of the diagonal and 2 × `sample_spacing` (a perfect mesh on a uniform sample has about exp(−π (r/s)²) of its area farther than r from every sample: 1.6% at 0.5% of the diagonal on Igea with 50k points, 0.001% at 2 s).', type: number, minimum: 0}
+                far_distance_rel: {type: number, minimum: 0}
+                sample_spacing: {description: The cloud's sample spacing s (twice the median nearest-neighbour distance)., type: number, minimum: 0}
+                samples_per_triangle: {type: integer, const: 4}
         topology:
           type: object
-          required: [vertices, edges, faces, euler_characteristic, closed, genus, self_intersecting_pairs, folded_edges]
+          required: [vertices, edges, faces, euler_characteristic, closed, boundary_edges, genus, self_intersecting_pairs, folded_edges]
           properties:
             vertices: {type: integer, minimum: 12}
             edges: {type: integer}
             faces: {type: integer}
             euler_characteristic: {type: integer}
             closed: {type: boolean}
+            boundary_edges: {description: Edges not shared by exactly two triangles (0 when closed)., type: integer, minimum: 0}
             genus: {type: [integer, 'null']}
             self_intersecting_pairs: {type: integer, minimum: 0}
             folded_edges: {type: integer, minimum: 0}
+        cloud_topology:
+          description: |
+            The cloud's own topology, estimated without the mesh (`src/engine/cloud_topology.rs`):
+            voxels of side `voxel_size` = 2 sample spacings (at most 200 along the longest side)
+            hold the points (a voxel whose 3×3×3 neighbourhood has fewer than 4 points is dropped
+            as an outlier), are dilated by one voxel into a shell, closed by 2 more voxels (small
+            scan holes close), filled (everything the outside cannot reach) and eroded back; the
+            solid's Euler characteristic χ and its 26-connected components b0 give `genus` =
+            b0 − χ. Limits: a through-hole narrower than about 6 voxels is closed and not seen;
+            parts closer than that are bridged and count as a handle; an open scan with two or
+            more holes wider than that counts as genus ≥ 1 (one big hole, like the bunny's base,
+            does not).
+          type: object
+          required: [genus, components, euler_characteristic, sample_spacing, voxel_size, grid, method]
+          additionalProperties: false
+          properties:
+            genus: {type: [integer, 'null'], minimum: 0}
+            components: {type: integer, minimum: 0}
+            euler_characteristic: {type: integer}
+            sample_spacing: {type: number, minimum: 0}
+            voxel_size: {type: number, minimum: 0}
+            grid:
+              type: array
+              items: {type: integer, minimum: 0}
+              minItems: 3
+              maxItems: 3
+            method: {type: string}
+        warnings: {$ref: '#/components/schemas/Warnings'}
         timing: {$ref: '#/components/schemas/Timing'}
         input:
           type: object

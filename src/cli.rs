@@ -354,5 +354,8 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         m.topology.closed,
         m.topology.self_intersecting_pairs
     );
+    for w in &m.warnings {
+        eprintln!("warning: {}", w.message);
+    }
     Ok(())
 }

@@ -1,5 +1,5 @@
 //! The run report: JSON (SPEC §6: top-level `params`, `paper`, `distortion`, `angles`, `fit`,
-//! `topology`, `timing`) and an SVG figure (angle histogram, distortion, fit).
+//! `topology`, `timing`; beyond it `cloud_topology` and `warnings`) and an SVG figure (angle histogram, distortion, fit).
 //!
 //! The report is built from a finished [`Reconstruction`] only; it computes nothing new.
 
@@ -32,6 +32,8 @@ pub fn report_json(params: &Params, input: &InputInfo, rec: &Reconstruction) -> 
         "angles": m.angles,
         "fit": m.fit,
         "topology": m.topology,
+        "cloud_topology": m.cloud_topology,
+        "warnings": m.warnings,
         "timing": rec.timing,
         "input": input,
         "normalization": rec.normalization,
@@ -55,6 +57,9 @@ pub fn mesh_extras(params: &Params, rec: &Reconstruction) -> Value {
             "closed": m.topology.closed,
             "genus": m.topology.genus,
             "self_intersecting_pairs": m.topology.self_intersecting_pairs,
+            "fit_far_area_share": m.fit.surface_to_cloud.far_area_share,
+            "cloud_genus": m.cloud_topology.genus,
+            "warnings": m.warnings,
         },
     })
 }
@@ -219,6 +224,14 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
             format!("two-sided mean {:.4}%", 100.0 * f.two_sided_mean_rel),
             false,
         ),
+        (
+            format!(
+                "surface→cloud p99 {:.3}%  far area {:.2}%",
+                100.0 * f.surface_to_cloud.p99_rel,
+                100.0 * f.surface_to_cloud.far_area_share
+            ),
+            false,
+        ),
         (String::new(), false),
         ("Topology".into(), true),
         (
@@ -234,6 +247,24 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
                 t.self_intersecting_pairs, t.folded_edges
             ),
             false,
+        ),
+        (
+            format!(
+                "cloud genus (estimate) {}",
+                m.cloud_topology
+                    .genus
+                    .map_or("–".to_string(), |g| g.to_string())
+            ),
+            false,
+        ),
+        (
+            if m.warnings.is_empty() {
+                "warnings: none".to_string()
+            } else {
+                let codes: Vec<&str> = m.warnings.iter().map(|w| w.code.as_str()).collect();
+                format!("warnings: {}", codes.join(", "))
+            },
+            !m.warnings.is_empty(),
         ),
     ];
     let (tx, mut ty) = (600.0, 60.0);

@@ -201,6 +201,12 @@ fn ellipsoid_cloud_gives_a_closed_embedded_genus_zero_mesh_that_fits() {
     }
     assert_eq!(r["topology"]["self_intersecting_pairs"], 0);
     assert!(r["fit"]["two_sided_mean_rel"].as_f64().unwrap() < 0.01);
+    // A closed genus-0 cloud fitted well: nothing to warn about, and the worst region is near.
+    assert_eq!(r["warnings"], serde_json::json!([]), "{}", r["warnings"]);
+    assert_eq!(r["cloud_topology"]["genus"], 0, "{}", r["cloud_topology"]);
+    let worst = &r["fit"]["surface_to_cloud"];
+    assert_eq!(worst["far_area_share"], 0.0, "{worst}");
+    assert!(worst["p99_rel"].as_f64().unwrap() < 0.01, "{worst}");
     assert!(std::fs::read_to_string(report.with_extension("svg"))
         .unwrap()
         .starts_with("<svg"));

@@ -230,3 +230,27 @@ fn the_fitting_stage_never_makes_a_thin_legged_shape_intersect_itself() {
         "the stage still improves the fit"
     );
 }
+
+/// The cloud-topology estimate on the real clouds: the rocker arm has a through-hole, every
+/// other model is genus 0 (the bunny is an open scan with holes in its base; Igea's variants
+/// have a hole and 1% outliers).
+#[test]
+fn the_cloud_genus_estimate_on_the_shared_clouds() {
+    use cssm::engine::cloud_topology::estimate;
+    for (name, genus) in [
+        ("rocker-arm-50k.ply", 1),
+        ("igea-50k.ply", 0),
+        ("igea-50k-hole.ply", 0),
+        ("igea-50k-noise1pct.ply", 0),
+        ("spot-50k.ply", 0),
+        ("bunny-50k.ply", 0),
+        ("horse-50k.ply", 0),
+        ("armadillo-50k.ply", 0),
+    ] {
+        let path = std::path::Path::new("../shared/data").join(name);
+        let (cloud, _) = cssm::io::read::read_cloud_path(&path).unwrap();
+        let e = estimate(&cloud.points);
+        assert_eq!(e.genus, Some(genus), "{name}: {e:?}");
+        assert_eq!(e.components, 1, "{name}: {e:?}");
+    }
+}

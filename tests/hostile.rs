@@ -591,6 +591,32 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
         "the mesh is a sphere's, whatever the cloud"
     );
     assert!(j["result"]["self_intersecting_pairs"].is_u64());
+    // ... but the result says that the cloud is not a sphere's shape.
+    let warnings = j["result"]["warnings"].as_array().expect("result.warnings");
+    let genus = warnings
+        .iter()
+        .find(|w| w["code"] == "genus")
+        .unwrap_or_else(|| panic!("no genus warning: {warnings:?}"));
+    assert_eq!(
+        (genus["value"].as_f64(), genus["threshold"].as_f64()),
+        (Some(1.0), Some(0.0))
+    );
+    assert!(
+        genus["message"].as_str().unwrap().contains("genus 1"),
+        "{genus}"
+    );
+    assert_eq!(j["result"]["cloud_genus"], 1);
+    let glb = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let path = dir.path().join("rocker.glb");
+    std::fs::write(&path, &glb).unwrap();
+    cssm::gltf_validator::assert_valid(&path);
     let report: Value = c
         .get(s.url(&format!("/v1/jobs/{id}/report.json")))
         .send()
@@ -620,6 +646,14 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
         );
     }
     assert!(fit["cloud_to_mesh"]["max_rel"].as_f64().unwrap() > 0.0);
+    assert_eq!(
+        report["cloud_topology"]["genus"], 1,
+        "{}",
+        report["cloud_topology"]
+    );
+    assert_eq!(report["warnings"], j["result"]["warnings"]);
+    let share = fit["surface_to_cloud"]["far_area_share"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&share), "{}", fit["surface_to_cloud"]);
     for k in ["Q_total", "K_total", "E_total"] {
         assert!(
             report["paper"][k].as_f64().is_some_and(f64::is_finite),
@@ -627,4 +661,40 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
             report["paper"]
         );
     }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_sphere_like_cloud_gives_a_job_without_warnings() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &[]);
+    let c = client();
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(4000, 3)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    let r = create_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 8, "epochs": 20}),
+    )
+    .await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert_eq!(j["result"]["warnings"], json!([]), "{}", j["result"]);
+    assert_eq!(j["result"]["cloud_genus"], 0);
+    assert!(j["result"]["fit_far_area_share"].as_f64().unwrap() < 0.01);
+    let glb = c
+        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let path = dir.path().join("sphere.glb");
+    std::fs::write(&path, &glb).unwrap();
+    cssm::gltf_validator::assert_valid(&path);
 }

@@ -4,7 +4,8 @@
 //! - [`distortion`]: per-triangle quasi-conformal distortion `s1/s2` of the linear map from the
 //!   network triangle to the mesh triangle, and the log area ratio;
 //! - [`angles`]: mesh angles, their histogram in 5° bins, angle distortion against the dome;
-//! - [`fit`]: point-to-surface distances both ways (through an `rstar` R*-tree);
+//! - [`fit`]: point-to-surface distances both ways (through an `rstar` R*-tree), and the
+//!   worst region: the mesh surface's distance to the data, the share of its area far off;
 //! - [`topology`]: V, E, F, Euler characteristic, closedness, self-intersections, folds.
 //!
 //! All inputs are plain slices, so the measures apply to any closed triangle mesh with a
@@ -327,7 +328,15 @@ pub fn point_to_mesh_distances(
 
 /// Distances from every query to its nearest point of `cloud`.
 pub fn nearest_point_distances(queries: &[DVec3], cloud: &[DVec3]) -> Vec<f64> {
-    let tree = RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect());
+    nearest_in(&cloud_tree(cloud), queries)
+}
+
+fn cloud_tree(cloud: &[DVec3]) -> RTree<[f64; 3]> {
+    RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect())
+}
+
+/// Distances from every query to its nearest point in `tree` (infinite for an empty tree).
+fn nearest_in(tree: &RTree<[f64; 3]>, queries: &[DVec3]) -> Vec<f64> {
     queries
         .par_iter()
         .map(|q| {
@@ -368,6 +377,123 @@ impl FitSide {
     }
 }
 
+/// [`SurfaceToCloud::far_area_share`] counts the mesh area farther than this fraction of the
+/// cloud's bounding-box diagonal from every input point, or [`FAR_SPACINGS`] sample
+/// spacings where that is more.
+pub const FAR_DISTANCE_REL: f64 = 0.005;
+
+/// The far distance is at least this many sample spacings `s`
+/// ([`super::cloud_topology::sample_spacing`]): a surface sampled uniformly with `1/s²`
+/// points per unit area has a share `exp(−π r²/s²)` of its area farther than `r` from every
+/// sample, 1.6% at `r = 0.5%` of Igea's diagonal with 50k points (which would flag a perfect
+/// mesh), 0.001% at `r = 2 s`.
+pub const FAR_SPACINGS: f64 = 2.0;
+
+/// The fixed barycentric samples of every triangle for [`SurfaceToCloud`]: the centroid and
+/// the three points halfway between it and a corner (`(2/3, 1/6, 1/6)` and its rotations);
+/// each stands for a quarter of the triangle's area.
+pub const SURFACE_SAMPLES: [[f64; 3]; 4] = [
+    [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0],
+    [2.0 / 3.0, 1.0 / 6.0, 1.0 / 6.0],
+    [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0],
+    [1.0 / 6.0, 1.0 / 6.0, 2.0 / 3.0],
+];
+
+/// The worst region of the fit: distances from points spread over the mesh *surface* (not
+/// only its vertices) to the nearest input point, weighted by the area each sample stands
+/// for. A membrane of triangles spanning a concavity or a through-hole (a "web") lies far
+/// from every input point and shows here even where the vertices around it sit on the data.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SurfaceToCloud {
+    /// Area-weighted 99th percentile of the surface samples' distance to the nearest point.
+    pub p99: f64,
+    /// Largest distance over the surface samples and the vertices.
+    pub max: f64,
+    pub p99_rel: f64,
+    pub max_rel: f64,
+    /// Share of the mesh's area (by its samples) farther than `far_distance` from every
+    /// input point.
+    pub far_area_share: f64,
+    /// The distance `far_area_share` counts from: the larger of [`FAR_DISTANCE_REL`] × the
+    /// diagonal and [`FAR_SPACINGS`] × `sample_spacing`.
+    pub far_distance: f64,
+    pub far_distance_rel: f64,
+    /// The cloud's sample spacing `s` (twice the median nearest-neighbour distance).
+    pub sample_spacing: f64,
+    /// [`SURFACE_SAMPLES`] per triangle.
+    pub samples_per_triangle: usize,
+}
+
+/// [`SurfaceToCloud`] of a mesh against a cloud's R*-tree; `vertex_max` is the largest
+/// vertex-to-cloud distance (the samples do not include the vertices).
+fn surface_to_cloud(
+    tree: &RTree<[f64; 3]>,
+    cloud: &[DVec3],
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+    diag: f64,
+    vertex_max: f64,
+) -> SurfaceToCloud {
+    let k = SURFACE_SAMPLES.len();
+    let samples: Vec<DVec3> = triangles
+        .iter()
+        .flat_map(|t| {
+            let [a, b, c] = t.map(|i| positions[i as usize]);
+            SURFACE_SAMPLES.map(|w| a * w[0] + b * w[1] + c * w[2])
+        })
+        .collect();
+    let d = nearest_in(tree, &samples);
+    let spacing = super::cloud_topology::sample_spacing_in(tree, cloud);
+    let far_distance = (FAR_DISTANCE_REL * diag).max(FAR_SPACINGS * spacing);
+    // (distance, weight) per sample, the weight a quarter of its triangle's area.
+    let mut weighted: Vec<(f64, f64)> = triangles
+        .iter()
+        .zip(d.chunks_exact(k))
+        .flat_map(|(t, ds)| {
+            let [a, b, c] = t.map(|i| positions[i as usize]);
+            let w = 0.5 * (b - a).cross(c - a).length() / k as f64;
+            ds.iter().map(move |&x| (x, w))
+        })
+        .filter(|(x, w)| x.is_finite() && w.is_finite())
+        .collect();
+    // Summed in sample order from +0.0 (an empty float `sum()` is −0.0).
+    let total = weighted.iter().fold(0.0, |a, s| a + s.1);
+    let far = weighted
+        .iter()
+        .filter(|s| s.0 > far_distance)
+        .fold(0.0, |a, s| a + s.1);
+    weighted.sort_by(|x, y| x.0.total_cmp(&y.0));
+    // Area-weighted nearest-rank p99: the smallest distance with 99% of the area at or below.
+    let mut acc = 0.0;
+    let mut p99 = weighted.last().map_or(0.0, |s| s.0);
+    for &(x, w) in &weighted {
+        acc += w;
+        if acc >= 0.99 * total {
+            p99 = x;
+            break;
+        }
+    }
+    let max = weighted
+        .last()
+        .map_or(0.0, |s| s.0)
+        .max(if vertex_max.is_finite() {
+            vertex_max
+        } else {
+            0.0
+        });
+    SurfaceToCloud {
+        p99,
+        max,
+        p99_rel: p99 / diag,
+        max_rel: max / diag,
+        far_area_share: if total > 0.0 { far / total } else { 0.0 },
+        far_distance,
+        far_distance_rel: far_distance / diag,
+        sample_spacing: spacing,
+        samples_per_triangle: k,
+    }
+}
+
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Fit {
     /// Every input point to the mesh surface.
@@ -379,6 +505,8 @@ pub struct Fit {
     /// side alone is floored by the cloud's sampling (a vertex between samples is about half
     /// the sample spacing from the nearest one), which is why both sides are reported too.
     pub two_sided_mean_rel: f64,
+    /// The worst region: the mesh surface (sampled) to its nearest input point.
+    pub surface_to_cloud: SurfaceToCloud,
     pub bbox_diagonal: f64,
     pub units: &'static str,
 }
@@ -401,13 +529,23 @@ pub fn bbox_diagonal(points: &[DVec3]) -> f64 {
 pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit {
     let diag = bbox_diagonal(cloud).max(f64::MIN_POSITIVE);
     let c2m_d = point_to_mesh_distances(cloud, positions, triangles);
-    let m2c_d = nearest_point_distances(positions, cloud);
+    let tree = cloud_tree(cloud);
+    let m2c_d = nearest_in(&tree, positions);
     let pooled = (c2m_d.iter().sum::<f64>() + m2c_d.iter().sum::<f64>())
         / (c2m_d.len() + m2c_d.len()).max(1) as f64;
+    let mesh_to_cloud = FitSide::of(&m2c_d, diag);
     Fit {
         cloud_to_mesh: FitSide::of(&c2m_d, diag),
-        mesh_to_cloud: FitSide::of(&m2c_d, diag),
+        mesh_to_cloud,
         two_sided_mean_rel: pooled / diag,
+        surface_to_cloud: surface_to_cloud(
+            &tree,
+            cloud,
+            positions,
+            triangles,
+            diag,
+            mesh_to_cloud.max,
+        ),
         bbox_diagonal: diag,
         units: "the cloud's units; *_rel divided by the bounding-box diagonal",
     }
@@ -421,6 +559,8 @@ pub struct Topology {
     pub euler_characteristic: i64,
     /// Every edge in exactly two triangles.
     pub closed: bool,
+    /// Edges in fewer or more than two triangles (0 exactly when `closed`).
+    pub boundary_edges: usize,
     /// `(2 − χ) / 2` for a closed connected mesh.
     pub genus: Option<i64>,
     /// Pairs of triangles without a shared vertex that intersect.
@@ -502,7 +642,8 @@ pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
                 .push(ti as u32);
         }
     }
-    let closed = edges.values().all(|v| v.len() == 2);
+    let boundary_edges = edges.values().filter(|v| v.len() != 2).count();
+    let closed = boundary_edges == 0;
     let chi = positions.len() as i64 - edges.len() as i64 + triangles.len() as i64;
     let normal = |t: &[u32; 3]| {
         let [a, b, c] = t.map(|i| positions[i as usize]);
@@ -522,6 +663,7 @@ pub fn topology(positions: &[DVec3], triangles: &[[u32; 3]]) -> Topology {
         faces: triangles.len(),
         euler_characteristic: chi,
         closed,
+        boundary_edges,
         genus: (closed && chi % 2 == 0).then_some((2 - chi) / 2),
         self_intersecting_pairs,
         folded_edges,
@@ -625,6 +767,95 @@ mod tests {
         // Vertices of the mesh that are also in the cloud have zero distance.
         let m2c = nearest_point_distances(&mesh[..12], &cloud);
         assert!(m2c.iter().all(|&x| x < 1e-12));
+    }
+
+    /// A flat `nx × ny` grid of unit squares (two triangles each) at height `z`, from `x0`.
+    fn flat_grid(nx: usize, ny: usize, x0: f64, z: f64) -> (Vec<DVec3>, Vec<[u32; 3]>) {
+        let pos = (0..=ny)
+            .flat_map(|j| (0..=nx).map(move |i| DVec3::new(x0 + i as f64, j as f64, z)))
+            .collect();
+        let id = |i: usize, j: usize| (j * (nx + 1) + i) as u32;
+        let tris = (0..ny)
+            .flat_map(|j| {
+                (0..nx).flat_map(move |i| {
+                    [
+                        [id(i, j), id(i + 1, j), id(i + 1, j + 1)],
+                        [id(i, j), id(i + 1, j + 1), id(i, j + 1)],
+                    ]
+                })
+            })
+            .collect();
+        (pos, tris)
+    }
+
+    /// Points on a regular lattice of step `h` over `[x0, x1] × [0, y1]` at height 0.
+    fn lattice(x0: f64, x1: f64, y1: f64, h: f64) -> Vec<DVec3> {
+        let (nx, ny) = (((x1 - x0) / h).round() as usize, (y1 / h).round() as usize);
+        (0..=ny)
+            .flat_map(|j| (0..=nx).map(move |i| DVec3::new(x0 + i as f64 * h, j as f64 * h, 0.0)))
+            .collect()
+    }
+
+    #[test]
+    fn far_area_share_of_a_sheet_beside_the_data_is_its_area_share() {
+        // The data cover a 4 × 4 square; the mesh is that square plus a 12 × 4 sheet 50 units
+        // above it: 12/16 = 75% of the area is far, whatever the sampling of the triangles.
+        let cloud = lattice(0.0, 4.0, 4.0, 0.05);
+        let (mut pos, mut tris) = flat_grid(4, 4, 0.0, 0.0);
+        let (p2, t2) = flat_grid(12, 4, 0.0, 50.0);
+        let off = pos.len() as u32;
+        pos.extend(p2);
+        tris.extend(t2.iter().map(|t| t.map(|i| i + off)));
+        let s = fit(&cloud, &pos, &tris).surface_to_cloud;
+        assert!((s.far_area_share - 0.75).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.samples_per_triangle, 4);
+        // The far sheet's samples are 50 (straight above the data) to √(50² + 8²) away.
+        assert!(
+            (s.max - (50f64.powi(2) + 8f64.powi(2)).sqrt()).abs() < 0.1,
+            "{s:?}"
+        );
+        assert!(s.p99 >= 50.0 && s.p99 <= s.max, "{s:?}");
+        let diag = 32f64.sqrt();
+        assert!((s.max_rel - s.max / diag).abs() < 1e-12);
+        // Spacing: twice the lattice step; far distance 0.5% of the diagonal is less than 2 s.
+        assert!((s.sample_spacing - 0.1).abs() < 1e-9, "{s:?}");
+        assert!(
+            (s.far_distance - 0.2).abs() < 1e-9 && (s.far_distance_rel - 0.2 / diag).abs() < 1e-12
+        );
+        // The mesh on the data alone: nothing far, p99 within the lattice's half diagonal.
+        let (pos, tris) = flat_grid(4, 4, 0.0, 0.0);
+        let s = fit(&cloud, &pos, &tris).surface_to_cloud;
+        assert_eq!(s.far_area_share, 0.0);
+        assert!(
+            s.p99 <= 0.05 / 2f64.sqrt() + 1e-12 && s.max <= s.p99 + 1e-12,
+            "{s:?}"
+        );
+    }
+
+    #[test]
+    fn far_area_share_of_a_partly_covered_sheet_matches_the_uncovered_part() {
+        // A 10 × 0.02 strip in 1000 × 2 small squares; the data cover x ≤ 3 only, on a
+        // lattice of step 0.002 (so 0.5% of the diagonal, 0.015, exceeds 2 s = 0.008). A
+        // surface point is far when x > 3 + r (r = the far distance); the known share is
+        // (10 − 3 − r) / 10, up to the squares' size.
+        let cloud = lattice(0.0, 3.0, 0.02, 0.002);
+        let (pos, tris) = flat_grid(1000, 2, 0.0, 0.0);
+        let pos: Vec<DVec3> = pos.iter().map(|p| *p * 0.01).collect();
+        let s = fit(&cloud, &pos, &tris).surface_to_cloud;
+        let diag = (9.0f64 + 0.02 * 0.02).sqrt();
+        assert!(
+            (s.far_distance - 0.005 * diag).abs() < 1e-12,
+            "0.5% D > 2 s here: {s:?}"
+        );
+        let want = (10.0 - 3.0 - s.far_distance) / 10.0;
+        assert!(
+            (s.far_area_share - want).abs() < 0.002,
+            "{} vs {want}",
+            s.far_area_share
+        );
+        // Area-weighted p99: 1% of the area is within 0.1 of the strip's far end.
+        assert!((s.p99 - 6.9).abs() < 0.02, "{s:?}");
+        assert!((s.max - 7.0).abs() < 0.01, "{s:?}");
     }
 
     #[test]

@@ -10,7 +10,10 @@
 //! - [`scmap`]: the Schwarz–Christoffel triangle map (§4);
 //! - [`train`]: the online CSSM / SSOM (§3);
 //! - [`refine`]: the final fitting stage of the default schedule ([`normals`]: vertex normals);
-//! - [`conformality`], [`measures`]: the paper's and the geometric measures (§5).
+//! - [`conformality`], [`measures`]: the paper's and the geometric measures (§5);
+//! - [`cloud_topology`]: the cloud's own genus, estimated without the mesh;
+//! - [`warnings`]: stable codes for what a result did not capture (a web, a genus > 0, …).
+pub mod cloud_topology;
 pub mod conformality;
 pub mod dome;
 pub mod fan;
@@ -23,6 +26,7 @@ pub mod refine;
 pub mod scmap;
 pub mod sphere_index;
 pub mod train;
+pub mod warnings;
 pub mod winner;
 
 pub use reconstruct::{reconstruct, Event, Params, Preset, Reconstruction, Start};

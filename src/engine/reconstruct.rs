@@ -11,11 +11,13 @@ use std::time::{Duration, Instant};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+use super::cloud_topology::{self, CloudTopology};
 use super::dome::{self, Dome};
 use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
 use super::normalize::Normalization;
 use super::refine::{self, RefineParams};
 use super::train::{self, Checkpoint, Mapping, Method, Progress, TrainError, TrainParams};
+use super::warnings::{self, Warning};
 
 /// Everything a reconstruction job asks for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -182,6 +184,10 @@ pub struct Measures {
     pub angles: Angles,
     pub fit: Fit,
     pub topology: Topology,
+    /// The cloud's own topology, estimated without the mesh.
+    pub cloud_topology: CloudTopology,
+    /// What the result did not capture ([`warnings::detect`]); empty when nothing is amiss.
+    pub warnings: Vec<Warning>,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Default)]
@@ -331,7 +337,7 @@ pub fn reconstruct(
     on_event(Event::Stage(Stage::Measuring));
     let t_measure = Instant::now();
     let vertices = normalization.denormalize_all(&weights);
-    let measures = Measures {
+    let mut measures = Measures {
         paper: measures::paper_measures(
             &dome,
             &weights,
@@ -343,7 +349,11 @@ pub fn reconstruct(
         angles: measures::angles(&dome.positions, &vertices, &dome.triangles),
         fit: measures::fit(cloud, &vertices, &dome.triangles),
         topology: measures::topology(&vertices, &dome.triangles),
+        cloud_topology: cloud_topology::estimate(cloud),
+        warnings: Vec::new(),
     };
+    measures.warnings =
+        warnings::detect(&measures.fit, &measures.topology, &measures.cloud_topology);
     let measures_s = t_measure.elapsed().as_secs_f64();
     Ok(Reconstruction {
         dome,
