@@ -1733,7 +1733,7 @@ components:
     JobResult:
       description: Summary of a succeeded job (the full measures are in `report.json`).
       type: object
-      required: [Q_total, K_total, E_total, quasi_conformal_mean, angles_below_30_share, mean_abs_dev_from_60_deg, fit_two_sided_mean_rel, closed, genus, self_intersecting_pairs, fit_far_area_share, cloud_genus, warnings, timing]
+      required: [Q_total, K_total, E_total, quasi_conformal_mean, angles_below_30_share, mean_abs_dev_from_60_deg, fit_two_sided_mean_rel, closed, genus, self_intersecting_pairs, timing]
       additionalProperties: false
       properties:
         Q_total: {$ref: '#/components/schemas/MaybeNumber'}
@@ -1755,7 +1755,9 @@ components:
           description: The cloud's own genus as estimated without the mesh (`cloud_topology.genus` of the report); `null` for a degenerate cloud.
           type: [integer, 'null']
           minimum: 0
-        warnings: {$ref: '#/components/schemas/Warnings'}
+        warnings:
+          description: Always present on results this version writes; absent (as are `fit_far_area_share` and `cloud_genus`) on results stored by versions before the warnings existed.
+          allOf: [{$ref: '#/components/schemas/Warnings'}]
         timing: {$ref: '#/components/schemas/Timing'}
         snapshot_error:
           description: Present when a snapshot could not be encoded (the job still succeeded); a snapshot that cannot be stored fails the job instead (`JobError`, 507 or 503).

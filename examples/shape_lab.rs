@@ -133,7 +133,8 @@ fn main() {
     );
     if let Ok(path) = std::env::var("LAB_GTPNG") {
         let rel: Vec<f64> = fit.gt_to_mesh.iter().map(|d| d / fit.diagonal).collect();
-        let colors = colormap(&rel, 0.0, 0.005);
+        let hi: f64 = std::env::var("LAB_RANGE").map_or(0.005, |s| s.parse().unwrap());
+        let colors = colormap(&rel, 0.0, hi);
         let pos: Vec<[f64; 3]> = gt.points.iter().map(|v| v.to_array()).collect();
         let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
             yaw_deg,

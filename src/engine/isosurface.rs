@@ -189,22 +189,8 @@ pub fn largest_component(mesh: &SurfaceMesh) -> SurfaceMesh {
 
 #[cfg(test)]
 mod tests {
-    use super::super::solid::{Lattice, Solid};
+    use super::super::solid::Solid;
     use super::*;
-
-    fn solid_of(dims: [usize; 3], f: impl Fn(DVec3) -> bool) -> Solid {
-        let lattice = Lattice {
-            origin: DVec3::splat(-1.5),
-            h: 3.0 / (dims[0] - 1) as f64,
-            dims,
-        };
-        let inside = (0..lattice.len()).map(|i| f(lattice.point(i))).collect();
-        Solid {
-            lattice,
-            inside,
-            field: None,
-        }
-    }
 
     fn closed_and_wound(m: &SurfaceMesh) {
         // Every directed edge appears once and its reverse once: closed, manifold, oriented.
@@ -232,7 +218,7 @@ mod tests {
 
     #[test]
     fn a_ball_gives_a_closed_outward_sphere_of_genus_0() {
-        let s = solid_of([31, 31, 31], |p| p.length() < 1.0);
+        let s = Solid::from_fn([31, 31, 31], |p| p.length() < 1.0);
         let m = boundary(&s);
         closed_and_wound(&m);
         assert_eq!(m.euler_characteristic(), 2);
@@ -248,7 +234,7 @@ mod tests {
             let d = ((q.x * q.x + q.y * q.y).sqrt() - big).hypot(q.z);
             d < small
         };
-        let s = solid_of([41, 41, 41], |p| {
+        let s = Solid::from_fn([41, 41, 41], |p| {
             torus(p, DVec3::ZERO, 0.8, 0.3) || torus(p, DVec3::new(0.0, 0.0, 1.2), 0.2, 0.1)
         });
         let m = boundary(&s);
@@ -263,7 +249,7 @@ mod tests {
     #[test]
     fn cubes_touching_at_one_edge_still_give_a_manifold() {
         // Two lattice cells sharing only an edge: the case marching cubes gets ambiguous.
-        let s = solid_of([7, 7, 7], |p| {
+        let s = Solid::from_fn([7, 7, 7], |p| {
             let a = p.x.abs() < 0.6 && p.y.abs() < 0.6 && p.z.abs() < 0.6;
             let b = (p.x - 1.0).abs() < 0.3 && (p.y - 1.0).abs() < 0.3 && p.z.abs() < 0.6;
             a || b

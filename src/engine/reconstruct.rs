@@ -27,8 +27,9 @@ pub struct Params {
     pub train: TrainParams,
     pub refine: RefineParams,
     /// The wrapping stage ([`wrap`]) that starts the dome on the surface; `None` starts from
-    /// the sphere (the paper, and jobs stored before the stage existed).
-    #[serde(default)]
+    /// the sphere (the paper, and jobs stored before the stage existed). Not serialized when
+    /// absent, so jobs' `params` stay as `openapi.yaml` documents them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wrap: Option<WrapParams>,
 }
 

@@ -45,9 +45,13 @@ pub struct RefineParams {
     pub smoothing: (f64, f64),
     /// Shrink-wrapping: each vertex also moves this fraction of the way, along its normal, to
     /// its nearest input point (0 = off). Pulls vertices that no point chose (a membrane
-    /// over a concavity) down onto the data.
-    #[serde(default)]
+    /// over a concavity) down onto the data. Not serialized when 0 (the presets' value).
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub attract: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl RefineParams {
@@ -139,24 +143,12 @@ pub fn refine(
             let to_centroid = centroid - old[v];
             let nv = normals[v];
             if den[v] > 1e-12 {
-                // No vertex moves more than a third of its mean ring edge per iteration:
-                // a longer step can carry it across a neighbour and fold the fan.
-                let reach = ring
-                    .iter()
-                    .map(|&j| (old[j as usize] - old[v]).length())
-                    .sum::<f64>()
-                    / ring.len() as f64
-                    / 3.0;
+                let reach = reach(ring, &old, v);
                 let data = (num[v] / den[v] * params.step + attract[v]).clamp_length_max(reach);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing;
                 weights[v] = old[v] + data + tangential;
             } else if params.attract > 0.0 {
-                let reach = ring
-                    .iter()
-                    .map(|&j| (old[j as usize] - old[v]).length())
-                    .sum::<f64>()
-                    / ring.len() as f64
-                    / 3.0;
+                let reach = reach(ring, &old, v);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing.max(0.2);
                 weights[v] = old[v] + attract[v].clamp_length_max(reach) + tangential;
             } else {
@@ -187,6 +179,16 @@ pub fn refine(
         on_iteration(it + 1);
     }
     true
+}
+
+/// How far vertex `v` may move in one iteration: a third of its mean ring edge (a longer
+/// step can carry it across a neighbour and fold the fan).
+fn reach(ring: &[u32], w: &[DVec3], v: usize) -> f64 {
+    ring.iter()
+        .map(|&j| (w[j as usize] - w[v]).length())
+        .sum::<f64>()
+        / ring.len() as f64
+        / 3.0
 }
 
 /// How often the stage checks that it has not made the mesh intersect itself.

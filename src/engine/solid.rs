@@ -155,6 +155,25 @@ fn envelope_1d(f: &[f64], out: &mut Vec<f64>) {
     }
 }
 
+#[cfg(test)]
+impl Solid {
+    /// A test solid: the lattice of `dims` points over `[−1.5, 1.5]` along x (same spacing on
+    /// every axis), inside where `f` holds.
+    pub(crate) fn from_fn(dims: [usize; 3], f: impl Fn(DVec3) -> bool) -> Solid {
+        let lattice = Lattice {
+            origin: DVec3::splat(-1.5),
+            h: 3.0 / (dims[0] - 1) as f64,
+            dims,
+        };
+        let inside = (0..lattice.len()).map(|i| f(lattice.point(i))).collect();
+        Solid {
+            lattice,
+            inside,
+            field: None,
+        }
+    }
+}
+
 /// The median distance from a point to its nearest other point, over a deterministic
 /// subsample of at most `probes` points (every k-th point): the cloud's sample spacing.
 pub fn sample_spacing(points: &[DVec3], probes: usize) -> f64 {

@@ -193,26 +193,12 @@ pub fn sphere_map(mesh: &SurfaceMesh, steps: usize, tau: f64, roundness: f64) ->
 #[cfg(test)]
 mod tests {
     use super::super::isosurface::boundary;
-    use super::super::solid::{Lattice, Solid};
+    use super::super::solid::Solid;
     use super::*;
-
-    fn solid_of(dims: [usize; 3], f: impl Fn(DVec3) -> bool) -> Solid {
-        let lattice = Lattice {
-            origin: DVec3::splat(-1.5),
-            h: 3.0 / (dims[0] - 1) as f64,
-            dims,
-        };
-        let inside = (0..lattice.len()).map(|i| f(lattice.point(i))).collect();
-        Solid {
-            lattice,
-            inside,
-            field: None,
-        }
-    }
 
     #[test]
     fn stiffness_rows_sum_to_zero_and_it_is_psd_on_a_test_vector() {
-        let mesh = boundary(&solid_of([17, 17, 17], |p| p.length() < 1.0));
+        let mesh = boundary(&Solid::from_fn([17, 17, 17], |p| p.length() < 1.0));
         let l = stiffness(&mesh);
         for i in 0..mesh.positions.len() {
             let s: f64 = (l.start[i]..l.start[i + 1])
@@ -230,7 +216,7 @@ mod tests {
     #[test]
     fn a_dumbbell_maps_onto_the_sphere_without_flips() {
         // Two balls joined by a thin bar: the flow must not pinch the bar.
-        let mesh = boundary(&solid_of([49, 49, 49], |p| {
+        let mesh = boundary(&Solid::from_fn([49, 49, 49], |p| {
             let a = (p - DVec3::new(-0.8, 0.0, 0.0)).length() < 0.55;
             let b = (p - DVec3::new(0.8, 0.0, 0.0)).length() < 0.55;
             let bar = p.x.abs() < 0.8 && (p.y * p.y + p.z * p.z).sqrt() < 0.15;

@@ -192,3 +192,88 @@ fn equalize(
         Err(_) => dome.positions.clone(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Signed distance to a dumbbell: two balls joined by a thin bar (a shape a shrinking
+    /// sphere webs: the membrane spans from ball to ball around the bar).
+    fn dumbbell(p: DVec3) -> f64 {
+        let a = (p - DVec3::new(-0.55, 0.0, 0.0)).length() - 0.35;
+        let b = (p - DVec3::new(0.55, 0.0, 0.0)).length() - 0.35;
+        let x = p.x.clamp(-0.55, 0.55);
+        let bar = (p - DVec3::new(x, 0.0, 0.0)).length() - 0.08;
+        a.min(b).min(bar)
+    }
+
+    fn surface_samples(n: usize) -> Vec<DVec3> {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let mut p = DVec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-0.5..0.5),
+                rng.gen_range(-0.5..0.5),
+            );
+            // Newton steps onto the zero set along the numerical gradient.
+            for _ in 0..20 {
+                let e = 1e-6;
+                let g = DVec3::new(
+                    dumbbell(p + DVec3::X * e) - dumbbell(p - DVec3::X * e),
+                    dumbbell(p + DVec3::Y * e) - dumbbell(p - DVec3::Y * e),
+                    dumbbell(p + DVec3::Z * e) - dumbbell(p - DVec3::Z * e),
+                ) / (2.0 * e);
+                p -= g.normalize_or_zero() * dumbbell(p);
+            }
+            if dumbbell(p).abs() < 1e-9 {
+                out.push(p);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_dome_starts_on_a_dumbbell_surface_without_a_web() {
+        let points = surface_samples(20_000);
+        let dome = Dome::new(8);
+        let (weights, info) = wrap(&dome, &points, &WrapParams::DEFAULT, 0);
+        assert_eq!(info.surface_genus, 0, "{info:?}");
+        let weights = weights.expect("a genus-0 surface is wrapped");
+        // Every neuron lies near the surface: a web around the bar would leave neurons
+        // ~0.25 from it (the balls' radius minus the bar's).
+        let worst = weights
+            .iter()
+            .map(|w| dumbbell(*w).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 2.0 * info.cell,
+            "worst |sdf| {worst}, cell {}",
+            info.cell
+        );
+        // And the bar is reached: some neurons sit on it, halfway between the balls.
+        assert!(
+            weights
+                .iter()
+                .any(|w| w.x.abs() < 0.1 && w.y.hypot(w.z) < 0.15),
+            "no neuron on the bar"
+        );
+    }
+
+    #[test]
+    fn a_torus_is_declined() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let points: Vec<DVec3> = (0..20_000)
+            .map(|_| {
+                let (u, v): (f64, f64) = (rng.gen_range(0.0..6.283), rng.gen_range(0.0..6.283));
+                let r = 0.7 + 0.25 * v.cos();
+                DVec3::new(r * u.cos(), r * u.sin(), 0.25 * v.sin())
+            })
+            .collect();
+        let (weights, info) = wrap(&Dome::new(6), &points, &WrapParams::DEFAULT, 0);
+        assert!(weights.is_none());
+        assert_eq!(info.surface_genus, 1);
+    }
+}
