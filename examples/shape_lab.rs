@@ -81,6 +81,15 @@ fn main() {
         if let Some(s) = env("LAB_ROUND") {
             w.roundness = s.parse().unwrap();
         }
+        if let Some(s) = env("LAB_RELAX") {
+            w.relax_iterations = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_RELAXP") {
+            w.relax_power = s.parse().unwrap();
+        }
+        if let Some(s) = env("LAB_SURF") {
+            w.surface_iterations = s.parse().unwrap();
+        }
         if let Some(s) = env("LAB_ERODE") {
             w.erode_margin = s.parse().unwrap();
         }
@@ -131,6 +140,22 @@ fn main() {
             "wrap": rec.wrap,
         })
     );
+    if let (Ok(path), Some(wp)) = (std::env::var("LAB_M0PNG"), params.wrap.as_ref()) {
+        // M0 in normalized coordinates, coloured by its distance to the ground truth.
+        let norm = cssm::engine::normalize::Normalization::of(&points);
+        let (m0, _) = cssm::engine::wrap::closed_surface(&norm.normalize_all(&points), wp);
+        let pos3 = norm.denormalize_all(&m0.positions);
+        let d = cssm::engine::measures::point_to_mesh_distances(&gt.points, &pos3, &m0.triangles);
+        let rel: Vec<f64> = d.iter().map(|d| d / fit.diagonal).collect();
+        let colors = colormap(&rel, 0.0, 0.03);
+        let pos: Vec<[f64; 3]> = gt.points.iter().map(|v| v.to_array()).collect();
+        let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
+            yaw_deg,
+            pitch_deg: 0.0,
+        });
+        let bytes = render_views_png(&pos, &gt.triangles, Some(&colors), &views, 400, false);
+        std::fs::write(path, bytes).expect("png");
+    }
     if let Ok(path) = std::env::var("LAB_GTPNG") {
         let rel: Vec<f64> = fit.gt_to_mesh.iter().map(|d| d / fit.diagonal).collect();
         let hi: f64 = std::env::var("LAB_RANGE").map_or(0.005, |s| s.parse().unwrap());

@@ -60,7 +60,7 @@ fn stiffness(mesh: &SurfaceMesh) -> Csr {
             entries.push((j, i, 0.5 * cot));
         }
     }
-    entries.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    entries.sort_by_key(|a| (a.0, a.1));
     let mut start = vec![0u32; n + 1];
     let mut col = Vec::new();
     let mut val = Vec::new();
@@ -124,14 +124,14 @@ fn step(l: &Csr, m: &[f64], tau: f64, x: &mut [DVec3]) -> bool {
     use faer::sparse::{SparseColMat, Triplet};
     let n = x.len();
     let mut entries = Vec::with_capacity(l.col.len() / 2 + n);
-    for i in 0..n {
+    for (i, &mi) in m.iter().enumerate().take(n) {
         for k in l.start[i] as usize..l.start[i + 1] as usize {
             let j = l.col[k] as usize;
             // Lower triangle only (the factorization reads one side).
             if j > i {
                 continue;
             }
-            let v = tau * l.val[k] + if j == i { m[i] } else { 0.0 };
+            let v = tau * l.val[k] + if j == i { mi } else { 0.0 };
             entries.push(Triplet::new(i, j, v));
         }
     }

@@ -59,6 +59,14 @@ pub struct WrapParams {
     /// spacings).
     pub equalize_alpha: (f64, f64),
     pub equalize_sigma: f64,
+    /// Iterations of length-weighted smoothing on the sphere after the SOM (see
+    /// [`relax_lengths`]); 0 = none.
+    pub relax_iterations: u32,
+    /// The springs' stiffness grows as the 3D edge length to this power.
+    pub relax_power: f64,
+    /// Iterations of tangential smoothing on `M0` itself after the pull-back (see
+    /// [`relax_on_surface`]); 0 = none.
+    pub surface_iterations: u32,
 }
 
 impl WrapParams {
@@ -73,6 +81,9 @@ impl WrapParams {
         equalize_epochs: 10,
         equalize_alpha: (0.05, 0.01),
         equalize_sigma: 0.25,
+        relax_iterations: 0,
+        relax_power: 2.0,
+        surface_iterations: 0,
     };
 }
 
@@ -97,33 +108,7 @@ pub fn wrap(
     params: &WrapParams,
     seed: u64,
 ) -> (Option<Vec<DVec3>>, WrapInfo) {
-    let spacing = solid::sample_spacing(points, 2000);
-    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for p in points {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
-    }
-    let longest = (hi - lo).max_element().max(1e-12);
-    let cell = longest / params.max_cells.max(1) as f64;
-    let radius = (params.radius_spacings * spacing).max(params.radius_cells * cell);
-    let s = solid::solid(points, radius, cell);
-    let depth = radius - params.erode_margin * cell;
-    let s = if depth > 0.0 { s.eroded(depth) } else { s };
-    let mesh = isosurface::boundary(&s);
-    let mut info = WrapInfo {
-        spacing,
-        radius,
-        cell,
-        lattice: s.lattice.dims,
-        surface_vertices: mesh.positions.len(),
-        surface_genus: if mesh.triangles.is_empty() {
-            -1
-        } else {
-            mesh.genus()
-        },
-        flipped: 0,
-        dome_flipped: 0,
-    };
+    let (mesh, mut info) = closed_surface(points, params);
     if mesh.triangles.len() < 8 || info.surface_genus != 0 {
         return (None, info);
     }
@@ -138,13 +123,123 @@ pub fn wrap(
         return (None, info);
     }
     let omega = equalize(dome, &mesh, &u, params, seed);
-    info.dome_flipped = sphere_flow::flipped(&omega, &dome.triangles);
     let locator = SphereLocator::new(&u, &mesh.triangles);
-    let weights = omega
+    let omega = relax_lengths(dome, &locator, &mesh.positions, omega, params);
+    info.dome_flipped = sphere_flow::flipped(&omega, &dome.triangles);
+    let weights: Vec<DVec3> = omega
         .iter()
         .map(|&q| locator.pull_back(q, &mesh.positions))
         .collect();
+    let weights = relax_on_surface(dome, &mesh, weights, params.surface_iterations);
     (Some(weights), info)
+}
+
+/// Tangential Laplacian smoothing of the dome's vertices on `M0`: each vertex moves half
+/// way to its ring's centroid within its tangent plane and is then put back onto `M0` (its
+/// closest point). Uniform weights even out the 3D edge lengths, so vertices flow from the
+/// crowded body into the stretched limbs. Jacobi steps, deterministic.
+pub fn relax_on_surface(
+    dome: &Dome,
+    mesh: &SurfaceMesh,
+    mut x: Vec<DVec3>,
+    iterations: u32,
+) -> Vec<DVec3> {
+    use super::measures::closest_on_mesh;
+    use super::normals::vertex_normals;
+    for _ in 0..iterations {
+        let normals = vertex_normals(&x, &dome.triangles);
+        let moved: Vec<DVec3> = (0..x.len())
+            .map(|i| {
+                let ring = &dome.ring[i];
+                let c = ring.iter().map(|&j| x[j as usize]).sum::<DVec3>() / ring.len() as f64;
+                let d = c - x[i];
+                let n = normals[i];
+                x[i] + (d - n * d.dot(n)) * 0.5
+            })
+            .collect();
+        x = closest_on_mesh(&moved, &mesh.positions, &mesh.triangles)
+            .into_iter()
+            .map(|(_, q)| q)
+            .collect();
+    }
+    x
+}
+
+/// Moves the dome's points on the sphere so that their pull-backs' edges even out: each
+/// point goes halfway to the normalized mean of its ring, each neighbour weighted by
+/// `|X_i − X_j|^p` (its 3D edge length to the power `relax_power`). A neighbour across a
+/// stretched edge (into a limb's tip, which the conformal map shrinks to a small cap) pulls
+/// hardest, so points flow into the caps until the edges there are as short as elsewhere.
+/// Jacobi steps (deterministic); a step that would flip a triangle on the sphere is not
+/// taken, and the smoothing stops there.
+pub fn relax_lengths(
+    dome: &Dome,
+    locator: &SphereLocator,
+    positions: &[DVec3],
+    mut omega: Vec<DVec3>,
+    params: &WrapParams,
+) -> Vec<DVec3> {
+    use rayon::prelude::*;
+    let flipped0 = sphere_flow::flipped(&omega, &dome.triangles);
+    for _ in 0..params.relax_iterations {
+        let x: Vec<DVec3> = omega
+            .par_iter()
+            .map(|&q| locator.pull_back(q, positions))
+            .collect();
+        let next: Vec<DVec3> = (0..omega.len())
+            .into_par_iter()
+            .map(|i| {
+                let (mut sum, mut total) = (DVec3::ZERO, 0.0);
+                for &j in &dome.ring[i] {
+                    let k = (x[i] - x[j as usize])
+                        .length()
+                        .max(1e-12)
+                        .powf(params.relax_power);
+                    sum += omega[j as usize] * k;
+                    total += k;
+                }
+                let target = (sum / total).normalize_or_zero();
+                (omega[i] + target).normalize_or_zero()
+            })
+            .collect();
+        if sphere_flow::flipped(&next, &dome.triangles) > flipped0 {
+            break;
+        }
+        omega = next;
+    }
+    omega
+}
+
+/// Steps 1 and 2: the cloud's closed surface `M0` (largest component) and what was found.
+pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, WrapInfo) {
+    let spacing = solid::sample_spacing(points, 2000);
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for p in points {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let longest = (hi - lo).max_element().max(1e-12);
+    let cell = longest / params.max_cells.max(1) as f64;
+    let radius = (params.radius_spacings * spacing).max(params.radius_cells * cell);
+    let s = solid::solid(points, radius, cell);
+    let depth = radius - params.erode_margin * cell;
+    let s = if depth > 0.0 { s.eroded(depth) } else { s };
+    let mesh = isosurface::boundary(&s);
+    let info = WrapInfo {
+        spacing,
+        radius,
+        cell,
+        lattice: s.lattice.dims,
+        surface_vertices: mesh.positions.len(),
+        surface_genus: if mesh.triangles.is_empty() {
+            -1
+        } else {
+            mesh.genus()
+        },
+        flipped: 0,
+        dome_flipped: 0,
+    };
+    (mesh, info)
 }
 
 /// The dome's points on the sphere after a spherical SOM on `φ(M0)`'s vertices (every vertex
@@ -267,7 +362,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let points: Vec<DVec3> = (0..20_000)
             .map(|_| {
-                let (u, v): (f64, f64) = (rng.gen_range(0.0..6.283), rng.gen_range(0.0..6.283));
+                let tau = std::f64::consts::TAU;
+                let (u, v): (f64, f64) = (rng.gen_range(0.0..tau), rng.gen_range(0.0..tau));
                 let r = 0.7 + 0.25 * v.cos();
                 DVec3::new(r * u.cos(), r * u.sin(), 0.25 * v.sin())
             })
