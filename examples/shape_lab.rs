@@ -81,15 +81,6 @@ fn main() {
         if let Some(s) = env("LAB_ROUND") {
             w.roundness = s.parse().unwrap();
         }
-        if let Some(s) = env("LAB_RELAX") {
-            w.relax_iterations = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_RELAXP") {
-            w.relax_power = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_SURF") {
-            w.surface_iterations = s.parse().unwrap();
-        }
         if let Some(s) = env("LAB_ERODE") {
             w.erode_margin = s.parse().unwrap();
         }

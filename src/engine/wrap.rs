@@ -59,14 +59,6 @@ pub struct WrapParams {
     /// spacings).
     pub equalize_alpha: (f64, f64),
     pub equalize_sigma: f64,
-    /// Iterations of length-weighted smoothing on the sphere after the SOM (see
-    /// [`relax_lengths`]); 0 = none.
-    pub relax_iterations: u32,
-    /// The springs' stiffness grows as the 3D edge length to this power.
-    pub relax_power: f64,
-    /// Iterations of tangential smoothing on `M0` itself after the pull-back (see
-    /// [`relax_on_surface`]); 0 = none.
-    pub surface_iterations: u32,
 }
 
 impl WrapParams {
@@ -81,9 +73,6 @@ impl WrapParams {
         equalize_epochs: 10,
         equalize_alpha: (0.05, 0.01),
         equalize_sigma: 0.25,
-        relax_iterations: 0,
-        relax_power: 2.0,
-        surface_iterations: 0,
     };
 }
 
@@ -124,90 +113,12 @@ pub fn wrap(
     }
     let omega = equalize(dome, &mesh, &u, params, seed);
     let locator = SphereLocator::new(&u, &mesh.triangles);
-    let omega = relax_lengths(dome, &locator, &mesh.positions, omega, params);
     info.dome_flipped = sphere_flow::flipped(&omega, &dome.triangles);
     let weights: Vec<DVec3> = omega
         .iter()
         .map(|&q| locator.pull_back(q, &mesh.positions))
         .collect();
-    let weights = relax_on_surface(dome, &mesh, weights, params.surface_iterations);
     (Some(weights), info)
-}
-
-/// Tangential Laplacian smoothing of the dome's vertices on `M0`: each vertex moves half
-/// way to its ring's centroid within its tangent plane and is then put back onto `M0` (its
-/// closest point). Uniform weights even out the 3D edge lengths, so vertices flow from the
-/// crowded body into the stretched limbs. Jacobi steps, deterministic.
-pub fn relax_on_surface(
-    dome: &Dome,
-    mesh: &SurfaceMesh,
-    mut x: Vec<DVec3>,
-    iterations: u32,
-) -> Vec<DVec3> {
-    use super::measures::closest_on_mesh;
-    use super::normals::vertex_normals;
-    for _ in 0..iterations {
-        let normals = vertex_normals(&x, &dome.triangles);
-        let moved: Vec<DVec3> = (0..x.len())
-            .map(|i| {
-                let ring = &dome.ring[i];
-                let c = ring.iter().map(|&j| x[j as usize]).sum::<DVec3>() / ring.len() as f64;
-                let d = c - x[i];
-                let n = normals[i];
-                x[i] + (d - n * d.dot(n)) * 0.5
-            })
-            .collect();
-        x = closest_on_mesh(&moved, &mesh.positions, &mesh.triangles)
-            .into_iter()
-            .map(|(_, q)| q)
-            .collect();
-    }
-    x
-}
-
-/// Moves the dome's points on the sphere so that their pull-backs' edges even out: each
-/// point goes halfway to the normalized mean of its ring, each neighbour weighted by
-/// `|X_i − X_j|^p` (its 3D edge length to the power `relax_power`). A neighbour across a
-/// stretched edge (into a limb's tip, which the conformal map shrinks to a small cap) pulls
-/// hardest, so points flow into the caps until the edges there are as short as elsewhere.
-/// Jacobi steps (deterministic); a step that would flip a triangle on the sphere is not
-/// taken, and the smoothing stops there.
-pub fn relax_lengths(
-    dome: &Dome,
-    locator: &SphereLocator,
-    positions: &[DVec3],
-    mut omega: Vec<DVec3>,
-    params: &WrapParams,
-) -> Vec<DVec3> {
-    use rayon::prelude::*;
-    let flipped0 = sphere_flow::flipped(&omega, &dome.triangles);
-    for _ in 0..params.relax_iterations {
-        let x: Vec<DVec3> = omega
-            .par_iter()
-            .map(|&q| locator.pull_back(q, positions))
-            .collect();
-        let next: Vec<DVec3> = (0..omega.len())
-            .into_par_iter()
-            .map(|i| {
-                let (mut sum, mut total) = (DVec3::ZERO, 0.0);
-                for &j in &dome.ring[i] {
-                    let k = (x[i] - x[j as usize])
-                        .length()
-                        .max(1e-12)
-                        .powf(params.relax_power);
-                    sum += omega[j as usize] * k;
-                    total += k;
-                }
-                let target = (sum / total).normalize_or_zero();
-                (omega[i] + target).normalize_or_zero()
-            })
-            .collect();
-        if sphere_flow::flipped(&next, &dome.triangles) > flipped0 {
-            break;
-        }
-        omega = next;
-    }
-    omega
 }
 
 /// Steps 1 and 2: the cloud's closed surface `M0` (largest component) and what was found.
