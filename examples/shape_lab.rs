@@ -18,6 +18,7 @@ use cssm::engine::{self, Params, Preset, Start};
 use cssm::experiments::surface::GroundTruthFit;
 use cssm::figures::render::{colormap, render_views_png, View};
 use cssm::io::read;
+use glam::DVec3;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -132,51 +133,50 @@ fn main() {
         })
     );
     if let (Ok(path), Some(wp)) = (std::env::var("LAB_M0PNG"), params.wrap.as_ref()) {
-        // M0 in normalized coordinates, coloured by its distance to the ground truth.
+        // The wrapping stage's closed surface M0 (built in normalized coordinates, mapped
+        // back): the ground truth coloured by its distance to M0, 0 … 3% of the diagonal.
         let norm = cssm::engine::normalize::Normalization::of(&points);
         let (m0, _) = cssm::engine::wrap::closed_surface(&norm.normalize_all(&points), wp);
         let pos3 = norm.denormalize_all(&m0.positions);
         let d = cssm::engine::measures::point_to_mesh_distances(&gt.points, &pos3, &m0.triangles);
         let rel: Vec<f64> = d.iter().map(|d| d / fit.diagonal).collect();
-        let colors = colormap(&rel, 0.0, 0.03);
-        let pos: Vec<[f64; 3]> = gt.points.iter().map(|v| v.to_array()).collect();
-        let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
-            yaw_deg,
-            pitch_deg: 0.0,
-        });
-        let bytes = render_views_png(&pos, &gt.triangles, Some(&colors), &views, 400, false);
-        std::fs::write(path, bytes).expect("png");
+        write_views(&path, &gt.points, &gt.triangles, &rel, 0.03, false);
     }
     if let Ok(path) = std::env::var("LAB_GTPNG") {
+        // The ground truth coloured by its distance to the mesh (LAB_RANGE: the red end).
         let rel: Vec<f64> = fit.gt_to_mesh.iter().map(|d| d / fit.diagonal).collect();
         let hi: f64 = std::env::var("LAB_RANGE").map_or(0.005, |s| s.parse().unwrap());
-        let colors = colormap(&rel, 0.0, hi);
-        let pos: Vec<[f64; 3]> = gt.points.iter().map(|v| v.to_array()).collect();
-        let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
-            yaw_deg,
-            pitch_deg: 0.0,
-        });
-        let bytes = render_views_png(&pos, &gt.triangles, Some(&colors), &views, 400, false);
-        std::fs::write(path, bytes).expect("png");
+        write_views(&path, &gt.points, &gt.triangles, &rel, hi, false);
     }
     if let Some(png) = png {
-        // Per-vertex colour: the larger of the vertex's own distance to the ground truth and
-        // the distance of the nearest ground-truth vertex to the mesh, so webs show either way.
+        // The mesh coloured by each vertex's distance to the ground truth.
         let rel: Vec<f64> = fit.mesh_to_gt.iter().map(|d| d / fit.diagonal).collect();
-        let colors = colormap(&rel, 0.0, 0.005);
-        let pos: Vec<[f64; 3]> = rec.vertices.iter().map(|v| v.to_array()).collect();
-        let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
-            yaw_deg,
-            pitch_deg: 0.0,
-        });
-        let bytes = render_views_png(
-            &pos,
+        write_views(
+            &png,
+            &rec.vertices,
             &rec.dome.triangles,
-            Some(&colors),
-            &views,
-            400,
+            &rel,
+            0.005,
             f <= 24,
         );
-        std::fs::write(png, bytes).expect("png");
     }
+}
+
+/// Four views (yaw 0, 90, 180, 270°) of a mesh coloured by `rel` from 0 (blue) to `hi` (red).
+fn write_views(
+    path: &str,
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+    rel: &[f64],
+    hi: f64,
+    wireframe: bool,
+) {
+    let colors = colormap(rel, 0.0, hi);
+    let pos: Vec<[f64; 3]> = positions.iter().map(|v| v.to_array()).collect();
+    let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
+        yaw_deg,
+        pitch_deg: 0.0,
+    });
+    let bytes = render_views_png(&pos, triangles, Some(&colors), &views, 400, wireframe);
+    std::fs::write(path, bytes).expect("png");
 }

@@ -91,7 +91,11 @@ fn one_epoch_s(points: &[glam::DVec3], params: &engine::Params, sigma: f64) -> f
     t.elapsed().as_secs_f64()
 }
 
-fn run_one(points: &[glam::DVec3], params: &engine::Params) -> Result<Value> {
+/// One whole job from the sphere, no events: the result and its wall time in seconds.
+pub(crate) fn timed_reconstruct(
+    points: &[glam::DVec3],
+    params: &engine::Params,
+) -> Result<(engine::Reconstruction, f64)> {
     let t = Instant::now();
     let rec = engine::reconstruct(
         points,
@@ -101,7 +105,11 @@ fn run_one(points: &[glam::DVec3], params: &engine::Params) -> Result<Value> {
         Duration::from_secs(3600),
         &mut |_| {},
     )?;
-    let wall = t.elapsed().as_secs_f64();
+    Ok((rec, t.elapsed().as_secs_f64()))
+}
+
+fn run_one(points: &[glam::DVec3], params: &engine::Params) -> Result<Value> {
+    let (rec, wall) = timed_reconstruct(points, params)?;
     let m = &rec.measures;
     Ok(json!({
         "method": params.train.method,

@@ -11,8 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use glam::DVec3;
@@ -22,7 +21,7 @@ use serde_json::{json, Value};
 use super::BenchArgs;
 use crate::cli::read_input;
 use crate::engine::measures::{topology, triangle_angles};
-use crate::engine::{self, dome, Start};
+use crate::engine::{self, dome};
 use crate::experiments::surface::{GroundTruthFit, Side};
 use crate::io::read::{self, MeshData};
 
@@ -287,16 +286,7 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
         let mut runs = Vec::new();
         for params in &runs_params {
             let f = params.frequency;
-            let t = Instant::now();
-            let rec = engine::reconstruct(
-                &points,
-                params,
-                Start::Sphere,
-                &AtomicBool::new(false),
-                Duration::from_secs(3600),
-                &mut |_| {},
-            )?;
-            let wall_s = t.elapsed().as_secs_f64();
+            let (rec, wall_s) = super::timed_reconstruct(&points, params)?;
             let (cssm_fit, cssm_side) = fit_json(&rec.vertices, &rec.dome.triangles, &gt);
             let cssm_angles = angle_quality(&rec.vertices, &rec.dome.triangles);
             let topo = &rec.measures.topology;

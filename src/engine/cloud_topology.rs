@@ -288,7 +288,22 @@ pub(crate) fn sample_spacing_in(tree: &RTree<[f64; 3]>, points: &[DVec3]) -> f64
 pub fn estimate(points: &[DVec3]) -> CloudTopology {
     let finite: Vec<DVec3> = points.iter().copied().filter(|p| p.is_finite()).collect();
     let spacing = sample_spacing(&finite);
-    let (lo, hi) = super::measures::bbox(&finite);
+    estimate_finite(&finite, spacing)
+}
+
+/// [`estimate`] for a cloud of finite points whose [`sample_spacing`] the caller already has
+/// (the fit measures compute it; the job's measures stage passes it on instead of building
+/// a second tree over the cloud).
+pub fn estimate_with_spacing(points: &[DVec3], spacing: f64) -> CloudTopology {
+    if points.iter().all(|p| p.is_finite()) {
+        estimate_finite(points, spacing)
+    } else {
+        estimate(points)
+    }
+}
+
+fn estimate_finite(finite: &[DVec3], spacing: f64) -> CloudTopology {
+    let (lo, hi) = super::measures::bbox(finite);
     let longest = (hi - lo).max_element();
     let method =
         "Euler characteristic of a voxel closing of the cloud (see src/engine/cloud_topology.rs)";
@@ -317,7 +332,7 @@ pub fn estimate(points: &[DVec3]) -> CloudTopology {
         let c = [0, 1, 2].map(|a| (c[a].max(0.0) as usize).min(n[a] - 1));
         (c[2] * n[1] + c[1]) * n[0] + c[0]
     };
-    for &p in &finite {
+    for &p in finite {
         counts[cell(p)] += 1;
     }
     // Occupied: a point in the voxel and enough in its 3×3×3 neighbourhood.

@@ -380,6 +380,10 @@ pub fn reconstruct(
     on_event(Event::Stage(Stage::Measuring));
     let t_measure = Instant::now();
     let vertices = normalization.denormalize_all(&weights);
+    let fit = measures::fit(cloud, &vertices, &dome.triangles);
+    // The fit already found the sample spacing; the genus estimate reuses it.
+    let cloud_topology =
+        cloud_topology::estimate_with_spacing(cloud, fit.surface_to_cloud.sample_spacing);
     let mut measures = Measures {
         paper: measures::paper_measures(
             &dome,
@@ -390,9 +394,9 @@ pub fn reconstruct(
         ),
         distortion: measures::distortion(&dome.positions, &vertices, &dome.triangles),
         angles: measures::angles(&dome.positions, &vertices, &dome.triangles),
-        fit: measures::fit(cloud, &vertices, &dome.triangles),
+        fit,
         topology: measures::topology(&vertices, &dome.triangles),
-        cloud_topology: cloud_topology::estimate(cloud),
+        cloud_topology,
         warnings: Vec::new(),
     };
     measures.warnings =

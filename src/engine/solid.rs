@@ -7,12 +7,12 @@
 //!
 //! Inputs: points in normalized coordinates (SPEC §2). Output: a [`Solid`] whose
 //! `inside[i]` is indexed by [`Lattice::index`]. Deterministic; no allocation beyond the
-//! lattice itself (`dims` product bytes).
+//! lattice itself (`dims` product bytes). The sample spacing comes from
+//! [`super::cloud_topology::sample_spacing`].
 
 use std::collections::VecDeque;
 
 use glam::DVec3;
-use rstar::RTree;
 
 /// A regular lattice of points `origin + h · (i, j, k)`, `0 ≤ i < dims[0]` etc.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -174,30 +174,6 @@ impl Solid {
     }
 }
 
-/// The median distance from a point to its nearest other point, over a deterministic
-/// subsample of at most `probes` points (every k-th point): the cloud's sample spacing.
-pub fn sample_spacing(points: &[DVec3], probes: usize) -> f64 {
-    if points.len() < 2 {
-        return 0.0;
-    }
-    let tree = RTree::bulk_load(points.iter().map(|p| p.to_array()).collect());
-    let step = (points.len() / probes.max(1)).max(1);
-    let mut d: Vec<f64> = points
-        .iter()
-        .step_by(step)
-        .filter_map(|p| {
-            tree.nearest_neighbor_iter(&p.to_array())
-                .map(|q| (DVec3::from_array(*q) - *p).length())
-                .find(|&d| d > 0.0)
-        })
-        .collect();
-    if d.is_empty() {
-        return 0.0;
-    }
-    d.sort_by(f64::total_cmp);
-    d[d.len() / 2]
-}
-
 /// The solid of `points` on a lattice of spacing `h`, near points within `radius`.
 /// The lattice covers the points' bounding box plus `radius + 2h` on every side, so its
 /// border is never near. `h` and `radius` must be positive and finite.
@@ -337,10 +313,11 @@ mod tests {
     }
 
     #[test]
-    fn sample_spacing_of_a_fibonacci_sphere_matches_its_density() {
+    fn the_median_spacing_of_a_fibonacci_sphere_matches_its_density() {
         let n = 10_000;
         let pts = sphere_points(n, 1.0);
-        let s = sample_spacing(&pts, 500);
+        // The median nearest-neighbour distance: half the shared estimate.
+        let s = crate::engine::cloud_topology::sample_spacing(&pts) / 2.0;
         // Hexagonal-ish packing: spacing ≈ sqrt(2 · area / (√3 · n)).
         let expect = (2.0 * 4.0 * std::f64::consts::PI / (3f64.sqrt() * n as f64)).sqrt();
         assert!((s / expect - 1.0).abs() < 0.15, "{s} vs {expect}");

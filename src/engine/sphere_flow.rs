@@ -146,10 +146,6 @@ fn step(l: &Csr, m: &[f64], tau: f64, x: &mut [DVec3]) -> bool {
     for (i, p) in x.iter_mut().enumerate() {
         *p = DVec3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
     }
-    p_finite(x)
-}
-
-fn p_finite(x: &[DVec3]) -> bool {
     x.iter().all(|p| p.is_finite())
 }
 

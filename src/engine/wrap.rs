@@ -27,6 +27,7 @@ use std::time::Duration;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+use super::cloud_topology;
 use super::dome::Dome;
 use super::isosurface::{self, SurfaceMesh};
 use super::solid;
@@ -123,7 +124,8 @@ pub fn wrap(
 
 /// Steps 1 and 2: the cloud's closed surface `M0` (largest component) and what was found.
 pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, WrapInfo) {
-    let spacing = solid::sample_spacing(points, 2000);
+    // The median nearest-neighbour distance (the shared estimate is twice that).
+    let spacing = cloud_topology::sample_spacing(points) / 2.0;
     let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
     for p in points {
         lo = lo.min(*p);
