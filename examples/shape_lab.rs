@@ -39,7 +39,8 @@ fn main() {
         params = Params::wrapped(f);
     }
     // Experiment knobs: LAB_EPOCHS, LAB_SIGMA=a:b, LAB_ALPHA=a:b, LAB_REFINE, LAB_WRAP=0,
-    // LAB_EQ (equalize epochs), LAB_RADIUS (spacings), LAB_CELLS.
+    // LAB_EQ (equalizer iterations per level), LAB_EQC (its coarsest frequency), LAB_RADIUS
+    // (spacings), LAB_CELLS.
     let env = |k: &str| std::env::var(k).ok();
     let pair = |s: String| {
         let (a, b) = s.split_once(':').unwrap();
@@ -68,16 +69,13 @@ fn main() {
     }
     if let Some(w) = params.wrap.as_mut() {
         if let Some(s) = env("LAB_EQ") {
-            w.equalize_epochs = s.parse().unwrap();
+            w.equalize_iterations = s.parse().unwrap();
         }
         if let Some(s) = env("LAB_RADIUS") {
             w.radius_spacings = s.parse().unwrap();
         }
-        if let Some(s) = env("LAB_EQA") {
-            w.equalize_alpha = pair(s);
-        }
-        if let Some(s) = env("LAB_EQS") {
-            w.equalize_sigma = s.parse().unwrap();
+        if let Some(s) = env("LAB_EQC") {
+            w.equalize_coarsest = s.parse().unwrap();
         }
         if let Some(s) = env("LAB_ROUND") {
             w.roundness = s.parse().unwrap();

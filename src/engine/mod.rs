@@ -29,6 +29,7 @@ pub mod solid;
 pub mod sphere_flow;
 pub mod sphere_index;
 pub mod sphere_locate;
+pub mod surface_equalize;
 pub mod train;
 pub mod warnings;
 pub mod winner;

@@ -81,8 +81,9 @@ impl Params {
     /// Work in progress (issue 9), not yet a preset: the wrapping stage ([`wrap`]) puts the
     /// dome on the cloud's own closed surface, then a short, local CSSM and a shrink-wrapping
     /// fit (vertices also pulled along their normals onto the data). On limbed shapes it
-    /// removes the webs between limbs; thin tips (a horse's cannon bones) are still lost and
-    /// the angles are worse than the default's, so the default does not use it yet.
+    /// removes the webs between limbs and reaches most of their length; the hooves are still
+    /// cut short, the triangles on limbs are poor and a few intersect, so the default does not
+    /// use it yet.
     pub fn wrapped(frequency: u32) -> Params {
         let mut p = Params::preset(Preset::Default);
         p.frequency = frequency;
@@ -317,7 +318,7 @@ pub fn reconstruct(
         Start::Sphere => {
             let mut weights = dome.positions.clone();
             if let Some(wp) = &params.wrap {
-                let (w, info) = wrap::wrap(&dome, &points, wp, params.train.seed);
+                let (w, info) = wrap::wrap(&dome, &points, wp);
                 if let Some(w) = w {
                     weights = w;
                 }

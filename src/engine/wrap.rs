@@ -13,16 +13,12 @@
 //! 3. [`sphere_flow`]: `M0` onto the unit sphere by conformalized mean-curvature flow, a
 //!    bijection `φ: M0 → S²` (no fold is allowed: the stage declines if one remains);
 //! 4. equalization: the conformal map shrinks limbs to small caps, so a uniform dome would
-//!    give them few vertices. A spherical SOM on the sphere itself (the online CSSM of
-//!    [`train`], with `φ` of `M0`'s vertices as its inputs, whose density there is the area
-//!    `φ` squeezes into each cap) moves the dome's points toward those caps;
-//! 5. pull-back: neuron `i` starts at `φ⁻¹(ω_i)` on `M0` ([`sphere_locate`]).
+//!    give them few vertices. [`surface_equalize`](super::surface_equalize) places the dome
+//!    coarse to fine so that its triangles have about equal areas on `M0`;
+//! 5. pull-back: neuron `i` starts at `φ⁻¹(ω_i)` on `M0`
+//!    ([`sphere_locate`](super::sphere_locate)).
 //!
-//! All in normalized coordinates; deterministic (the SOM's own seeded order, ordered
-//! reductions elsewhere).
-
-use std::sync::atomic::AtomicBool;
-use std::time::Duration;
+//! All in normalized coordinates; deterministic (no seeded step, ordered reductions).
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -32,8 +28,7 @@ use super::dome::Dome;
 use super::isosurface::{self, SurfaceMesh};
 use super::solid;
 use super::sphere_flow;
-use super::sphere_locate::SphereLocator;
-use super::train::{self, Checkpoint, Mapping, Method, TrainParams};
+use super::surface_equalize::{equal_area_images, EqualizeParams, SurfaceMap};
 
 /// Parameters of the wrapping stage.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -54,12 +49,10 @@ pub struct WrapParams {
     /// Stop the flow once no triangle is flipped and every vertex is within this relative
     /// distance of the unit sphere.
     pub roundness: f64,
-    /// Epochs of the equalizing SOM on the sphere (0 = pull the uniform dome back as it is).
-    pub equalize_epochs: u32,
-    /// Its learning rate's end points and its starting σ (radians; it ends at 1.5 dome
-    /// spacings).
-    pub equalize_alpha: (f64, f64),
-    pub equalize_sigma: f64,
+    /// Equal-area relaxation ([`surface_equalize`]): iterations at each level (0 = pull the
+    /// uniform dome back as it is) and the coarsest level's frequency.
+    pub equalize_iterations: u32,
+    pub equalize_coarsest: u32,
 }
 
 impl WrapParams {
@@ -71,9 +64,8 @@ impl WrapParams {
         flow_steps: 40,
         tau: 0.5,
         roundness: 0.5,
-        equalize_epochs: 10,
-        equalize_alpha: (0.05, 0.01),
-        equalize_sigma: 0.25,
+        equalize_iterations: 30,
+        equalize_coarsest: 2,
     };
 }
 
@@ -92,12 +84,7 @@ pub struct WrapInfo {
 
 /// The starting weights (normalized), or `None` with what was found when the surface is
 /// not a sphere or cannot be mapped onto one.
-pub fn wrap(
-    dome: &Dome,
-    points: &[DVec3],
-    params: &WrapParams,
-    seed: u64,
-) -> (Option<Vec<DVec3>>, WrapInfo) {
+pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<DVec3>>, WrapInfo) {
     let (mesh, mut info) = closed_surface(points, params);
     if mesh.triangles.len() < 8 || info.surface_genus != 0 {
         return (None, info);
@@ -112,13 +99,17 @@ pub fn wrap(
     if info.flipped > 0 {
         return (None, info);
     }
-    let omega = equalize(dome, &mesh, &u, params, seed);
-    let locator = SphereLocator::new(&u, &mesh.triangles);
+    let map = SurfaceMap::new(&mesh, &u);
+    let omega = equal_area_images(
+        dome,
+        &map,
+        &EqualizeParams {
+            iterations: params.equalize_iterations,
+            coarsest: params.equalize_coarsest,
+        },
+    );
     info.dome_flipped = sphere_flow::flipped(&omega, &dome.triangles);
-    let weights: Vec<DVec3> = omega
-        .iter()
-        .map(|&q| locator.pull_back(q, &mesh.positions))
-        .collect();
+    let weights: Vec<DVec3> = omega.iter().map(|&q| map.pull_back(q)).collect();
     (Some(weights), info)
 }
 
@@ -153,52 +144,6 @@ pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, Wr
         dome_flipped: 0,
     };
     (mesh, info)
-}
-
-/// The dome's points on the sphere after a spherical SOM on `φ(M0)`'s vertices (every vertex
-/// of `M0` stands for about the same surface area, the lattice's): unit vectors.
-fn equalize(
-    dome: &Dome,
-    mesh: &SurfaceMesh,
-    u: &[DVec3],
-    wp: &WrapParams,
-    seed: u64,
-) -> Vec<DVec3> {
-    let epochs = wp.equalize_epochs;
-    if epochs == 0 {
-        return dome.positions.clone();
-    }
-    // At most ~16k inputs: the SOM only needs the density, not every vertex.
-    let step = (mesh.positions.len() / 16_000).max(1);
-    let inputs: Vec<DVec3> = u.iter().step_by(step).copied().collect();
-    let spacing = dome.mean_edge_angle();
-    let params = TrainParams {
-        method: Method::Cssm,
-        mapping: Mapping::Conformal,
-        epochs,
-        alpha: wp.equalize_alpha,
-        sigma: (wp.equalize_sigma, (1.5 * spacing).min(wp.equalize_sigma)),
-        seed,
-        cutoff: 1e-4,
-        snapshot_every: 0,
-    };
-    let start = Checkpoint {
-        epoch: 0,
-        weights: dome.positions.clone(),
-        log_m: vec![0.0; dome.vertex_count()],
-    };
-    match train::train(
-        dome,
-        &inputs,
-        &params,
-        start,
-        &AtomicBool::new(false),
-        Duration::from_secs(3600),
-        &mut |_| {},
-    ) {
-        Ok(t) => t.weights.iter().map(|w| w.normalize_or_zero()).collect(),
-        Err(_) => dome.positions.clone(),
-    }
 }
 
 #[cfg(test)]
@@ -247,7 +192,7 @@ mod tests {
     fn the_dome_starts_on_a_dumbbell_surface_without_a_web() {
         let points = surface_samples(20_000);
         let dome = Dome::new(8);
-        let (weights, info) = wrap(&dome, &points, &WrapParams::DEFAULT, 0);
+        let (weights, info) = wrap(&dome, &points, &WrapParams::DEFAULT);
         assert_eq!(info.surface_genus, 0, "{info:?}");
         let weights = weights.expect("a genus-0 surface is wrapped");
         // Every neuron lies near the surface: a web around the bar would leave neurons
@@ -281,7 +226,7 @@ mod tests {
                 DVec3::new(r * u.cos(), r * u.sin(), 0.25 * v.sin())
             })
             .collect();
-        let (weights, info) = wrap(&Dome::new(6), &points, &WrapParams::DEFAULT, 0);
+        let (weights, info) = wrap(&Dome::new(6), &points, &WrapParams::DEFAULT);
         assert!(weights.is_none());
         assert_eq!(info.surface_genus, 1);
     }
