@@ -38,57 +38,28 @@ fn main() {
     if std::env::var("LAB_WRAP").as_deref() == Ok("1") {
         params = Params::wrapped(f);
     }
-    // Experiment knobs: LAB_EPOCHS, LAB_SIGMA=a:b, LAB_ALPHA=a:b, LAB_REFINE, LAB_WRAP=0,
-    // LAB_EQ (equalizer iterations per level), LAB_EQC (its coarsest frequency), LAB_RADIUS
-    // (spacings), LAB_CELLS.
-    let env = |k: &str| std::env::var(k).ok();
-    let pair = |s: String| {
-        let (a, b) = s.split_once(':').unwrap();
-        (a.parse().unwrap(), b.parse().unwrap())
-    };
-    if let Some(e) = env("LAB_EPOCHS") {
-        params.train.epochs = e.parse().unwrap();
-    }
-    if let Some(s) = env("LAB_SIGMA") {
-        params.train.sigma = pair(s);
-    }
-    if let Some(s) = env("LAB_ALPHA") {
-        params.train.alpha = pair(s);
-    }
-    if let Some(s) = env("LAB_REFINE") {
-        params.refine.iterations = s.parse().unwrap();
-    }
-    if let Some(s) = env("LAB_ATTRACT") {
-        params.refine.attract = s.parse().unwrap();
-    }
-    if let Some(s) = env("LAB_SMOOTH") {
-        params.refine.smoothing = pair(s);
-    }
-    if env("LAB_WRAP").as_deref() == Some("0") {
+    // Experiment knobs, each overriding one parameter: LAB_EPOCHS, LAB_SIGMA=a:b,
+    // LAB_ALPHA=a:b, LAB_REFINE (iterations), LAB_ATTRACT, LAB_SMOOTH=a:b; LAB_WRAP=0 turns
+    // the wrapping stage off, and with it on: LAB_EQ (equalizer iterations per level), LAB_EQC
+    // (its coarsest frequency), LAB_RADIUS (spacings), LAB_RCELLS, LAB_ERODE, LAB_ROUND,
+    // LAB_CELLS.
+    knob("LAB_EPOCHS", &mut params.train.epochs);
+    knob_pair("LAB_SIGMA", &mut params.train.sigma);
+    knob_pair("LAB_ALPHA", &mut params.train.alpha);
+    knob("LAB_REFINE", &mut params.refine.iterations);
+    knob("LAB_ATTRACT", &mut params.refine.attract);
+    knob_pair("LAB_SMOOTH", &mut params.refine.smoothing);
+    if std::env::var("LAB_WRAP").as_deref() == Ok("0") {
         params.wrap = None;
     }
     if let Some(w) = params.wrap.as_mut() {
-        if let Some(s) = env("LAB_EQ") {
-            w.equalize_iterations = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_RADIUS") {
-            w.radius_spacings = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_EQC") {
-            w.equalize_coarsest = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_ROUND") {
-            w.roundness = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_ERODE") {
-            w.erode_margin = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_RCELLS") {
-            w.radius_cells = s.parse().unwrap();
-        }
-        if let Some(s) = env("LAB_CELLS") {
-            w.max_cells = s.parse().unwrap();
-        }
+        knob("LAB_EQ", &mut w.equalize_iterations);
+        knob("LAB_RADIUS", &mut w.radius_spacings);
+        knob("LAB_EQC", &mut w.equalize_coarsest);
+        knob("LAB_ROUND", &mut w.roundness);
+        knob("LAB_ERODE", &mut w.erode_margin);
+        knob("LAB_RCELLS", &mut w.radius_cells);
+        knob("LAB_CELLS", &mut w.max_cells);
     }
     let t = Instant::now();
     let rec = engine::reconstruct(
@@ -157,6 +128,26 @@ fn main() {
             0.005,
             f <= 24,
         );
+    }
+}
+
+/// Sets `value` from the environment variable `name` when it is set.
+fn knob<T: std::str::FromStr>(name: &str, value: &mut T)
+where
+    T::Err: std::fmt::Debug,
+{
+    if let Ok(s) = std::env::var(name) {
+        *value = s.parse().unwrap_or_else(|e| panic!("{name}={s}: {e:?}"));
+    }
+}
+
+/// [`knob`] for a pair written `a:b`.
+fn knob_pair(name: &str, value: &mut (f64, f64)) {
+    if let Ok(s) = std::env::var(name) {
+        let (a, b) = s
+            .split_once(':')
+            .unwrap_or_else(|| panic!("{name}={s}: want a:b"));
+        *value = (a.parse().unwrap(), b.parse().unwrap());
     }
 }
 

@@ -1,5 +1,6 @@
 //! The run report: JSON (SPEC §6: top-level `params`, `paper`, `distortion`, `angles`, `fit`,
-//! `topology`, `timing`; beyond it `cloud_topology` and `warnings`) and an SVG figure (angle histogram, distortion, fit).
+//! `topology`, `timing`; beyond it `cloud_topology` and `warnings`) and an SVG figure (angle
+//! histogram, distortion, fit).
 //!
 //! The report is built from a finished [`Reconstruction`] only; it computes nothing new.
 

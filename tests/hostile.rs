@@ -463,17 +463,12 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         .unwrap();
     assert_eq!(r.status(), StatusCode::CREATED);
     let tetra: Value = r.json().await.unwrap();
-    let r = create_job(
+    let id = queue_job(
         &c,
         &s,
         json!({"cloud_id": tetra["id"], "frequency": 3, "epochs": 2}),
     )
     .await;
-    assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
 
@@ -606,17 +601,7 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
         "{genus}"
     );
     assert_eq!(j["result"]["cloud_genus"], 1);
-    let glb = c
-        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
-    let path = dir.path().join("rocker.glb");
-    std::fs::write(&path, &glb).unwrap();
-    cssm::gltf_validator::assert_valid(&path);
+    assert_valid_glb(&c, &s, &id, dir.path(), "rocker.glb").await;
     let report: Value = c
         .get(s.url(&format!("/v1/jobs/{id}/report.json")))
         .send()
@@ -670,31 +655,16 @@ async fn a_sphere_like_cloud_gives_a_job_without_warnings() {
     let c = client();
     let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(4000, 3)).await;
     assert_eq!(st, StatusCode::CREATED, "{cloud}");
-    let r = create_job(
+    let id = queue_job(
         &c,
         &s,
         json!({"cloud_id": cloud["id"], "frequency": 8, "epochs": 20}),
     )
     .await;
-    assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
     assert_eq!(j["result"]["warnings"], json!([]), "{}", j["result"]);
     assert_eq!(j["result"]["cloud_genus"], 0);
     assert!(j["result"]["fit_far_area_share"].as_f64().unwrap() < 0.01);
-    let glb = c
-        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
-    let path = dir.path().join("sphere.glb");
-    std::fs::write(&path, &glb).unwrap();
-    cssm::gltf_validator::assert_valid(&path);
+    assert_valid_glb(&c, &s, &id, dir.path(), "sphere.glb").await;
 }

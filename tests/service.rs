@@ -561,17 +561,7 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
         states,
         ["queued", "running", "queued", "running", "succeeded"]
     );
-    let bytes = c
-        .get(s.url(&format!("/v1/jobs/{id}/mesh.glb")))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
-    let path = dir.path().join("after-crash.glb");
-    std::fs::write(&path, bytes).unwrap();
-    cssm::gltf_validator::assert_valid(&path);
+    assert_valid_glb(&c, &s, &id, dir.path(), "after-crash.glb").await;
 }
 
 #[tokio::test(flavor = "multi_thread")]

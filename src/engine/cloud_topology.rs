@@ -257,10 +257,7 @@ impl Grid {
 /// The sample spacing `s` of a cloud: twice the median nearest-neighbour distance (over an
 /// evenly strided subsample of at most 5,000 query points). Zero for fewer than two points.
 pub fn sample_spacing(points: &[DVec3]) -> f64 {
-    sample_spacing_in(
-        &RTree::bulk_load(points.iter().map(|p| p.to_array()).collect()),
-        points,
-    )
+    sample_spacing_in(&super::measures::cloud_tree(points), points)
 }
 
 /// [`sample_spacing`] with the points' R*-tree already built.

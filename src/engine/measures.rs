@@ -331,7 +331,8 @@ pub fn nearest_point_distances(queries: &[DVec3], cloud: &[DVec3]) -> Vec<f64> {
     nearest_in(&cloud_tree(cloud), queries)
 }
 
-fn cloud_tree(cloud: &[DVec3]) -> RTree<[f64; 3]> {
+/// An R*-tree over a cloud's points, for nearest-point queries.
+pub(crate) fn cloud_tree(cloud: &[DVec3]) -> RTree<[f64; 3]> {
     RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect())
 }
 

@@ -31,7 +31,7 @@ use super::dome::Dome;
 use rayon::prelude::*;
 
 use super::fan::{closest_point_on_triangle, project_barycentric};
-use super::measures::{closest_on_mesh, self_intersecting_pairs, self_intersections};
+use super::measures::{closest_on_mesh, cloud_tree, self_intersecting_pairs, self_intersections};
 use super::normals::vertex_normals;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -86,8 +86,7 @@ pub fn refine(
     // mesh goes back and the stage ends there.
     let baseline = self_intersecting_pairs(weights, tris);
     let mut good = weights.to_vec();
-    let cloud_tree = (params.attract > 0.0)
-        .then(|| rstar::RTree::bulk_load(points.iter().map(|p| p.to_array()).collect()));
+    let cloud_tree = (params.attract > 0.0).then(|| cloud_tree(points));
     for it in 0..params.iterations {
         if cancel.load(Ordering::Relaxed) {
             return false;
@@ -124,9 +123,9 @@ pub fn refine(
             }
         }
         let old = weights.to_vec();
-        let attract: Vec<DVec3> = match &cloud_tree {
-            Some(tree) => old
-                .par_iter()
+        // The shrink-wrap pull of each vertex (only when the term is on).
+        let attract: Option<Vec<DVec3>> = cloud_tree.as_ref().map(|tree| {
+            old.par_iter()
                 .zip(normals.par_iter())
                 .map(|(w, n)| {
                     tree.nearest_neighbor(&w.to_array())
@@ -134,9 +133,9 @@ pub fn refine(
                             *n * (DVec3::from_array(*q) - *w).dot(*n) * params.attract
                         })
                 })
-                .collect(),
-            None => vec![DVec3::ZERO; old.len()],
-        };
+                .collect()
+        });
+        let pull = |v: usize| attract.as_ref().map_or(DVec3::ZERO, |a| a[v]);
         for v in 0..weights.len() {
             let ring = &dome.ring[v];
             let centroid = ring.iter().map(|&j| old[j as usize]).sum::<DVec3>() / ring.len() as f64;
@@ -144,13 +143,13 @@ pub fn refine(
             let nv = normals[v];
             if den[v] > 1e-12 {
                 let reach = reach(ring, &old, v);
-                let data = (num[v] / den[v] * params.step + attract[v]).clamp_length_max(reach);
+                let data = (num[v] / den[v] * params.step + pull(v)).clamp_length_max(reach);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing;
                 weights[v] = old[v] + data + tangential;
             } else if params.attract > 0.0 {
                 let reach = reach(ring, &old, v);
                 let tangential = (to_centroid - to_centroid.dot(nv) * nv) * smoothing.max(0.2);
-                weights[v] = old[v] + attract[v].clamp_length_max(reach) + tangential;
+                weights[v] = old[v] + pull(v).clamp_length_max(reach) + tangential;
             } else {
                 weights[v] = old[v] + to_centroid * smoothing.max(0.5);
             }

@@ -178,14 +178,11 @@ impl Solid {
 /// The lattice covers the points' bounding box plus `radius + 2h` on every side, so its
 /// border is never near. `h` and `radius` must be positive and finite.
 pub fn solid(points: &[DVec3], radius: f64, h: f64) -> Solid {
-    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for p in points {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
-    }
-    if points.is_empty() {
-        (lo, hi) = (DVec3::ZERO, DVec3::ZERO);
-    }
+    let (lo, hi) = if points.is_empty() {
+        (DVec3::ZERO, DVec3::ZERO)
+    } else {
+        super::measures::bbox(points)
+    };
     let pad = radius + 2.0 * h;
     let origin = lo - DVec3::splat(pad);
     let size = hi - lo + DVec3::splat(2.0 * pad);

@@ -7,7 +7,8 @@
 //! centred and scaled to the unit sphere's area, so `τ` is in units of that sphere.
 //!
 //! The systems are symmetric positive definite and stiff (vertex areas against cotangent
-//! weights); each is solved directly by faer's sparse Cholesky factorization. Cotangents are clamped to `[0, COT_MAX]`: the
+//! weights); each is solved directly by faer's sparse Cholesky factorization, whose symbolic
+//! part is computed once for all steps. Cotangents are clamped to `[0, COT_MAX]`: the
 //! marching-tetrahedra meshes this runs on have slivers, whose huge weights would make the
 //! system needlessly stiff, and non-negative weights keep `L` a graph Laplacian (positive
 //! semi-definite, with a maximum principle that keeps triangles from folding over).
@@ -117,36 +118,72 @@ fn normalize(positions: &mut [DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
     m.iter().map(|a| a * s * s).collect()
 }
 
-/// Solves `(diag(m) + τ L) x = m ∘ x` in place by a sparse Cholesky factorization
-/// (faer); returns `false` if the matrix was not positive definite.
-fn step(l: &Csr, m: &[f64], tau: f64, x: &mut [DVec3]) -> bool {
-    use faer::linalg::solvers::Solve;
-    use faer::sparse::{SparseColMat, Triplet};
-    let n = x.len();
-    let mut entries = Vec::with_capacity(l.col.len() / 2 + n);
-    for (i, &mi) in m.iter().enumerate().take(n) {
-        for k in l.start[i] as usize..l.start[i + 1] as usize {
-            let j = l.col[k] as usize;
-            // Lower triangle only (the factorization reads one side).
-            if j > i {
-                continue;
+/// The flow's system `diag(m) + τ L`, lower triangle, column-major. Its pattern is `L`'s at
+/// every step (only `m` changes), so the pattern and its symbolic Cholesky factorization
+/// (the fill-reducing ordering and the elimination tree) are built once; each step only
+/// refills the values and factorizes them numerically.
+struct System {
+    pattern: faer::sparse::SymbolicSparseColMat<usize>,
+    symbolic: faer::sparse::linalg::solvers::SymbolicLlt<usize>,
+    /// For each stored value, the entry of `L.val` it comes from and whether it is diagonal.
+    source: Vec<(u32, bool)>,
+    values: Vec<f64>,
+}
+
+impl System {
+    fn new(l: &Csr) -> Option<System> {
+        let n = l.start.len() - 1;
+        // Column j of the lower triangle holds rows i ≥ j: row j of the symmetric CSR, whose
+        // diagonal comes first and the other columns ascending.
+        let mut col_ptr = vec![0usize; n + 1];
+        let (mut row_idx, mut source) = (Vec::new(), Vec::new());
+        for j in 0..n {
+            for k in l.start[j] as usize..l.start[j + 1] as usize {
+                let i = l.col[k] as usize;
+                if i >= j {
+                    row_idx.push(i);
+                    source.push((k as u32, i == j));
+                }
             }
-            let v = tau * l.val[k] + if j == i { mi } else { 0.0 };
-            entries.push(Triplet::new(i, j, v));
+            col_ptr[j + 1] = row_idx.len();
         }
+        let pattern = faer::sparse::SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        let symbolic = faer::sparse::linalg::solvers::SymbolicLlt::try_new(
+            pattern.as_ref(),
+            faer::Side::Lower,
+        )
+        .ok()?;
+        let values = vec![0.0; source.len()];
+        Some(System {
+            pattern,
+            symbolic,
+            source,
+            values,
+        })
     }
-    let Ok(a) = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries) else {
-        return false;
-    };
-    let Ok(llt) = a.sp_cholesky(faer::Side::Lower) else {
-        return false;
-    };
-    let mut rhs = faer::Mat::<f64>::from_fn(n, 3, |i, c| x[i][c] * m[i]);
-    llt.solve_in_place(rhs.as_mut());
-    for (i, p) in x.iter_mut().enumerate() {
-        *p = DVec3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
+
+    /// Solves `(diag(m) + τ L) x = m ∘ x` in place; returns `false` if the matrix was not
+    /// positive definite.
+    fn step(&mut self, l: &Csr, m: &[f64], tau: f64, x: &mut [DVec3]) -> bool {
+        use faer::linalg::solvers::Solve;
+        use faer::sparse::linalg::solvers::Llt;
+        use faer::sparse::SparseColMatRef;
+        let rows = self.pattern.row_idx();
+        for ((v, &(k, diag)), &i) in self.values.iter_mut().zip(&self.source).zip(rows) {
+            *v = tau * l.val[k as usize] + if diag { m[i] } else { 0.0 };
+        }
+        let a = SparseColMatRef::new(self.pattern.as_ref(), &self.values);
+        let Ok(llt) = Llt::try_new_with_symbolic(self.symbolic.clone(), a, faer::Side::Lower)
+        else {
+            return false;
+        };
+        let mut rhs = faer::Mat::<f64>::from_fn(x.len(), 3, |i, c| x[i][c] * m[i]);
+        llt.solve_in_place(rhs.as_mut());
+        for (i, p) in x.iter_mut().enumerate() {
+            *p = DVec3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
+        }
+        x.iter().all(|p| p.is_finite())
     }
-    x.iter().all(|p| p.is_finite())
 }
 
 /// How many triangles of the mesh, mapped to the sphere by `u`, are wound clockwise seen
@@ -168,9 +205,12 @@ pub fn sphere_map(mesh: &SurfaceMesh, steps: usize, tau: f64, roundness: f64) ->
     let l = stiffness(mesh);
     let mut x = mesh.positions.clone();
     let mut m = normalize(&mut x, &mesh.triangles);
+    let Some(mut system) = System::new(&l) else {
+        return x.iter().map(|p| p.normalize_or_zero()).collect();
+    };
     for _ in 0..steps {
         let before = x.clone();
-        if !step(&l, &m, tau, &mut x) {
+        if !system.step(&l, &m, tau, &mut x) {
             x = before;
             break;
         }

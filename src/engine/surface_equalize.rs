@@ -89,21 +89,33 @@ pub fn equal_area_images(dome: &Dome, map: &SurfaceMap, params: &EqualizeParams)
     let parts = Parts::new(map);
     let mut coarse: Option<(Dome, Vec<DVec3>)> = None;
     for f in levels(dome.frequency, params.coarsest) {
-        let level = if f == dome.frequency {
-            dome.clone()
-        } else {
-            Dome::new(f)
-        };
-        let (mut y, step): (Vec<DVec3>, Step) = match &coarse {
-            None => (level.positions.clone(), Step::Balance),
-            Some((c, cy)) => (carry(c, cy, &level), Step::Lloyd),
-        };
-        for _ in 0..params.iterations {
-            relax(&level, map, &parts, &mut y, step);
+        if f == dome.frequency {
+            break;
         }
+        let level = Dome::new(f);
+        let y = place(&level, coarse.as_ref(), map, &parts, params.iterations);
         coarse = Some((level, y));
     }
-    coarse.map(|(_, y)| y).unwrap_or_default()
+    place(dome, coarse.as_ref(), map, &parts, params.iterations)
+}
+
+/// One level: the dome's images, starting from the coarser level's map (or the dome's own
+/// points at the coarsest), after `iterations` of relaxation.
+fn place(
+    level: &Dome,
+    coarse: Option<&(Dome, Vec<DVec3>)>,
+    map: &SurfaceMap,
+    parts: &Parts,
+    iterations: u32,
+) -> Vec<DVec3> {
+    let (mut y, step) = match coarse {
+        None => (level.positions.clone(), Step::Balance),
+        Some((c, cy)) => (carry(c, cy, level), Step::Lloyd),
+    };
+    for _ in 0..iterations {
+        relax(level, map, parts, &mut y, step);
+    }
+    y
 }
 
 /// `M0`'s triangles as pieces of mass: the centroid of the image (unit vector), the area on

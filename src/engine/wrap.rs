@@ -117,11 +117,7 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
 pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, WrapInfo) {
     // The median nearest-neighbour distance (the shared estimate is twice that).
     let spacing = cloud_topology::sample_spacing(points) / 2.0;
-    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for p in points {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
-    }
+    let (lo, hi) = super::measures::bbox(points);
     let longest = (hi - lo).max_element().max(1e-12);
     let cell = longest / params.max_cells.max(1) as f64;
     let radius = (params.radius_spacings * spacing).max(params.radius_cells * cell);

@@ -210,6 +210,31 @@ pub async fn read_events(
     out
 }
 
+/// Queues a job (asserting `202 Accepted`) and returns its id.
+pub async fn queue_job(c: &Client, s: &Server, body: Value) -> String {
+    let r = create_job(c, s, body).await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+/// Downloads the job's `mesh.glb` into `dir/name` and checks it with the Khronos validator.
+pub async fn assert_valid_glb(c: &Client, s: &Server, job: &str, dir: &Path, name: &str) {
+    let bytes = c
+        .get(s.url(&format!("/v1/jobs/{job}/mesh.glb")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, &bytes).unwrap();
+    cssm::gltf_validator::assert_valid(&path);
+}
+
 /// Polls the job (at most 120 s) until it is in one of the `want` states.
 pub async fn wait_state(c: &Client, s: &Server, job: &str, want: &[&str]) -> Value {
     wait_job(c, s, job, |j| {
