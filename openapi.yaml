@@ -1587,12 +1587,19 @@ components:
           type: [integer, 'null']
           minimum: 0
           maximum: 1000
+        conformal_map:
+          description: |
+            Compute the mesh's own conformal sphere map once the mesh is final (default `true`):
+            the `_SPHERE_CONFORMAL` and `_QC_CONFORMAL` attributes of `mesh.glb` (PLY: `cx cy cz`
+            and `qc_conformal`), `conformal_map` in `report.json` and in the job's `result`.
+            `false` leaves all of those out.
+          type: [boolean, 'null']
 
     JobRequestEcho:
       description: The request as the server stored it, every field present (`null` where not given; `cloud_id` filled in for the one-shot form).
       allOf:
         - $ref: '#/components/schemas/JobRequest'
-        - required: [cloud_id, method, frequency, target_vertices, epochs, alpha, sigma, mapping, seed, preset, init_job_id, snapshot_every, cutoff, refine_iterations]
+        - required: [cloud_id, method, frequency, target_vertices, epochs, alpha, sigma, mapping, seed, preset, init_job_id, snapshot_every, cutoff, refine_iterations, conformal_map]
 
     Params:
       description: The resolved engine parameters the job runs with.
@@ -1625,6 +1632,9 @@ components:
             iterations: {type: integer, minimum: 0, maximum: 1000}
             step: {type: number, minimum: 0, maximum: 1}
             smoothing: {$ref: '#/components/schemas/Pair'}
+        conformal_map:
+          description: Present (and `false`) only when the job turned the conformal map off.
+          type: boolean
 
     Progress:
       description: |
@@ -1689,6 +1699,17 @@ components:
     MaybeNumber:
       description: A number, or `null` where it is not finite.
       type: [number, 'null']
+
+    Summary:
+      description: Mean, median, 95th percentile and maximum of a per-element measure (`null` where not finite).
+      type: object
+      required: [mean, p50, p95, max]
+      additionalProperties: false
+      properties:
+        mean: {$ref: '#/components/schemas/MaybeNumber'}
+        p50: {$ref: '#/components/schemas/MaybeNumber'}
+        p95: {$ref: '#/components/schemas/MaybeNumber'}
+        max: {$ref: '#/components/schemas/MaybeNumber'}
 
     Warning:
       description: |
@@ -1758,6 +1779,21 @@ components:
         warnings:
           description: Always present on results this version writes; absent (as are `fit_far_area_share` and `cloud_genus`) on results stored by versions before the warnings existed.
           allOf: [{$ref: '#/components/schemas/Warnings'}]
+        conformal_map:
+          description: |
+            Summary of the mesh's own conformal sphere map (`conformal_map` of `report.json`);
+            `null` when the job turned it off or the map could not be made; absent on results
+            stored by versions before it existed.
+          oneOf:
+            - type: 'null'
+            - type: object
+              required: [quasi_conformal_mean, quasi_conformal_p95, angle_distortion_mean_deg, flipped_triangles]
+              additionalProperties: false
+              properties:
+                quasi_conformal_mean: {$ref: '#/components/schemas/MaybeNumber'}
+                quasi_conformal_p95: {$ref: '#/components/schemas/MaybeNumber'}
+                angle_distortion_mean_deg: {$ref: '#/components/schemas/MaybeNumber'}
+                flipped_triangles: {type: integer, minimum: 0}
         timing: {$ref: '#/components/schemas/Timing'}
         snapshot_error:
           description: Present when a snapshot could not be encoded (the job still succeeded); a snapshot that cannot be stored fails the job instead (`JobError`, 507 or 503).
@@ -1921,9 +1957,9 @@ components:
         shutting_down: {type: boolean}
 
     Report:
-      description: The run report (SPEC §6). Only the top level and `params`, `timing`, `topology`, `fit.surface_to_cloud`, `cloud_topology` and `warnings` are pinned down here.
+      description: The run report (SPEC §6). Only the top level and `params`, `timing`, `topology`, `fit.surface_to_cloud`, `cloud_topology`, `conformal_map` and `warnings` are pinned down here.
       type: object
-      required: [params, paper, distortion, angles, fit, topology, cloud_topology, warnings, timing, input, normalization, generator]
+      required: [params, paper, distortion, angles, fit, topology, cloud_topology, conformal_map, warnings, timing, input, normalization, generator]
       additionalProperties: false
       properties:
         params: {$ref: '#/components/schemas/Params'}
@@ -1999,6 +2035,30 @@ components:
               minItems: 3
               maxItems: 3
             method: {type: string}
+        conformal_map:
+          description: |
+            The finished mesh's own conformal sphere map (`_SPHERE_CONFORMAL` in `mesh.glb`;
+            README "Two sphere maps"); `null` when the job turned it off (`conformal_map: false`)
+            or the map could not be made. `start` is `linear` when the descent started from the
+            cotangent dipole map and `dome` when that map folded and the dome map (`_SPHERE`)
+            was the start. `quasi_conformal` is s1/s2 per triangle (mesh onto its chord
+            triangle on the sphere), `angle_distortion_deg` |θ_mesh − θ_sphere| per corner,
+            `log_area_ratio` the log of each triangle's share of the mesh's area over its share
+            of the sphere's; `flipped_triangles` counts triangles wound clockwise on the sphere
+            (0: the map is a bijection).
+          oneOf:
+            - type: 'null'
+            - type: object
+              required: [method, start, quasi_conformal, angle_distortion_deg, log_area_ratio, flipped_triangles, time_s]
+              additionalProperties: false
+              properties:
+                method: {type: string}
+                start: {type: string, enum: [linear, dome]}
+                quasi_conformal: {$ref: '#/components/schemas/Summary'}
+                angle_distortion_deg: {$ref: '#/components/schemas/Summary'}
+                log_area_ratio: {$ref: '#/components/schemas/Summary'}
+                flipped_triangles: {type: integer, minimum: 0}
+                time_s: {type: number, minimum: 0}
         warnings: {$ref: '#/components/schemas/Warnings'}
         timing: {$ref: '#/components/schemas/Timing'}
         input:

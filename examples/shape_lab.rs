@@ -99,6 +99,7 @@ fn main() {
             "folded": m.topology.folded_edges,
             "genus": m.topology.genus,
             "wrap": rec.wrap,
+            "conformal_map": m.conformal_map,
         })
     );
     if let (Ok(path), Some(wp)) = (std::env::var("LAB_M0PNG"), params.wrap.as_ref()) {

@@ -94,6 +94,10 @@ pub struct TrainArgs {
     /// Iterations of the final fitting stage (0 = off).
     #[arg(long)]
     pub refine_iterations: Option<u32>,
+    /// Leave out the mesh's own conformal sphere map (`_SPHERE_CONFORMAL`, the report's
+    /// `conformal_map`).
+    #[arg(long)]
+    pub no_conformal_map: bool,
 }
 
 fn parse_pair(s: &str) -> Result<(f64, f64), String> {
@@ -128,6 +132,7 @@ impl TrainArgs {
             cutoff: self.cutoff,
             snapshot_every: None,
             refine_iterations: self.refine_iterations,
+            conformal_map: self.no_conformal_map.then_some(false),
         };
         overrides.resolve().map_err(|e| anyhow::anyhow!("{e}"))
     }

@@ -35,6 +35,7 @@ pub fn report_json(params: &Params, input: &InputInfo, rec: &Reconstruction) -> 
         "topology": m.topology,
         "cloud_topology": m.cloud_topology,
         "warnings": m.warnings,
+        "conformal_map": m.conformal_map,
         "timing": rec.timing,
         "input": input,
         "normalization": rec.normalization,
@@ -61,6 +62,7 @@ pub fn mesh_extras(params: &Params, rec: &Reconstruction) -> Value {
             "fit_far_area_share": m.fit.surface_to_cloud.far_area_share,
             "cloud_genus": m.cloud_topology.genus,
             "warnings": m.warnings,
+            "conformal_map": m.conformal_map.as_ref().map(|c| c.summary()),
         },
     })
 }
@@ -78,6 +80,8 @@ pub fn snapshot_mesh<'a>(
         sphere: &dome.positions,
         log_m: &[],
         qc: &[],
+        sphere_conformal: &[],
+        qc_conformal: &[],
         extras,
     }
 }
@@ -90,7 +94,82 @@ pub fn export_mesh<'a>(rec: &'a Reconstruction, extras: Value) -> ExportMesh<'a>
         sphere: &rec.dome.positions,
         log_m: &rec.log_m,
         qc: &rec.measures.distortion.per_vertex_qc,
+        sphere_conformal: rec.conformal.as_ref().map_or(&[], |c| &c.sphere),
+        qc_conformal: rec
+            .measures
+            .conformal_map
+            .as_ref()
+            .map_or(&[], |c| &c.per_vertex_qc),
         extras,
+    }
+}
+
+/// The histogram panel of both sphere maps' quasi-conformal distortion (per vertex: the mean
+/// `s1/s2` of its triangles), side by side in each bin: the dome map (`_QC`, grey) and the
+/// mesh's own conformal map (`_QC_CONFORMAL`, blue, when it was computed).
+fn qc_histograms(s: &mut String, m: &crate::engine::reconstruct::Measures) {
+    const BINS: usize = 20;
+    const TOP: f64 = 2.0;
+    let (x0, y0, pw, ph) = (50.0, 420.0, 520.0, 130.0);
+    let histogram = |qc: &[f64]| -> Vec<f64> {
+        let mut h = [0.0; BINS];
+        for &q in qc.iter().filter(|q| q.is_finite()) {
+            let i = (((q - 1.0) / (TOP - 1.0) * BINS as f64).max(0.0) as usize).min(BINS - 1);
+            h[i] += 1.0;
+        }
+        let total = qc.len().max(1) as f64;
+        h.iter().map(|c| c / total).collect()
+    };
+    let dome = histogram(&m.distortion.per_vertex_qc);
+    let conformal = m
+        .conformal_map
+        .as_ref()
+        .map(|c| histogram(&c.per_vertex_qc));
+    let peak = dome
+        .iter()
+        .chain(conformal.iter().flatten())
+        .fold(1e-12f64, |a, &b| a.max(b));
+    let _ = writeln!(
+        s,
+        r#"<text x="{x0}" y="{}" font-weight="bold">Quasi-conformal distortion s1/s2 per vertex: dome map (grey), conformal map (blue)</text>"#,
+        y0 - 8.0
+    );
+    let _ = writeln!(
+        s,
+        r##"<rect x="{x0}" y="{y0}" width="{pw}" height="{ph}" fill="none" stroke="#888"/>"##
+    );
+    let bw = pw / BINS as f64;
+    for (series, (h, fill)) in [(Some(&dome), "#999999"), (conformal.as_ref(), "#1f77b4")]
+        .into_iter()
+        .filter_map(|(h, f)| h.map(|h| (h, f)))
+        .enumerate()
+    {
+        for (i, &frac) in h.iter().enumerate() {
+            let bh = ph * frac / peak;
+            let lo = 1.0 + (TOP - 1.0) * i as f64 / BINS as f64;
+            let _ = writeln!(
+                s,
+                r#"<rect x="{:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="{fill}"><title>{lo:.2}{}: {frac:.4}</title></rect>"#,
+                x0 + i as f64 * bw + 1.0 + series as f64 * (bw - 2.0) / 2.0,
+                y0 + ph - bh,
+                ((bw - 2.0) / 2.0).max(0.5),
+                bh,
+                if i + 1 == BINS {
+                    " and above".to_string()
+                } else {
+                    format!("–{:.2}", lo + (TOP - 1.0) / BINS as f64)
+                }
+            );
+        }
+    }
+    for k in 0..=4 {
+        let v = 1.0 + (TOP - 1.0) * k as f64 / 4.0;
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.1}" y="{}" text-anchor="middle">{v:.2}</text>"#,
+            x0 + pw * k as f64 / 4.0,
+            y0 + ph + 16.0
+        );
     }
 }
 
@@ -104,7 +183,7 @@ fn esc(s: &str) -> String {
 /// and panels with the distortion and fit summaries.
 pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
     let m = &rec.measures;
-    let (w, h) = (900.0, 420.0);
+    let (w, h) = (900.0, 600.0);
     let mut s = String::new();
     let _ = write!(
         s,
@@ -166,6 +245,7 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
         y0 + 16.0,
         peak
     );
+    qc_histograms(&mut s, m);
     // Summary panels.
     let d = &m.distortion.quasi_conformal;
     let a = &m.angles;
@@ -186,9 +266,19 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
         ("Quasi-conformal distortion s1/s2".into(), true),
         (
             format!(
-                "mean {:.3}  p50 {:.3}  p95 {:.3}  max {:.3}",
+                "dome map: mean {:.3}  p50 {:.3}  p95 {:.3}  max {:.3}",
                 d.mean, d.p50, d.p95, d.max
             ),
+            false,
+        ),
+        (
+            match &m.conformal_map {
+                Some(c) => format!(
+                    "conformal map: mean {:.3}  p95 {:.3}  flipped {}",
+                    c.quasi_conformal.mean, c.quasi_conformal.p95, c.flipped_triangles
+                ),
+                None => "conformal map: not computed".into(),
+            },
             false,
         ),
         (

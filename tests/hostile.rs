@@ -601,7 +601,16 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
         "{genus}"
     );
     assert_eq!(j["result"]["cloud_genus"], 1);
-    assert_valid_glb(&c, &s, &id, dir.path(), "rocker.glb").await;
+    // The mesh is a sphere's, so its own conformal sphere map exists and is a bijection.
+    assert_eq!(
+        j["result"]["conformal_map"]["flipped_triangles"], 0,
+        "{}",
+        j["result"]
+    );
+    let attributes = assert_valid_glb(&c, &s, &id, dir.path(), "rocker.glb").await;
+    for a in ["_SPHERE", "_SPHERE_CONFORMAL", "_QC_CONFORMAL"] {
+        assert!(attributes.iter().any(|x| x == a), "{a}: {attributes:?}");
+    }
     let report: Value = c
         .get(s.url(&format!("/v1/jobs/{id}/report.json")))
         .send()
@@ -637,6 +646,20 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
         report["cloud_topology"]
     );
     assert_eq!(report["warnings"], j["result"]["warnings"]);
+    let conformal = &report["conformal_map"];
+    assert_eq!(conformal["flipped_triangles"], 0, "{conformal}");
+    for k in ["quasi_conformal", "angle_distortion_deg", "log_area_ratio"] {
+        for q in ["mean", "p50", "p95", "max"] {
+            assert!(
+                conformal[k][q].as_f64().is_some_and(f64::is_finite),
+                "{k}.{q}: {conformal}"
+            );
+        }
+    }
+    assert_eq!(
+        conformal["quasi_conformal"]["mean"],
+        j["result"]["conformal_map"]["quasi_conformal_mean"]
+    );
     let share = fit["surface_to_cloud"]["far_area_share"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&share), "{}", fit["surface_to_cloud"]);
     for k in ["Q_total", "K_total", "E_total"] {
@@ -666,5 +689,33 @@ async fn a_sphere_like_cloud_gives_a_job_without_warnings() {
     assert_eq!(j["result"]["warnings"], json!([]), "{}", j["result"]);
     assert_eq!(j["result"]["cloud_genus"], 0);
     assert!(j["result"]["fit_far_area_share"].as_f64().unwrap() < 0.01);
-    assert_valid_glb(&c, &s, &id, dir.path(), "sphere.glb").await;
+    // Nearly a sphere: its own conformal map is close to conformal (the dome map's mean
+    // s1/s2 is compared with it, and the conformal map must do better).
+    let conformal = j["result"]["conformal_map"]["quasi_conformal_mean"]
+        .as_f64()
+        .unwrap();
+    let dome = j["result"]["quasi_conformal_mean"].as_f64().unwrap();
+    assert!(conformal < 1.1 && conformal < dome, "{conformal} vs {dome}");
+    let attributes = assert_valid_glb(&c, &s, &id, dir.path(), "sphere.glb").await;
+    assert!(
+        attributes.iter().any(|x| x == "_SPHERE_CONFORMAL"),
+        "{attributes:?}"
+    );
+
+    // Turned off: none of it.
+    let id = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 4, "epochs": 2, "conformal_map": false}),
+    )
+    .await;
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert!(j["result"]["conformal_map"].is_null(), "{}", j["result"]);
+    assert_eq!(j["params"]["conformal_map"], false, "{}", j["params"]);
+    let attributes = assert_valid_glb(&c, &s, &id, dir.path(), "plain.glb").await;
+    assert!(
+        !attributes.iter().any(|x| x.contains("CONFORMAL")),
+        "{attributes:?}"
+    );
 }

@@ -26,6 +26,7 @@ pub mod reconstruct;
 pub mod refine;
 pub mod scmap;
 pub mod solid;
+pub mod sphere_conformal;
 pub mod sphere_flow;
 pub mod sphere_index;
 pub mod sphere_locate;

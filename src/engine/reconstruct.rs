@@ -16,6 +16,7 @@ use super::dome::{self, Dome};
 use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
 use super::normalize::Normalization;
 use super::refine::{self, RefineParams};
+use super::sphere_conformal::{self, ConformalMap, ConformalReport};
 use super::train::{self, Checkpoint, Mapping, Method, Progress, TrainError, TrainParams};
 use super::warnings::{self, Warning};
 use super::wrap::{self, WrapInfo, WrapParams};
@@ -31,6 +32,19 @@ pub struct Params {
     /// absent, so jobs' `params` stay as `openapi.yaml` documents them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wrap: Option<WrapParams>,
+    /// Compute the mesh's own conformal sphere map after the mesh is final
+    /// ([`sphere_conformal`](super::sphere_conformal)). Not serialized when on (the default),
+    /// so jobs' stored `params` keep their shape.
+    #[serde(default = "yes", skip_serializing_if = "is_yes")]
+    pub conformal_map: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_yes(b: &bool) -> bool {
+    *b
 }
 
 /// Named parameter sets.
@@ -61,6 +75,7 @@ impl Params {
                 train: paper_train,
                 refine: RefineParams::OFF,
                 wrap: None,
+                conformal_map: true,
             },
             // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
             // as in the paper's hole, noise and mixed-cloud runs), then the fitting stage.
@@ -72,6 +87,7 @@ impl Params {
                 },
                 refine: RefineParams::DEFAULT,
                 wrap: None,
+                conformal_map: true,
             },
         }
     }
@@ -123,6 +139,7 @@ pub struct Overrides {
     pub cutoff: Option<f64>,
     pub snapshot_every: Option<u32>,
     pub refine_iterations: Option<u32>,
+    pub conformal_map: Option<bool>,
 }
 
 impl Overrides {
@@ -166,6 +183,7 @@ impl Overrides {
                 ..RefineParams::DEFAULT
             };
         }
+        p.conformal_map = self.conformal_map.unwrap_or(p.conformal_map);
         validate(&p)?;
         Ok(p)
     }
@@ -217,6 +235,9 @@ pub struct Measures {
     pub topology: Topology,
     /// The cloud's own topology, estimated without the mesh.
     pub cloud_topology: CloudTopology,
+    /// The mesh's own conformal sphere map (`None` when the job turned it off or the map
+    /// could not be made).
+    pub conformal_map: Option<ConformalReport>,
     /// What the result did not capture ([`warnings::detect`]); empty when nothing is amiss.
     pub warnings: Vec<Warning>,
 }
@@ -244,6 +265,8 @@ pub struct Reconstruction {
     pub timing: Timing,
     /// What the wrapping stage found (`None` when it did not run).
     pub wrap: Option<WrapInfo>,
+    /// The mesh's own conformal sphere map (report in `measures.conformal_map`).
+    pub conformal: Option<ConformalMap>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -398,8 +421,24 @@ pub fn reconstruct(
         fit,
         topology: measures::topology(&vertices, &dome.triangles),
         cloud_topology,
+        conformal_map: None,
         warnings: Vec::new(),
     };
+    let mut conformal = None;
+    if params.conformal_map {
+        let t = Instant::now();
+        if let Some(map) =
+            sphere_conformal::conformal_sphere_map(&vertices, &dome.triangles, &dome.positions)
+        {
+            measures.conformal_map = Some(sphere_conformal::report(
+                &vertices,
+                &dome.triangles,
+                &map,
+                t.elapsed().as_secs_f64(),
+            ));
+            conformal = Some(map);
+        }
+    }
     measures.warnings =
         warnings::detect(&measures.fit, &measures.topology, &measures.cloud_topology);
     let measures_s = t_measure.elapsed().as_secs_f64();
@@ -418,5 +457,6 @@ pub fn reconstruct(
             steps: trained.steps,
         },
         wrap: wrap_info,
+        conformal,
     })
 }

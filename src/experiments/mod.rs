@@ -449,6 +449,7 @@ fn runs_table(lab: &Lab, runs: &[usize]) -> String {
         "E_total",
         "quasi-conf. mean",
         "angle dist. mean (°)",
+        "conformal map: quasi-conf. mean / p95, angle dist. mean (°), flipped",
         "angles < 30°",
         "fit to cloud: mean / max (% diag)",
         "to ground truth: mean / max (% diag)",
@@ -479,6 +480,15 @@ fn runs_table(lab: &Lab, runs: &[usize]) -> String {
                 format!("{:.4e}", m.paper.E_total),
                 format!("{:.4}", m.distortion.quasi_conformal.mean),
                 format!("{:.2}", m.angles.angle_distortion_deg.mean),
+                m.conformal_map.as_ref().map_or("–".into(), |c| {
+                    format!(
+                        "{:.4} / {:.4}, {:.2}, {}",
+                        c.quasi_conformal.mean,
+                        c.quasi_conformal.p95,
+                        c.angle_distortion_deg.mean,
+                        c.flipped_triangles
+                    )
+                }),
                 format!("{:.2}%", 100.0 * m.angles.below_30_share),
                 side(Some(r.fit_cloud())),
                 side(r.gt.as_ref().map(|g| g.two_sided())),
@@ -1489,7 +1499,10 @@ fn header(lab: &Lab, args: &ExperimentsArgs, total_s: f64) -> String {
          vertices to the cloud or surface) and the larger of the two maxima. Q_total, K_total \
          and E_total are the paper's eqs. 17–21 evaluated in the normalized frame (SPEC §2, \
          §5) at the final α and σ. Angle distortion is |θ_mesh − θ_sphere| per corner; \
-         quasi-conformal distortion s1/s2 per triangle (1 = conformal).\n\n",
+         quasi-conformal distortion s1/s2 per triangle (1 = conformal). Both are of the \
+         dome map (`_SPHERE`, neuron i at n_i) unless a column says \"conformal map\": the \
+         finished mesh's own conformal sphere map (`_SPHERE_CONFORMAL`, README \"Two sphere \
+         maps\"), with its count of triangles turned over on the sphere.\n\n",
     );
     s.push_str(
         "Contents: 1. Igea (Tables 1, 2) · 2. Spot (Table 3, Fig. 11) · 3. Mesh angles \

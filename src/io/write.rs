@@ -14,13 +14,16 @@
 //! | `_SPHERE` | f32 VEC3 | the vertex's position `n_i` on the unit sphere (the conformal sphere map) |
 //! | `_QC` | f32 SCALAR | the vertex's mean quasi-conformal distortion `s1/s2` (1 = conformal) |
 //! | `_LOG_M` | f32 SCALAR | `log M_i`, the paper's total non-conformality of neuron i (SPEC §5) |
+//! | `_SPHERE_CONFORMAL` | f32 VEC3 | the vertex on the unit sphere under the mesh's own conformal map ([`sphere_conformal`](crate::engine::sphere_conformal)) |
+//! | `_QC_CONFORMAL` | f32 SCALAR | that map's mean quasi-conformal distortion `s1/s2` around the vertex |
 //! | `COLOR_0` | f32 VEC3, linear RGB in [0, 1] | heat map of `_QC`: [`qc_color`] |
 //!
 //! The triangles are `u32` indices (componentType 5125) in their own buffer view (target
 //! `ELEMENT_ARRAY_BUFFER`), wound counter-clockwise seen from outside, as glTF expects.
 //!
-//! `_SPHERE`, `_QC` and `_LOG_M` are optional: an [`ExportMesh`] may leave any of those slices
-//! empty, and the attribute is then left out (`COLOR_0` goes with `_QC`).
+//! `_SPHERE`, `_QC`, `_LOG_M`, `_SPHERE_CONFORMAL` and `_QC_CONFORMAL` are optional: an
+//! [`ExportMesh`] may leave any of those slices empty, and the attribute is then left out
+//! (`COLOR_0` goes with `_QC`).
 //!
 //! **Where the metadata goes.** The caller's [`ExportMesh::extras`] (the job's parameters and
 //! summary) is written, unchanged, as the **mesh's** `extras` (`meshes[0].extras`): that is the
@@ -86,6 +89,10 @@ pub struct ExportMesh<'a> {
     pub log_m: &'a [f64],
     /// Per-vertex mean quasi-conformal distortion (>= 1).
     pub qc: &'a [f64],
+    /// Each vertex under the mesh's own conformal sphere map, and that map's per-vertex
+    /// quasi-conformal distortion.
+    pub sphere_conformal: &'a [DVec3],
+    pub qc_conformal: &'a [f64],
     /// Parameters + summary; goes to the glTF mesh's `extras` (and an OBJ comment).
     pub extras: Value,
 }
@@ -112,6 +119,8 @@ impl<'a> ExportMesh<'a> {
             ("sphere", self.sphere.len()),
             ("log_m", self.log_m.len()),
             ("qc", self.qc.len()),
+            ("sphere_conformal", self.sphere_conformal.len()),
+            ("qc_conformal", self.qc_conformal.len()),
         ] {
             if len != 0 && len != v {
                 return Err(WriteError::InvalidMesh(format!(
@@ -141,6 +150,8 @@ impl<'a> ExportMesh<'a> {
             + self.sphere.iter().map(bad3).sum::<usize>()
             + self.log_m.iter().filter(|&&x| bad(x)).count()
             + self.qc.iter().filter(|&&x| bad(x)).count()
+            + self.sphere_conformal.iter().map(bad3).sum::<usize>()
+            + self.qc_conformal.iter().filter(|&&x| bad(x)).count()
     }
 }
 
@@ -183,6 +194,8 @@ struct Prepared {
     sphere: Option<Vec<[f32; 3]>>,
     qc: Option<Vec<f32>>,
     log_m: Option<Vec<f32>>,
+    sphere_conformal: Option<Vec<[f32; 3]>>,
+    qc_conformal: Option<Vec<f32>>,
     colors: Option<Vec<[f32; 3]>>,
     replaced: usize,
 }
@@ -201,6 +214,18 @@ fn prepare(mesh: &ExportMesh) -> Result<Prepared, WriteError> {
     let qc = (!mesh.qc.is_empty()).then(|| mesh.qc.iter().map(|&x| s.f32(x)).collect::<Vec<_>>());
     let log_m =
         (!mesh.log_m.is_empty()).then(|| mesh.log_m.iter().map(|&x| s.f32(x)).collect::<Vec<_>>());
+    let sphere_conformal = (!mesh.sphere_conformal.is_empty()).then(|| {
+        mesh.sphere_conformal
+            .iter()
+            .map(|&p| s.vec3(p))
+            .collect::<Vec<_>>()
+    });
+    let qc_conformal = (!mesh.qc_conformal.is_empty()).then(|| {
+        mesh.qc_conformal
+            .iter()
+            .map(|&x| s.f32(x))
+            .collect::<Vec<_>>()
+    });
     let colors = qc
         .as_ref()
         .map(|qc| qc.iter().map(|&q| qc_color(q as f64)).collect::<Vec<_>>());
@@ -211,6 +236,8 @@ fn prepare(mesh: &ExportMesh) -> Result<Prepared, WriteError> {
         sphere,
         qc,
         log_m,
+        sphere_conformal,
+        qc_conformal,
         colors,
         replaced: s.replaced,
     })
@@ -321,6 +348,20 @@ fn export_info(replaced: usize, prep: &Prepared, morph_frames: Option<usize>) ->
         attributes.insert(
             "_LOG_M".into(),
             "log M_i: sum of log K over the training steps in which the neuron was a relative synapse"
+                .into(),
+        );
+    }
+    if prep.sphere_conformal.is_some() {
+        attributes.insert(
+            "_SPHERE_CONFORMAL".into(),
+            "the vertex on the unit sphere under the mesh's own conformal map (cotangent dipole, Möbius area centering, rotated onto _SPHERE)"
+                .into(),
+        );
+    }
+    if prep.qc_conformal.is_some() {
+        attributes.insert(
+            "_QC_CONFORMAL".into(),
+            "mean quasi-conformal distortion s1/s2 of the vertex's triangles, mesh to _SPHERE_CONFORMAL (1 = conformal)"
                 .into(),
         );
     }
@@ -624,6 +665,18 @@ fn build_glb(mesh: &ExportMesh, morph: Option<Morph>) -> Result<Vec<u8>, WriteEr
             b.scalar(log_m, "_LOG_M", false, array),
         );
     }
+    if let Some(sphere) = &prep.sphere_conformal {
+        attributes.insert(
+            Valid(Semantic::Extras("SPHERE_CONFORMAL".into())),
+            b.vec3(sphere, "_SPHERE_CONFORMAL", false, array),
+        );
+    }
+    if let Some(qc) = &prep.qc_conformal {
+        attributes.insert(
+            Valid(Semantic::Extras("QC_CONFORMAL".into())),
+            b.scalar(qc, "_QC_CONFORMAL", false, array),
+        );
+    }
     let indices = b.indices(mesh.triangles);
 
     let mut mesh_extras = mesh.extras.clone();
@@ -832,7 +885,8 @@ pub fn glb_morph_sequence_with(
 // ---------------------------------------------------------------------------------------------
 
 /// Binary little-endian PLY: `element vertex` with float properties `x y z nx ny nz`, then
-/// `sx sy sz` (sphere position), `qc`, `log_m` (each only when the mesh has it), and
+/// `sx sy sz` (sphere position), `qc`, `log_m`, `cx cy cz` (the conformal sphere map) and
+/// `qc_conformal` (each only when the mesh has it), and
 /// `element face` with `property list uchar int vertex_indices`.
 pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteError> {
     let prep = prepare(mesh)?;
@@ -855,6 +909,16 @@ pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
     if prep.log_m.is_some() {
         h.push_str("comment log_m: log M_i, the total non-conformality of neuron i\n");
     }
+    if prep.sphere_conformal.is_some() {
+        h.push_str(
+            "comment cx cy cz: the vertex on the unit sphere under the mesh's own conformal map\n",
+        );
+    }
+    if prep.qc_conformal.is_some() {
+        h.push_str(
+            "comment qc_conformal: that map's mean quasi-conformal distortion at the vertex\n",
+        );
+    }
     h.push_str(&format!(
         "comment non-finite values replaced by 0: {}\n",
         prep.replaced
@@ -869,6 +933,12 @@ pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
     }
     if prep.log_m.is_some() {
         props.push("log_m");
+    }
+    if prep.sphere_conformal.is_some() {
+        props.extend(["cx", "cy", "cz"]);
+    }
+    if prep.qc_conformal.is_some() {
+        props.push("qc_conformal");
     }
     for p in &props {
         h.push_str(&format!("property float {p}\n"));
@@ -892,6 +962,12 @@ pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
         }
         if let Some(l) = &prep.log_m {
             put(l[i]);
+        }
+        if let Some(s) = &prep.sphere_conformal {
+            s[i].into_iter().for_each(&mut put);
+        }
+        if let Some(q) = &prep.qc_conformal {
+            put(q[i]);
         }
         w.write_all(&row)?;
     }
@@ -1032,6 +1108,8 @@ mod tests {
         sphere: Vec<DVec3>,
         log_m: Vec<f64>,
         qc: Vec<f64>,
+        sphere_conformal: Vec<DVec3>,
+        qc_conformal: Vec<f64>,
         extras: Value,
     }
 
@@ -1052,6 +1130,8 @@ mod tests {
                 .map(|n| 1.0 + 1.5 * (n.z * 0.5 + 0.5))
                 .collect();
             let log_m = sphere.iter().map(|n| -0.25 + n.x * n.y).collect();
+            let sphere_conformal = sphere.iter().map(|n| DVec3::new(n.y, n.z, n.x)).collect();
+            let qc_conformal = sphere.iter().map(|n| 1.0 + 0.05 * n.x.abs()).collect();
             let extras = jsonv!({
                 "parameters": {"method": "cssm", "frequency": 4, "epochs": 80,
                                "alpha": [0.01, 0.001], "sigma": [0.3, 0.1], "seed": 7},
@@ -1064,6 +1144,8 @@ mod tests {
                 sphere,
                 log_m,
                 qc,
+                sphere_conformal,
+                qc_conformal,
                 extras,
             }
         }
@@ -1074,6 +1156,8 @@ mod tests {
                 sphere: &self.sphere,
                 log_m: &self.log_m,
                 qc: &self.qc,
+                sphere_conformal: &self.sphere_conformal,
+                qc_conformal: &self.qc_conformal,
                 extras: self.extras.clone(),
             }
         }
@@ -1189,7 +1273,16 @@ mod tests {
         assert_eq!(idx["componentType"], 5125);
         let idx_view = &root["bufferViews"][idx["bufferView"].as_u64().unwrap() as usize];
         assert_eq!(idx_view["target"], 34963);
-        for name in ["POSITION", "NORMAL", "COLOR_0", "_SPHERE", "_QC", "_LOG_M"] {
+        for name in [
+            "POSITION",
+            "NORMAL",
+            "COLOR_0",
+            "_SPHERE",
+            "_QC",
+            "_LOG_M",
+            "_SPHERE_CONFORMAL",
+            "_QC_CONFORMAL",
+        ] {
             let a = &root["accessors"][prim["attributes"][name].as_u64().unwrap() as usize];
             assert_eq!(a["componentType"], 5126, "{name}");
             let view = &root["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
@@ -1272,6 +1365,8 @@ mod tests {
             sphere: &[],
             log_m: &[],
             qc: &[],
+            sphere_conformal: &[],
+            qc_conformal: &[],
             extras: Value::Null,
             ..fx.mesh()
         };
@@ -1463,7 +1558,23 @@ mod tests {
         let ply = parse_ply(&bytes);
         assert_eq!(
             ply.props,
-            ["x", "y", "z", "nx", "ny", "nz", "sx", "sy", "sz", "qc", "log_m"]
+            [
+                "x",
+                "y",
+                "z",
+                "nx",
+                "ny",
+                "nz",
+                "sx",
+                "sy",
+                "sz",
+                "qc",
+                "log_m",
+                "cx",
+                "cy",
+                "cz",
+                "qc_conformal"
+            ]
         );
         assert!(ply.comments.iter().any(|c| c.contains(GENERATOR)));
         assert_eq!(ply.vertices.len(), fx.positions.len());
@@ -1474,6 +1585,8 @@ mod tests {
             assert_eq!(&row[6..9], fx.sphere[i].as_vec3().to_array());
             assert_eq!(row[9], fx.qc[i] as f32);
             assert_eq!(row[10], fx.log_m[i] as f32);
+            assert_eq!(&row[11..14], fx.sphere_conformal[i].as_vec3().to_array());
+            assert_eq!(row[14], fx.qc_conformal[i] as f32);
         }
         let want: Vec<Vec<i32>> = fx
             .triangles

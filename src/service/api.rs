@@ -194,6 +194,8 @@ pub struct JobRequest {
     pub snapshot_every: Option<u32>,
     pub cutoff: Option<f64>,
     pub refine_iterations: Option<u32>,
+    /// The mesh's own conformal sphere map (default true).
+    pub conformal_map: Option<bool>,
 }
 
 /// Parses the job body; a value of the wrong type names its field (via serde_path_to_error).
@@ -259,6 +261,7 @@ fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
         cutoff: r.cutoff,
         snapshot_every: r.snapshot_every,
         refine_iterations: r.refine_iterations,
+        conformal_map: r.conformal_map,
     };
     let p = overrides.resolve().map_err(|e| match e {
         ReconstructError::Invalid { field, message } => {

@@ -221,7 +221,13 @@ pub async fn queue_job(c: &Client, s: &Server, body: Value) -> String {
 }
 
 /// Downloads the job's `mesh.glb` into `dir/name` and checks it with the Khronos validator.
-pub async fn assert_valid_glb(c: &Client, s: &Server, job: &str, dir: &Path, name: &str) {
+pub async fn assert_valid_glb(
+    c: &Client,
+    s: &Server,
+    job: &str,
+    dir: &Path,
+    name: &str,
+) -> Vec<String> {
     let bytes = c
         .get(s.url(&format!("/v1/jobs/{job}/mesh.glb")))
         .send()
@@ -233,6 +239,15 @@ pub async fn assert_valid_glb(c: &Client, s: &Server, job: &str, dir: &Path, nam
     let path = dir.join(name);
     std::fs::write(&path, &bytes).unwrap();
     cssm::gltf_validator::assert_valid(&path);
+    glb_attributes(&bytes)
+}
+
+/// The attribute names of a `.glb`'s first primitive.
+pub fn glb_attributes(bytes: &[u8]) -> Vec<String> {
+    let doc = gltf::Gltf::from_slice(bytes).unwrap();
+    let mesh = doc.meshes().next().unwrap();
+    let prim = mesh.primitives().next().unwrap();
+    prim.attributes().map(|(s, _)| s.to_string()).collect()
 }
 
 /// Polls the job (at most 120 s) until it is in one of the `want` states.
