@@ -34,13 +34,12 @@ use glam::{DMat3, DVec3};
 use serde::Serialize;
 
 use super::measures::{self, Summary};
+use super::sphere_flow::{flipped, vertex_areas};
 
 /// The sphere points (unit vectors, one per vertex) and how they were made.
 #[derive(Debug, Clone)]
 pub struct ConformalMap {
     pub sphere: Vec<DVec3>,
-    /// The punctured triangle (sent to the north pole before normalization).
-    pub pole_triangle: u32,
     /// Where the descent started: `"linear"` (the dipole map) or `"dome"` (the reference,
     /// when the linear map folded).
     pub start: &'static str,
@@ -90,7 +89,7 @@ pub fn conformal_sphere_map(
         .zip(&v)
         .map(|(&x, &y)| inverse_stereographic(x, y))
         .collect();
-    if clockwise(&sphere, triangles) * 2 > triangles.len() {
+    if flipped(&sphere, triangles) * 2 > triangles.len() {
         for p in sphere.iter_mut() {
             p.y = -p.y;
         }
@@ -100,9 +99,7 @@ pub fn conformal_sphere_map(
     // The linear map may fold where the mesh's triangles are poor (obtuse angles make
     // cotangent weights negative); the descent below needs a fold-free start, and the
     // reference (the dome map) is one.
-    if clockwise(&sphere, triangles) > 0
-        && reference.len() == n
-        && clockwise(reference, triangles) == 0
+    if flipped(&sphere, triangles) > 0 && reference.len() == n && flipped(reference, triangles) == 0
     {
         sphere = reference.to_vec();
         start = "dome";
@@ -116,11 +113,7 @@ pub fn conformal_sphere_map(
             *p = (r * *p).normalize();
         }
     }
-    Some(ConformalMap {
-        sphere,
-        pole_triangle: pole,
-        start,
-    })
+    Some(ConformalMap { sphere, start })
 }
 
 /// Iterations of [`minimize_mips`] at most (it stops earlier once an iteration lowers the
@@ -147,7 +140,7 @@ pub fn minimize_mips(
 ) {
     use faer::linalg::solvers::Solve;
     use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-    use faer::sparse::{SparseColMat, Triplet};
+    use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
     let n = y.len();
     let total: f64 = triangles
         .iter()
@@ -163,15 +156,6 @@ pub fn minimize_mips(
         .map(|t| {
             let [a, b, c] = t.map(|k| positions[k as usize]);
             let area = 0.5 * (b - a).cross(c - a).length() / total;
-            let cot = |p: DVec3, q: DVec3, r: DVec3| {
-                let (u, w) = (q - p, r - p);
-                let x = u.cross(w).length();
-                if x > 0.0 {
-                    u.dot(w) / x
-                } else {
-                    0.0
-                }
-            };
             (area, [cot(a, b, c), cot(b, c, a), cot(c, a, b)])
         })
         .collect();
@@ -179,14 +163,10 @@ pub fn minimize_mips(
         let mut e = 0.0;
         for (t, (area, cot)) in triangles.iter().zip(&fixed) {
             let p = t.map(|k| y[k as usize]);
-            let x = (p[1] - p[0]).cross(p[2] - p[0]);
+            let (x, ay, num) = mips_term(p, cot);
             if !(x.dot(p[0] + p[1] + p[2]) > 0.0) {
                 return None;
             }
-            let ay = 0.5 * x.length();
-            let num: f64 = (0..3)
-                .map(|i| cot[i] * (p[(i + 2) % 3] - p[(i + 1) % 3]).length_squared())
-                .sum();
             e += area * num / (4.0 * ay);
         }
         Some(e)
@@ -194,19 +174,35 @@ pub fn minimize_mips(
     let Some(mut e) = energy(y) else {
         return;
     };
-    let mut symbolic: Option<SymbolicLlt<usize>> = None;
+    // The preconditioner's pattern is the same at every iteration (each triangle's three
+    // edges, lower triangle, then the diagonal): the pattern, the order of its values and the
+    // Cholesky analysis (ordering, elimination tree) are made once; each iteration only
+    // fills the values in that order and factorizes them.
+    let pairs: Vec<Pair<usize, usize>> = triangles
+        .iter()
+        .flat_map(|t| {
+            (0..3).map(move |j| {
+                let (r, c) = (t[j] as usize, t[(j + 1) % 3] as usize);
+                Pair::new(r.max(c), r.min(c))
+            })
+        })
+        .chain((0..n).map(|i| Pair::new(i, i)))
+        .collect();
+    let Ok((pattern, order)) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs) else {
+        return;
+    };
+    let Ok(symbolic) = SymbolicLlt::try_new(pattern.as_ref(), faer::Side::Lower) else {
+        return;
+    };
+    let mut values = Vec::with_capacity(pairs.len());
     for _ in 0..iterations {
         let mut g = vec![DVec3::ZERO; n];
-        let mut triplets = Vec::with_capacity(triangles.len() * 6 + n);
+        values.clear();
         let mut diag = vec![0.0; n];
         for (t, (area, cot)) in triangles.iter().zip(&fixed) {
             let p = t.map(|k| y[k as usize]);
-            let x = (p[1] - p[0]).cross(p[2] - p[0]);
-            let ay = 0.5 * x.length();
+            let (x, ay, num) = mips_term(p, cot);
             let xn = x / (2.0 * ay);
-            let num: f64 = (0..3)
-                .map(|i| cot[i] * (p[(i + 2) % 3] - p[(i + 1) % 3]).length_squared())
-                .sum();
             for j in 0..3 {
                 let (v, w, u) = (p[j], p[(j + 1) % 3], p[(j + 2) % 3]);
                 let dn = (v - u) * (2.0 * cot[(j + 1) % 3]) + (v - w) * (2.0 * cot[(j + 2) % 3]);
@@ -216,31 +212,22 @@ pub fn minimize_mips(
             // Stiffness of this triangle's term: its area ratio over the chord area.
             let k = area / ay;
             for j in 0..3 {
-                let (r, c) = (t[j] as usize, t[(j + 1) % 3] as usize);
-                triplets.push(Triplet::new(r.max(c), r.min(c), -k));
-                diag[r] += k;
-                diag[c] += k;
+                values.push(-k);
+                diag[t[j] as usize] += k;
+                diag[t[(j + 1) % 3] as usize] += k;
             }
         }
         for (i, gi) in g.iter_mut().enumerate() {
             *gi -= y[i] * gi.dot(y[i]);
         }
         let mean_diag = diag.iter().sum::<f64>() / n as f64;
-        for (i, d) in diag.iter().enumerate() {
-            triplets.push(Triplet::new(i, i, d + 1e-6 * mean_diag));
-        }
-        let Ok(m) = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets) else {
+        values.extend(diag.iter().map(|d| d + 1e-6 * mean_diag));
+        let Ok(m) = SparseColMat::<usize, f64>::new_from_argsort(pattern.clone(), &order, &values)
+        else {
             return;
         };
-        // The pattern is the same at every iteration: its analysis (ordering, elimination
-        // tree) is done once.
-        if symbolic.is_none() {
-            symbolic = SymbolicLlt::try_new(m.symbolic(), faer::Side::Lower).ok();
-        }
-        let Some(sym) = symbolic.clone() else {
-            return;
-        };
-        let Ok(llt) = Llt::try_new_with_symbolic(sym, m.as_ref(), faer::Side::Lower) else {
+        let Ok(llt) = Llt::try_new_with_symbolic(symbolic.clone(), m.as_ref(), faer::Side::Lower)
+        else {
             return;
         };
         let mut rhs = faer::Mat::<f64>::from_fn(n, 3, |i, c| -g[i][c]);
@@ -296,7 +283,7 @@ pub fn report(
         quasi_conformal: d.quasi_conformal,
         angle_distortion_deg: angles.angle_distortion_deg,
         log_area_ratio: d.log_area_ratio,
-        flipped_triangles: clockwise(sphere, triangles),
+        flipped_triangles: flipped(sphere, triangles),
         time_s,
         per_vertex_qc: d.per_vertex_qc,
     }
@@ -313,17 +300,6 @@ impl ConformalReport {
             "flipped_triangles": self.flipped_triangles,
         })
     }
-}
-
-/// Triangles wound clockwise seen from outside the unit sphere.
-pub fn clockwise(sphere: &[DVec3], triangles: &[[u32; 3]]) -> usize {
-    triangles
-        .iter()
-        .filter(|t| {
-            let [a, b, c] = t.map(|i| sphere[i as usize]);
-            a.dot(b.cross(c)) <= 0.0
-        })
-        .count()
 }
 
 /// The triangle to puncture: the largest among those with every angle above 40° (the largest
@@ -347,17 +323,26 @@ fn pole_triangle(positions: &[DVec3], triangles: &[[u32; 3]]) -> Option<u32> {
     best.map(|(_, _, i)| i)
 }
 
-/// Each vertex's third of the areas of its triangles.
-fn vertex_areas(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
-    let mut w = vec![0.0; positions.len()];
-    for t in triangles {
-        let [a, b, c] = t.map(|k| positions[k as usize]);
-        let area = 0.5 * (b - a).cross(c - a).length();
-        for &k in t {
-            w[k as usize] += area / 3.0;
-        }
+/// The cotangent of the angle at `p` of triangle `(p, q, r)` (0 if it is degenerate).
+fn cot(p: DVec3, q: DVec3, r: DVec3) -> f64 {
+    let (u, w) = (q - p, r - p);
+    let x = u.cross(w).length();
+    if x > 0.0 {
+        u.dot(w) / x
+    } else {
+        0.0
     }
-    w
+}
+
+/// One triangle's part of the MIPS energy at sphere points `p`: the chord triangle's cross
+/// product `x`, its area and `Σ cot θ_i |e_i|²` (θ_i the mesh triangle's angles, `e_i` the
+/// chord edges opposite them); the term is `area_share · num / (4 · chord area)`.
+fn mips_term(p: [DVec3; 3], cot: &[f64; 3]) -> (DVec3, f64, f64) {
+    let x = (p[1] - p[0]).cross(p[2] - p[0]);
+    let num: f64 = (0..3)
+        .map(|i| cot[i] * (p[(i + 2) % 3] - p[(i + 1) % 3]).length_squared())
+        .sum();
+    (x, 0.5 * x.length(), num)
 }
 
 /// The cotangent Laplacian's off-diagonal weights `(i, j, w_ij)`, `i < j`, summed over the
@@ -372,10 +357,7 @@ fn cotangent_weights(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<(u32, u
                 positions[j as usize],
                 positions[o as usize],
             );
-            let (u, w) = (pi - po, pj - po);
-            let cross = u.cross(w).length();
-            let cot = if cross > 0.0 { u.dot(w) / cross } else { 0.0 };
-            out.push((i.min(j), i.max(j), 0.5 * cot));
+            out.push((i.min(j), i.max(j), 0.5 * cot(po, pi, pj)));
         }
     }
     out
@@ -402,15 +384,12 @@ fn dipole_plane(
     let p = [a, b, c];
     let mut rhs_u = vec![0.0; n];
     let mut rhs_v = vec![0.0; n];
-    let dirichlet = std::env::var("CONF_DIRICHLET").is_ok();
-    if !dirichlet {
-        for k in 0..3 {
-            let g = normal.cross(p[(k + 2) % 3] - p[(k + 1) % 3]) / twice_area;
-            rhs_u[t[k] as usize] += g.dot(e1);
-            rhs_v[t[k] as usize] -= g.dot(e2);
-        }
+    for k in 0..3 {
+        let g = normal.cross(p[(k + 2) % 3] - p[(k + 1) % 3]) / twice_area;
+        rhs_u[t[k] as usize] += g.dot(e1);
+        rhs_v[t[k] as usize] -= g.dot(e2);
     }
-    // Pin the vertex farthest from the pole (its row and column removed).
+    // Pin the vertex farthest from the pole (its row and column removed; it stays at 0).
     let centre = (a + b + c) / 3.0;
     let pinned = (0..n)
         .max_by(|&i, &j| {
@@ -420,45 +399,22 @@ fn dipole_plane(
                 .then(j.cmp(&i))
         })
         .unwrap_or(0);
-    let mut slot = vec![usize::MAX; n];
-    let mut fixed_uv = vec![(0.0, 0.0); n];
-    let mut count = 0;
-    for i in 0..n {
-        let is_fixed = if dirichlet {
-            t.contains(&(i as u32))
-        } else {
-            i == pinned
-        };
-        if is_fixed {
-            let q = positions[i] - a;
-            fixed_uv[i] = if dirichlet {
-                (q.dot(e1), q.dot(e2))
-            } else {
-                (0.0, 0.0)
-            };
-        } else {
-            slot[i] = count;
-            count += 1;
+    let index = |i: usize| -> Option<usize> {
+        match i.cmp(&pinned) {
+            std::cmp::Ordering::Less => Some(i),
+            std::cmp::Ordering::Equal => None,
+            std::cmp::Ordering::Greater => Some(i - 1),
         }
-    }
-    let index = |i: usize| -> Option<usize> { (slot[i] != usize::MAX).then_some(slot[i]) };
+    };
+    let count = n - 1;
     let mut diag = vec![0.0; n];
     let mut triplets = Vec::with_capacity(triangles.len() * 3 + n);
     for (i, j, w) in cotangent_weights(positions, triangles) {
         diag[i as usize] += w;
         diag[j as usize] += w;
-        match (index(i as usize), index(j as usize)) {
+        if let (Some(r), Some(s)) = (index(i as usize), index(j as usize)) {
             // Lower triangle: row ≥ column.
-            (Some(r), Some(s)) => triplets.push(Triplet::new(r.max(s), r.min(s), -w)),
-            (Some(_), None) => {
-                rhs_u[i as usize] += w * fixed_uv[j as usize].0;
-                rhs_v[i as usize] += w * fixed_uv[j as usize].1;
-            }
-            (None, Some(_)) => {
-                rhs_u[j as usize] += w * fixed_uv[i as usize].0;
-                rhs_v[j as usize] += w * fixed_uv[i as usize].1;
-            }
-            (None, None) => {}
+            triplets.push(Triplet::new(r.max(s), r.min(s), -w));
         }
     }
     // A vertex in no triangle (a mesh file may list one) has an empty row: a trace of the
@@ -486,8 +442,6 @@ fn dipole_plane(
         if let Some(r) = index(i) {
             u[i] = rhs[(r, 0)];
             v[i] = rhs[(r, 1)];
-        } else {
-            (u[i], v[i]) = fixed_uv[i];
         }
     }
     if !u.iter().chain(&v).all(|x| x.is_finite()) {
@@ -613,7 +567,7 @@ mod tests {
     fn the_map_of_a_dome_onto_itself_is_a_rotation_close_to_the_identity() {
         let d = Dome::new(16);
         let m = conformal_sphere_map(&d.positions, &d.triangles, &d.positions).unwrap();
-        assert_eq!(clockwise(&m.sphere, &d.triangles), 0);
+        assert_eq!(flipped(&m.sphere, &d.triangles), 0);
         let worst = m
             .sphere
             .iter()
@@ -663,7 +617,7 @@ mod tests {
             .map(|p| DVec3::new(p.x, p.y, p.z * az))
             .collect();
         let m = conformal_sphere_map(&pos, &d.triangles, &d.positions).unwrap();
-        assert_eq!(clockwise(&m.sphere, &d.triangles), 0);
+        assert_eq!(flipped(&m.sphere, &d.triangles), 0);
         // Independent reference: isothermal coordinate ψ(β) = ∫ sqrt(sin²β + az² cos²β) / cos β dβ
         // from the equator; the sphere's latitude is φ = 2 atan(e^ψ) − π/2 (Mercator).
         let psi = |beta: f64| {

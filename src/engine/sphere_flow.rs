@@ -89,7 +89,7 @@ fn stiffness(mesh: &SurfaceMesh) -> Csr {
 }
 
 /// Lumped vertex areas (a third of each incident triangle's area).
-fn vertex_areas(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+pub(super) fn vertex_areas(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
     let mut m = vec![0.0; positions.len()];
     for t in triangles {
         let [a, b, c] = t.map(|v| positions[v as usize]);
