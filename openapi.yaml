@@ -115,6 +115,15 @@ paths:
         bytes are identical to a stored cloud is not parsed again: it answers `200` with the
         stored cloud (whatever `format` says this time).
 
+        **Meshes.** A file with faces (PLY `face` or `tristrips`, OBJ `f`, glTF triangle
+        primitives) is not read as the bag of its vertices, which sit where the mesh's detail
+        is: its surface is sampled uniformly by area, `sample_points` points (default 50000)
+        with `seed` (default 0), and the cloud records `source: mesh` with the mesh's face and
+        vertex counts, area and sampling. The same file sampled the same way is the same
+        cloud; another count or seed is another cloud. A job on such a cloud also measures the
+        result against the mesh's own surface (`result.input_surface`, and `input.surface_fit`
+        in `report.json`). `sample_points` and `seed` are ignored for files without faces.
+
         ```sh
         curl -sS --data-binary @igea.ply -H 'Content-Type: application/octet-stream' 'http://127.0.0.1:8080/v1/clouds?format=ply'
         curl -sS -F file=@igea.ply http://127.0.0.1:8080/v1/clouds
@@ -132,6 +141,26 @@ paths:
             type: string
             enum: [ply, obj, xyz, csv, txt, glb, gltf, '']
           example: ply
+        - name: sample_points
+          in: query
+          required: false
+          description: |
+            For a file with faces: how many points to sample from its surface, uniformly by
+            area (1 to the server's `max_points`; default 50000). Anything else is `422`
+            naming `sample_points`.
+          schema:
+            type: integer
+            minimum: 1
+          example: 50000
+        - name: seed
+          in: query
+          required: false
+          description: For a file with faces, the sampling's seed (an unsigned 64-bit integer; default 0).
+          schema:
+            type: integer
+            minimum: 0
+            maximum: 18446744073709551615
+          example: 0
       requestBody:
         required: true
         content:
@@ -249,7 +278,8 @@ paths:
         Either JSON parameters naming a stored cloud (`cloud_id`), or the one-shot form: a
         `multipart/form-data` body with the cloud as `file` and, optionally, the parameters
         as a `params` field (the same JSON, without `cloud_id`). In the one-shot form the
-        cloud is stored (as by `POST /v1/clouds`, format detected from the content) before
+        cloud is stored (as by `POST /v1/clouds`, format detected from the content; a file
+        with faces is sampled as there, with the query's `sample_points` and `seed`) before
         the parameters are checked.
 
         Parameters not given come from the `preset` (default `default`). Unknown fields are
@@ -1456,7 +1486,7 @@ components:
 
     Cloud:
       type: object
-      required: [id, points, bbox, sha256, format, bytes, created_at]
+      required: [id, points, bbox, sha256, format, bytes, created_at, source, mesh]
       additionalProperties: false
       properties:
         id:
@@ -1472,7 +1502,10 @@ components:
             min: {$ref: '#/components/schemas/Vec3'}
             max: {$ref: '#/components/schemas/Vec3'}
         sha256:
-          description: SHA-256 of the uploaded bytes; identical uploads give the same cloud.
+          description: |
+            The cloud's content address: the SHA-256 of the uploaded bytes (identical uploads
+            give the same cloud); for a mesh, of the file's SHA-256 and the sampling (the
+            file's own is `mesh.file_sha256`).
           type: string
           pattern: '^[0-9a-f]{64}$'
         format:
@@ -1484,6 +1517,15 @@ components:
           minimum: 1
         created_at:
           $ref: '#/components/schemas/Timestamp'
+        source:
+          description: '`points`: the file''s vertices are the cloud; `mesh`: the file had faces and its surface was sampled (`points` samples).'
+          type: string
+          enum: [points, mesh]
+        mesh:
+          description: For a mesh upload, what it was and how it was sampled; `null` for points.
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/MeshSource'
       example:
         id: 0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10
         points: 50000
@@ -1492,6 +1534,43 @@ components:
         format: ply
         bytes: 600243
         created_at: '2026-12-13T19:59:37Z'
+        source: points
+        mesh: null
+
+    MeshSource:
+      type: object
+      required: [faces, vertices, area, sample_points, seed, file_sha256]
+      additionalProperties: false
+      properties:
+        faces: {type: integer, minimum: 1, description: Triangles read (polygons fanned, strips decoded).}
+        vertices: {type: integer, minimum: 3}
+        area: {type: number, exclusiveMinimum: 0, description: 'The surface area, in the file''s units squared.'}
+        sample_points: {type: integer, minimum: 1}
+        seed: {type: integer, minimum: 0}
+        file_sha256: {type: string, pattern: '^[0-9a-f]{64}$'}
+
+    SurfaceFit:
+      description: |
+        The result against the surface of the uploaded mesh (exact point-to-triangle
+        distances, relative to the bounding-box diagonal of the mesh's vertices): every result
+        vertex to that surface, and every sample of it to the result.
+      type: object
+      required: [mesh_to_surface, surface_to_mesh, two_sided_mean_rel, diagonal]
+      additionalProperties: false
+      properties:
+        mesh_to_surface: {$ref: '#/components/schemas/DistanceSummary'}
+        surface_to_mesh: {$ref: '#/components/schemas/DistanceSummary'}
+        two_sided_mean_rel: {type: number, minimum: 0}
+        diagonal: {type: number, exclusiveMinimum: 0}
+
+    DistanceSummary:
+      type: object
+      required: [mean_rel, p99_rel, max_rel]
+      additionalProperties: false
+      properties:
+        mean_rel: {type: number, minimum: 0}
+        p99_rel: {type: number, minimum: 0}
+        max_rel: {type: number, minimum: 0}
 
     Method:
       description: '`cssm`: the conformal spherical SOM (the paper''s method); `ssom`: the plain spherical SOM baseline.'
@@ -1769,6 +1848,9 @@ components:
           description: The mesh's genus (always 0 for a closed result; a sphere's mesh).
           type: [integer, 'null']
         self_intersecting_pairs: {type: integer, minimum: 0}
+        input_surface:
+          description: Only for a cloud sampled from an uploaded mesh.
+          allOf: [{$ref: '#/components/schemas/SurfaceFit'}]
         fit_far_area_share:
           description: '`fit.surface_to_cloud.far_area_share` of the report: the share of the mesh area far from every input point.'
           allOf: [{$ref: '#/components/schemas/MaybeNumber'}]
@@ -2064,6 +2146,13 @@ components:
         input:
           type: object
           required: [name, format, points, bbox_min, bbox_max]
+          properties:
+            mesh:
+              description: For a cloud sampled from an uploaded mesh.
+              allOf: [{$ref: '#/components/schemas/MeshSource'}]
+            surface_fit:
+              description: For a cloud sampled from an uploaded mesh.
+              allOf: [{$ref: '#/components/schemas/SurfaceFit'}]
         normalization:
           type: object
           required: [centroid, scale]

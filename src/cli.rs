@@ -156,6 +156,12 @@ pub struct ReconstructArgs {
     /// Write the JSON report here (an SVG figure goes next to it).
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// An input with faces is sampled uniformly over its area: this many points.
+    #[arg(long, value_name = "N", default_value_t = crate::io::sample::DEFAULT_SAMPLE_POINTS)]
+    pub sample_points: usize,
+    /// The seed of that sampling.
+    #[arg(long, value_name = "SEED", default_value_t = 0)]
+    pub sample_seed: u64,
     /// No progress bar even on a terminal.
     #[arg(long, short)]
     pub quiet: bool,
@@ -224,7 +230,31 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
     if let Some(k) = args.snapshots {
         params.train.snapshot_every = k;
     }
-    let (points, in_format) = read_input(&args.input)?;
+    let (surface, in_format) = read::read_surface_path(&args.input)
+        .with_context(|| format!("cannot read {}", args.input.display()))?;
+    // A mesh is sampled by area (its vertices sit where its detail is); a cloud stays.
+    let (points, input_mesh) = if surface.triangles.is_empty() {
+        read::validate_cloud(&surface.points)
+            .with_context(|| format!("cannot read {}", args.input.display()))?;
+        (surface.points, None)
+    } else {
+        if args.sample_points == 0 {
+            bail!("--sample-points must be at least 1");
+        }
+        let samples = crate::io::sample::sample_surface(
+            &surface.points,
+            &surface.triangles,
+            args.sample_points,
+            args.sample_seed,
+        );
+        read::validate_cloud(&samples).with_context(|| {
+            format!(
+                "{} has faces but no surface to sample",
+                args.input.display()
+            )
+        })?;
+        (samples, Some(surface))
+    };
     let start = match &args.init {
         None => Start::Sphere,
         Some(p) => {
@@ -330,6 +360,23 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         points: points.len(),
         bbox_min: lo.to_array(),
         bbox_max: hi.to_array(),
+        mesh: input_mesh.as_ref().map(|m| {
+            serde_json::json!({
+                "faces": m.triangles.len(),
+                "vertices": m.points.len(),
+                "area": crate::io::sample::surface_area(&m.points, &m.triangles),
+                "sample_points": args.sample_points,
+                "seed": args.sample_seed,
+            })
+        }),
+        surface_fit: input_mesh.as_ref().map(|m| {
+            crate::engine::measures::surface_fit(
+                &rec.vertices,
+                &rec.dome.triangles,
+                (&m.points, &m.triangles),
+                &points,
+            )
+        }),
     };
     if let Some(path) = &args.report {
         let json = report::report_json(&params, &input, &rec);
@@ -359,6 +406,15 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         m.topology.closed,
         m.topology.self_intersecting_pairs
     );
+    if let (Some(f), Some(mesh)) = (&input.surface_fit, &input_mesh) {
+        eprintln!(
+            "input mesh ({} faces, sampled at {} points): result to its surface mean {:.4}% / max {:.4}% of its diagonal",
+            mesh.triangles.len(),
+            points.len(),
+            100.0 * f.mesh_to_surface.mean_rel,
+            100.0 * f.mesh_to_surface.max_rel,
+        );
+    }
     for w in &m.warnings {
         eprintln!("warning: {}", w.message);
     }

@@ -21,6 +21,12 @@ pub struct InputInfo {
     pub points: usize,
     pub bbox_min: [f64; 3],
     pub bbox_max: [f64; 3],
+    /// An uploaded mesh (sampled by area): its faces, vertices, area and sampling, and the
+    /// result against its surface. Absent for a cloud of points.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surface_fit: Option<crate::engine::measures::SurfaceFit>,
 }
 
 /// The report as JSON.

@@ -511,3 +511,43 @@ fn same_seed_and_input_give_byte_identical_meshes_and_another_seed_does_not() {
     assert!(a == b, "same seed, different bytes");
     assert!(a != c, "different seeds, same bytes");
 }
+
+#[test]
+fn a_mesh_input_is_sampled_by_area_and_reported_against_its_surface() {
+    let dir = tmp();
+    let out = dir.path().join("spot.glb");
+    let report = dir.path().join("spot.json");
+    let input = "../shared/data/spot.obj";
+    ok(&[
+        "reconstruct",
+        input,
+        "-o",
+        s(&out),
+        "--frequency",
+        "4",
+        "--epochs",
+        "4",
+        "--sample-points",
+        "5000",
+        "--report",
+        s(&report),
+        "-q",
+    ]);
+    assert_valid(&out);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let text = std::fs::read_to_string(input).unwrap();
+    let faces = text.lines().filter(|l| l.starts_with("f ")).count();
+    let vertices = text.lines().filter(|l| l.starts_with("v ")).count();
+    // The engine saw the samples, not the file's 2930 vertices.
+    assert_eq!(r["input"]["points"], 5000, "{}", r["input"]);
+    assert_eq!(r["input"]["mesh"]["faces"], faces);
+    assert_eq!(r["input"]["mesh"]["vertices"], vertices);
+    let fit = &r["input"]["surface_fit"]["mesh_to_surface"];
+    // f = 4 (162 vertices) on Spot: within a few percent of the diagonal of its surface.
+    let (mean, max) = (
+        fit["mean_rel"].as_f64().unwrap(),
+        fit["max_rel"].as_f64().unwrap(),
+    );
+    assert!(mean > 0.0 && mean < 0.03 && mean <= max, "{fit}");
+}

@@ -600,6 +600,18 @@ async fn the_running_server_matches_openapi_yaml() {
         .await;
     let spare_cloud = id_of(&got);
     assert_eq!(got.json()["format"], "xyz");
+    // A file with faces: sampled, and the cloud says so (schema-checked like the others).
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            201,
+            c.post(s.url("/v1/clouds?sample_points=4000&seed=1"))
+                .body(std::fs::read("../shared/data/spot.obj").unwrap()),
+        )
+        .await;
+    assert_eq!(got.json()["source"], "mesh");
+    assert_eq!(got.json()["points"], 4000);
     k.expect(
         "/v1/clouds/{id}",
         "get",

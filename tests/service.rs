@@ -602,3 +602,164 @@ async fn sigterm_stops_cleanly_and_the_running_job_resumes_after_restart() {
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
 }
+
+/// The vertices and triangles of an OBJ file with triangular faces, read here on its own
+/// (not through the crate's reader) to check what the service records.
+fn obj_triangles(text: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+    let mut v = Vec::new();
+    let mut f = Vec::new();
+    for line in text.lines() {
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => {
+                let c: Vec<f64> = it.take(3).map(|x| x.parse().unwrap()).collect();
+                v.push([c[0], c[1], c[2]]);
+            }
+            Some("f") => {
+                let c: Vec<usize> = it
+                    .map(|x| x.split('/').next().unwrap().parse::<usize>().unwrap() - 1)
+                    .collect();
+                assert_eq!(c.len(), 3, "a triangle: {line}");
+                f.push([c[0], c[1], c[2]]);
+            }
+            _ => {}
+        }
+    }
+    (v, f)
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its_surface() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &[]);
+    let c = client();
+    let path = "../shared/data/spot.obj";
+    let bytes = std::fs::read(path).unwrap();
+    let (v, f) = obj_triangles(std::str::from_utf8(&bytes).unwrap());
+    let area: f64 = f
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|k| v[k]);
+            let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+            let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+            let x = [
+                u[1] * w[2] - u[2] * w[1],
+                u[2] * w[0] - u[0] * w[2],
+                u[0] * w[1] - u[1] * w[0],
+            ];
+            0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
+        })
+        .sum();
+    let post = |query: &str| {
+        c.post(s.url(&format!("/v1/clouds{query}")))
+            .header(header::CONTENT_TYPE, "application/octet-stream")
+            .body(bytes.clone())
+            .send()
+    };
+    let r = post("?sample_points=20000&seed=5").await.unwrap();
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let cloud: Value = r.json().await.unwrap();
+    assert_eq!(cloud["source"], "mesh", "{cloud}");
+    assert_eq!(cloud["points"], 20000, "{cloud}");
+    let mesh = &cloud["mesh"];
+    assert_eq!(mesh["faces"], f.len(), "{mesh}");
+    assert_eq!(mesh["vertices"], v.len(), "{mesh}");
+    assert_eq!(mesh["sample_points"], 20000);
+    assert_eq!(mesh["seed"], 5);
+    assert_eq!(mesh["file_sha256"], sha_hex(&bytes));
+    let recorded = mesh["area"].as_f64().unwrap();
+    assert!(
+        (recorded - area).abs() < 1e-9 * area,
+        "{recorded} vs {area}"
+    );
+    // The samples fill the mesh's box (its vertices' box, to the sampling's gaps) and no more.
+    let lo: Vec<f64> = (0..3)
+        .map(|a| v.iter().map(|p| p[a]).fold(f64::INFINITY, f64::min))
+        .collect();
+    let hi: Vec<f64> = (0..3)
+        .map(|a| v.iter().map(|p| p[a]).fold(f64::NEG_INFINITY, f64::max))
+        .collect();
+    let diag = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+    for a in 0..3 {
+        let (got_lo, got_hi) = (
+            cloud["bbox"]["min"][a].as_f64().unwrap(),
+            cloud["bbox"]["max"][a].as_f64().unwrap(),
+        );
+        assert!(
+            got_lo >= lo[a] - 1e-9 && got_lo - lo[a] < 0.02 * diag,
+            "{a}: {got_lo} vs {}",
+            lo[a]
+        );
+        assert!(
+            got_hi <= hi[a] + 1e-9 && hi[a] - got_hi < 0.02 * diag,
+            "{a}: {got_hi} vs {}",
+            hi[a]
+        );
+    }
+
+    // The same file sampled the same way is the same cloud; another seed is another cloud.
+    let again: Value = post("?sample_points=20000&seed=5")
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(again["id"], cloud["id"]);
+    let r = post("?sample_points=20000&seed=6").await.unwrap();
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let other: Value = r.json().await.unwrap();
+    assert_ne!(other["id"], cloud["id"]);
+    assert_ne!(other["sha256"], cloud["sha256"]);
+
+    // A cloud of points stays as it is.
+    let (st, points) = upload(&c, &s, "../shared/data/spot-50k.ply").await;
+    assert_eq!(st, StatusCode::CREATED, "{points}");
+    assert_eq!(points["source"], "points");
+    assert!(points["mesh"].is_null());
+    assert_eq!(points["points"], 50_000);
+
+    for bad in ["?sample_points=0", "?sample_points=lots", "?seed=-1"] {
+        let r = post(bad).await.unwrap();
+        let (st, h) = (r.status(), r.headers().clone());
+        let body: Value = r.json().await.unwrap();
+        assert_problem(st, &h, &body, StatusCode::UNPROCESSABLE_ENTITY);
+        let field = if bad.contains("seed") {
+            "seed"
+        } else {
+            "sample_points"
+        };
+        assert!(body["detail"].as_str().unwrap().contains(field), "{body}");
+    }
+
+    let id = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 8, "epochs": 10}),
+    )
+    .await;
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let fit = &j["result"]["input_surface"];
+    // Spot at f = 8 (642 vertices): within about 1% of the diagonal of its own surface.
+    let mean = fit["mesh_to_surface"]["mean_rel"].as_f64().unwrap();
+    assert!(mean > 0.0 && mean < 0.01, "{fit}");
+    for side in ["mesh_to_surface", "surface_to_mesh"] {
+        let (m, p, x) = (
+            fit[side]["mean_rel"].as_f64().unwrap(),
+            fit[side]["p99_rel"].as_f64().unwrap(),
+            fit[side]["max_rel"].as_f64().unwrap(),
+        );
+        assert!(m <= p && p <= x && x < 0.1, "{side}: {fit}");
+    }
+    let report: Value = c
+        .get(s.url(&format!("/v1/jobs/{id}/report.json")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(&report["input"]["surface_fit"], fit);
+    assert_eq!(report["input"]["mesh"]["faces"], f.len());
+    assert_valid_glb(&c, &s, &id, dir.path(), "spot.glb").await;
+}

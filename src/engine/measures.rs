@@ -326,6 +326,60 @@ pub fn point_to_mesh_distances(
         .collect()
 }
 
+/// A mesh against the surface an uploaded mesh gave (not only against its samples): exact
+/// point-to-triangle distances both ways, relative to the surface's bounding-box diagonal.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SurfaceFit {
+    /// Every mesh vertex to the input surface.
+    pub mesh_to_surface: DistanceSummary,
+    /// Every sample of the input surface to the mesh.
+    pub surface_to_mesh: DistanceSummary,
+    /// Both sets pooled: `(Σ + Σ) / (V + S)`.
+    pub two_sided_mean_rel: f64,
+    pub diagonal: f64,
+}
+
+/// Mean, 99th percentile and maximum of a set of distances, relative to a diagonal.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct DistanceSummary {
+    pub mean_rel: f64,
+    pub p99_rel: f64,
+    pub max_rel: f64,
+}
+
+impl DistanceSummary {
+    fn of(d: &[f64], diag: f64) -> DistanceSummary {
+        let mut v: Vec<f64> = d.iter().map(|x| x / diag).collect();
+        v.sort_by(f64::total_cmp);
+        let n = v.len().max(1);
+        DistanceSummary {
+            mean_rel: v.iter().sum::<f64>() / n as f64,
+            p99_rel: v.get((n - 1) * 99 / 100).copied().unwrap_or(0.0),
+            max_rel: v.last().copied().unwrap_or(0.0),
+        }
+    }
+}
+
+/// [`SurfaceFit`] of the mesh `(positions, triangles)` against `surface` and its `samples`.
+pub fn surface_fit(
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+    surface: (&[DVec3], &[[u32; 3]]),
+    samples: &[DVec3],
+) -> SurfaceFit {
+    let diag = bbox_diagonal(surface.0).max(1e-300);
+    let a = point_to_mesh_distances(positions, surface.0, surface.1);
+    let b = point_to_mesh_distances(samples, positions, triangles);
+    SurfaceFit {
+        mesh_to_surface: DistanceSummary::of(&a, diag),
+        surface_to_mesh: DistanceSummary::of(&b, diag),
+        two_sided_mean_rel: (a.iter().sum::<f64>() + b.iter().sum::<f64>())
+            / (a.len() + b.len()).max(1) as f64
+            / diag,
+        diagonal: diag,
+    }
+}
+
 /// Distances from every query to its nearest point of `cloud`.
 pub fn nearest_point_distances(queries: &[DVec3], cloud: &[DVec3]) -> Vec<f64> {
     nearest_in(&cloud_tree(cloud), queries)

@@ -18,7 +18,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use super::auth::Owner;
 use super::db::{now, JobRow};
 use super::problem::{ApiResult, Problem};
-use super::upload::{parse_format, store_cloud, CloudView};
+use super::upload::{parse_format, parse_sampling, store_cloud, CloudView, Sampling};
 use super::{AppState, ServeArgs};
 use crate::engine::reconstruct::{Overrides, Params, Preset, ReconstructError};
 use crate::engine::train::{Mapping, Method};
@@ -62,6 +62,19 @@ async fn find_job(state: &AppState, owner: &Owner, id: &str) -> ApiResult<JobRow
 #[derive(Deserialize)]
 pub struct FormatQuery {
     format: Option<String>,
+    /// For a file with faces: how many samples and the seed ([`parse_sampling`]).
+    sample_points: Option<String>,
+    seed: Option<String>,
+}
+
+impl FormatQuery {
+    fn sampling(&self, state: &AppState) -> ApiResult<Sampling> {
+        parse_sampling(
+            self.sample_points.as_deref(),
+            self.seed.as_deref(),
+            state.config.max_points,
+        )
+    }
 }
 
 fn is_multipart(headers: &HeaderMap) -> bool {
@@ -105,6 +118,7 @@ pub async fn upload_cloud(
     req: Request,
 ) -> ApiResult<Response> {
     let format = parse_format(q.format.as_deref())?;
+    let sampling = q.sampling(&state)?;
     let headers = req.headers().clone();
     let (row, new) = if is_multipart(&headers) {
         let mut mp = multipart(req, &state).await?;
@@ -115,7 +129,7 @@ pub async fn upload_cloud(
             .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
         {
             if field.name() == Some("file") {
-                found = Some(store_cloud(&state, &owner, field, format).await?);
+                found = Some(store_cloud(&state, &owner, field, format, sampling).await?);
                 break;
             }
         }
@@ -132,7 +146,14 @@ pub async fn upload_cloud(
                 "send the file as application/octet-stream or multipart/form-data, not {ct:?}"
             )));
         }
-        store_cloud(&state, &owner, req.into_body().into_data_stream(), format).await?
+        store_cloud(
+            &state,
+            &owner,
+            req.into_body().into_data_stream(),
+            format,
+            sampling,
+        )
+        .await?
     };
     let status = if new {
         StatusCode::CREATED
@@ -421,6 +442,7 @@ pub async fn create_job(
     let headers = req.headers().clone();
     if is_multipart(&headers) {
         let format = parse_format(q.format.as_deref())?;
+        let sampling = q.sampling(&state)?;
         let mut mp = multipart(req, &state).await?;
         let (mut cloud, mut params) = (None, None);
         // Read the whole form first: a form that is wrong must not leave a stored cloud behind
@@ -432,7 +454,9 @@ pub async fn create_job(
                 .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
             {
                 match field.name() {
-                    Some("file") => cloud = Some(store_cloud(&state, &owner, field, format).await?),
+                    Some("file") => {
+                        cloud = Some(store_cloud(&state, &owner, field, format, sampling).await?)
+                    }
                     Some("params") => {
                         // Held to the JSON body's limit: uploads have no body limit, so
                         // `field.bytes()` would buffer whatever the client sends.

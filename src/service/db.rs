@@ -33,6 +33,10 @@ pub struct CloudRow {
     pub bbox: String,
     pub bytes: i64,
     pub created_at: String,
+    /// `points` (the file's vertices are the cloud) or `mesh` (its surface was sampled).
+    pub source: String,
+    /// For a mesh: faces, vertices, area, sampling and the file's SHA-256, as JSON.
+    pub mesh: Option<String>,
 }
 
 #[derive(Debug, Clone, FromRow)]
@@ -148,7 +152,7 @@ impl Db {
     /// Inserts a cloud unless its owner has one with the same hash; returns the row that is
     /// stored and whether it was created now.
     pub async fn insert_cloud(&self, row: &CloudRow) -> Result<(CloudRow, bool), sqlx::Error> {
-        let done = sqlx::query("INSERT INTO clouds (id, owner, sha256, format, points, bbox, bytes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (owner, sha256) DO NOTHING")
+        let done = sqlx::query("INSERT INTO clouds (id, owner, sha256, format, points, bbox, bytes, created_at, source, mesh) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (owner, sha256) DO NOTHING")
             .bind(&row.id)
             .bind(&row.owner)
             .bind(&row.sha256)
@@ -157,6 +161,8 @@ impl Db {
             .bind(&row.bbox)
             .bind(row.bytes)
             .bind(&row.created_at)
+            .bind(&row.source)
+            .bind(&row.mesh)
             .execute(&self.pool)
             .await?;
         let stored = self

@@ -353,11 +353,11 @@ impl Jobs {
             }
         };
         let cloud_path = self.store.cloud_path(&cloud.sha256);
-        let points = match std::fs::read(&cloud_path)
+        let (points, surface) = match std::fs::read(&cloud_path)
             .map_err(|e| e.to_string())
-            .and_then(|b| read::read_cloud(&b, None).map_err(|e| e.to_string()))
+            .and_then(|b| cloud_points(&b, &cloud))
         {
-            Ok((c, _)) => c.points,
+            Ok(p) => p,
             Err(e) => return fail("unreadable-cloud", e),
         };
         let checkpoint_path = dir.join("checkpoint.bin");
@@ -486,10 +486,21 @@ impl Jobs {
                     points.len() as u64 * params.train.epochs as u64,
                     Ordering::Relaxed,
                 );
-                match self.write_artifacts(&dir, &params, job, &cloud, &rec) {
+                let surface_fit = surface.as_ref().map(|m| {
+                    crate::engine::measures::surface_fit(
+                        &rec.vertices,
+                        &rec.dome.triangles,
+                        (&m.points, &m.triangles),
+                        &points,
+                    )
+                });
+                match self.write_artifacts(&dir, &params, job, &cloud, &rec, surface_fit) {
                     Ok(artifacts) => {
                         let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
                         summary["timing"] = json!(rec.timing);
+                        if let Some(f) = surface_fit {
+                            summary["input_surface"] = json!(f);
+                        }
                         if let Some(e) = snapshot_err {
                             summary["snapshot_error"] = json!(e);
                         }
@@ -545,6 +556,7 @@ impl Jobs {
         job: &JobRow,
         cloud: &CloudRow,
         rec: &crate::engine::Reconstruction,
+        surface_fit: Option<crate::engine::measures::SurfaceFit>,
     ) -> anyhow::Result<Vec<ArtifactRow>> {
         let extras = report::mesh_extras(params, rec);
         let mesh = report::export_mesh(rec, extras);
@@ -563,6 +575,11 @@ impl Jobs {
             points: cloud.points as usize,
             bbox_min: corner("min"),
             bbox_max: corner("max"),
+            mesh: cloud
+                .mesh
+                .as_deref()
+                .and_then(|m| serde_json::from_str(m).ok()),
+            surface_fit,
         };
         let report_json = serde_json::to_vec_pretty(&report::report_json(params, &input, rec))?;
         let svg = report::report_svg(
@@ -822,6 +839,34 @@ pub fn decode_checkpoint(bytes: &[u8]) -> Option<Checkpoint> {
 fn read_checkpoint(path: &Path, frequency: u32) -> Option<Checkpoint> {
     let ck = decode_checkpoint(&std::fs::read(path).ok()?)?;
     (ck.weights.len() == crate::engine::dome::vertex_count(frequency)).then_some(ck)
+}
+
+/// The points a job trains on: a cloud's own, or for a mesh upload the samples it was
+/// recorded with (the same count and seed give the same points), with the mesh itself.
+fn cloud_points(
+    bytes: &[u8],
+    cloud: &CloudRow,
+) -> Result<(Vec<glam::DVec3>, Option<read::MeshData>), String> {
+    if cloud.source != "mesh" {
+        return read::read_cloud(bytes, None)
+            .map(|(c, _)| (c.points, None))
+            .map_err(|e| e.to_string());
+    }
+    let m: serde_json::Value = cloud
+        .mesh
+        .as_deref()
+        .and_then(|m| serde_json::from_str(m).ok())
+        .ok_or("the mesh cloud has no sampling on record")?;
+    let n = m["sample_points"]
+        .as_u64()
+        .ok_or("no sample_points on record")? as usize;
+    let seed = m["seed"].as_u64().ok_or("no seed on record")?;
+    let (surface, _) = read::read_surface(bytes, None).map_err(|e| e.to_string())?;
+    let samples = crate::io::sample::sample_surface(&surface.points, &surface.triangles, n, seed);
+    if samples.is_empty() {
+        return Err("the mesh has no area to sample".into());
+    }
+    Ok((samples, Some(surface)))
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@ use super::db::{now, CloudRow};
 use super::problem::{ApiResult, Problem};
 use super::AppState;
 use crate::io::read::{self, Format};
+use crate::io::sample::{sample_surface, surface_area, DEFAULT_SAMPLE_POINTS};
 
 /// The cloud resource as the API shows it.
 #[derive(Debug, Serialize)]
@@ -25,6 +26,10 @@ pub struct CloudView {
     pub format: String,
     pub bytes: i64,
     pub created_at: String,
+    /// `points` or `mesh` (a file with faces, sampled uniformly over its area).
+    pub source: String,
+    /// For a mesh: `faces`, `vertices`, `area`, `sample_points`, `seed`, `file_sha256`.
+    pub mesh: Value,
 }
 
 impl From<&CloudRow> for CloudView {
@@ -37,6 +42,12 @@ impl From<&CloudRow> for CloudView {
             format: r.format.clone(),
             bytes: r.bytes,
             created_at: r.created_at.clone(),
+            source: r.source.clone(),
+            mesh: r
+                .mesh
+                .as_deref()
+                .and_then(|m| serde_json::from_str(m).ok())
+                .unwrap_or(Value::Null),
         }
     }
 }
@@ -54,6 +65,60 @@ pub fn parse_format(s: Option<&str>) -> ApiResult<Option<Format>> {
     }
 }
 
+/// How a file with faces becomes a cloud: this many samples, uniform by area, with this seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sampling {
+    pub points: usize,
+    pub seed: u64,
+}
+
+impl Default for Sampling {
+    fn default() -> Sampling {
+        Sampling {
+            points: DEFAULT_SAMPLE_POINTS,
+            seed: 0,
+        }
+    }
+}
+
+/// Parses `?sample_points=` and `?seed=` (each optional; `sample_points` in `1..=max_points`).
+pub fn parse_sampling(
+    points: Option<&str>,
+    seed: Option<&str>,
+    max_points: usize,
+) -> ApiResult<Sampling> {
+    let mut s = Sampling::default();
+    if let Some(p) = points.filter(|p| !p.is_empty()) {
+        s.points = match p.parse::<usize>() {
+            Ok(n) if (1..=max_points).contains(&n) => n,
+            _ => {
+                return Err(Problem::invalid(
+                    "sample_points",
+                    format!("sample_points must be an integer from 1 to {max_points}, not {p:?}"),
+                ))
+            }
+        };
+    }
+    if let Some(x) = seed.filter(|x| !x.is_empty()) {
+        s.seed = x.parse::<u64>().map_err(|_| {
+            Problem::invalid(
+                "seed",
+                format!("seed must be an unsigned 64-bit integer, not {x:?}"),
+            )
+        })?;
+    }
+    Ok(s)
+}
+
+/// The content address of a mesh sampled as `sampling`: one file sampled two ways is two
+/// clouds.
+fn mesh_key(file_sha: &str, sampling: Sampling) -> String {
+    hex::encode(Sha256::digest(format!(
+        "{file_sha}:mesh:{}:{}",
+        sampling.points, sampling.seed
+    )))
+}
+
 /// Streams `body` into the store, parses it and records the cloud as `owner`'s. Returns the
 /// stored row and whether it is new (an identical upload by the same owner returns the
 /// existing cloud; another owner's identical upload shares the blob, not the row).
@@ -62,6 +127,7 @@ pub async fn store_cloud<S, E>(
     owner: &Owner,
     mut body: S,
     format: Option<Format>,
+    sampling: Sampling,
 ) -> ApiResult<(CloudRow, bool)>
 where
     S: Stream<Item = Result<Bytes, E>> + Unpin,
@@ -122,35 +188,75 @@ where
         return Ok((existing, false));
     }
     let max_points = state.config.max_points;
-    let parsed = tokio::task::spawn_blocking(
-        move || -> ApiResult<(usize, [f64; 3], [f64; 3], Format, _)> {
-            let bytes = std::fs::read(tmp.path())?;
-            let (cloud, fmt) =
-                read::read_cloud(&bytes, format).map_err(|e| Problem::unreadable_cloud(&e))?;
-            if cloud.points.len() > max_points {
+    let file_sha = sha.clone();
+    let parsed = tokio::task::spawn_blocking(move || -> ApiResult<Parsed> {
+        let bytes = std::fs::read(tmp.path())?;
+        let (surface, fmt) =
+            read::read_surface(&bytes, format).map_err(|e| Problem::unreadable_cloud(&e))?;
+        let (points, key, mesh, lo, hi) = if surface.triangles.is_empty() {
+            read::validate_cloud(&surface.points).map_err(|e| Problem::unreadable_cloud(&e))?;
+            let (lo, hi) = crate::engine::measures::bbox(&surface.points);
+            (surface.points.len(), file_sha, None, lo, hi)
+        } else {
+            let samples = sample_surface(
+                &surface.points,
+                &surface.triangles,
+                sampling.points,
+                sampling.seed,
+            );
+            if samples.is_empty() {
                 return Err(Problem::new(
                     axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-                    "too-many-points",
-                    format!(
-                        "the cloud has {} points; the limit is {max_points}",
-                        cloud.points.len()
-                    ),
-                )
-                .with_limit("max_points"));
+                    "unreadable-cloud/no-area",
+                    "the mesh's faces have no area to sample",
+                ));
             }
-            let (lo, hi) = crate::engine::measures::bbox(&cloud.points);
-            Ok((cloud.points.len(), lo.to_array(), hi.to_array(), fmt, tmp))
-        },
-    )
+            read::validate_cloud(&samples).map_err(|e| Problem::unreadable_cloud(&e))?;
+            let (lo, hi) = crate::engine::measures::bbox(&samples);
+            let mesh = json!({
+                "faces": surface.triangles.len(),
+                "vertices": surface.points.len(),
+                "area": surface_area(&surface.points, &surface.triangles),
+                "sample_points": sampling.points,
+                "seed": sampling.seed,
+                "file_sha256": file_sha,
+            });
+            (
+                samples.len(),
+                mesh_key(&file_sha, sampling),
+                Some(mesh),
+                lo,
+                hi,
+            )
+        };
+        if points > max_points {
+            return Err(Problem::new(
+                axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+                "too-many-points",
+                format!("the cloud has {points} points; the limit is {max_points}"),
+            )
+            .with_limit("max_points"));
+        }
+        Ok(Parsed {
+            points,
+            key,
+            mesh,
+            lo: lo.to_array(),
+            hi: hi.to_array(),
+            format: fmt,
+            tmp,
+        })
+    })
     .await
     .map_err(Problem::internal)??;
-    let (points, lo, hi, fmt, tmp) = parsed;
+    let sha = parsed.key;
     // The file is renamed into place and its row inserted under the clouds lock, so that a
     // concurrent delete of the same bytes cannot remove the file under the new row.
     let _clouds = store.lock_clouds().await;
     if let Some(existing) = state.jobs.db.cloud_by_sha(&owner.0, &sha).await? {
         return Ok((existing, false));
     }
+    let tmp = parsed.tmp;
     let dest = store.cloud_path(&sha);
     let persisting = store.clone();
     tokio::task::spawn_blocking(move || persisting.persist(tmp, &dest))
@@ -160,13 +266,32 @@ where
         id: uuid::Uuid::now_v7().to_string(),
         owner: owner.0.clone(),
         sha256: sha,
-        format: fmt.as_str().to_string(),
-        points: points as i64,
-        bbox: json!({"min": lo, "max": hi}).to_string(),
+        format: parsed.format.as_str().to_string(),
+        points: parsed.points as i64,
+        bbox: json!({"min": parsed.lo, "max": parsed.hi}).to_string(),
         bytes: size as i64,
         created_at: now(),
+        source: if parsed.mesh.is_some() {
+            "mesh"
+        } else {
+            "points"
+        }
+        .to_string(),
+        mesh: parsed.mesh.map(|m| m.to_string()),
     };
     Ok(state.jobs.db.insert_cloud(&row).await?)
+}
+
+/// What parsing an upload found (off the async runtime).
+struct Parsed {
+    points: usize,
+    /// The content address: the file's SHA-256, or [`mesh_key`] for a mesh.
+    key: String,
+    mesh: Option<Value>,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    format: Format,
+    tmp: tempfile::NamedTempFile,
 }
 
 /// Deletes a cloud's row and then, unless another owner's row shares the blob, its file
