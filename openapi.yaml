@@ -26,7 +26,8 @@ info:
     Conventions that hold for every operation:
 
     * Every error is `application/problem+json` (RFC 9457, schema `Problem`) with a stable
-      `type` URI `https://cssm.dev/problems/<kind>`; `field` names the offending parameter
+      `type`, the path `/problems/<kind>` of this service, whose page (`GET`, HTML) says what
+      went wrong and how to fix it; `field` names the offending parameter
       and `limit` the server limit that was exceeded, where there is one. The one exception
       is `GET /readyz`, whose `503` carries the same JSON body as its `200`.
     * A path this document does not list answers `404` (`NotFound`); a listed path asked
@@ -929,6 +930,54 @@ paths:
         '503':
           $ref: '#/components/responses/StorageUnavailable'
 
+  /problems/:
+    get:
+      tags: [operations]
+      operationId: problemTypes
+      security: []
+      summary: The list of problem types
+      description: An HTML page linking every problem type's page.
+      responses:
+        '200':
+          description: The list.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/html:
+              schema:
+                type: string
+
+  /problems/{kind}:
+    get:
+      tags: [operations]
+      operationId: problemType
+      security: []
+      summary: What a problem type means
+      description: |
+        A short HTML page for one kind of error (the `type` of a problem answer): its usual
+        status, what went wrong and how to fix it.
+      parameters:
+        - name: kind
+          in: path
+          required: true
+          description: The kind, as in the problem's `type` after `/problems/` (it may hold one `/`).
+          schema:
+            type: string
+            enum: [malformed-request, unauthorized, not-found, method-not-allowed, request-timeout, cloud-in-use, job-finished, job-not-finished, init-job-not-finished, too-large, uri-too-long, unsupported-media-type, range-not-satisfiable, invalid-parameter, too-many-points, unreadable-cloud, unreadable-cloud/empty, unreadable-cloud/no-area, unreadable-cloud/unknown_format, unreadable-cloud/unknown_format_name, unreadable-cloud/truncated, unreadable-cloud/header_count_too_large, unreadable-cloud/unsupported_ply_format, unreadable-cloud/unknown_property_type, unreadable-cloud/syntax, unreadable-cloud/missing_element, unreadable-cloud/missing_property, unreadable-cloud/index_out_of_range, unreadable-cloud/non_finite, unreadable-cloud/too_few_distinct_points, unreadable-cloud/collinear, unreadable-cloud/coplanar, unreadable-cloud/no_faces, unreadable-cloud/external_reference, unreadable-cloud/gltf, unreadable-cloud/io, invalid-job, cloud-missing, init-missing, queue-full, headers-too-large, internal, storage, unavailable, too-many-uploads, storage-unavailable, insufficient-storage]
+      responses:
+        '200':
+          description: The page.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/html:
+              schema:
+                type: string
+        '404':
+          $ref: '#/components/responses/NotFound'
+
   /healthz:
     get:
       tags: [operations]
@@ -1148,8 +1197,8 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 400}
-                  type: {const: 'https://cssm.dev/problems/malformed-request'}
-          example: {type: 'https://cssm.dev/problems/malformed-request', title: Bad Request, status: 400, detail: 'the body is not valid JSON: key must be a string at line 1 column 2'}
+                  type: {const: '/problems/malformed-request'}
+          example: {type: '/problems/malformed-request', title: Bad Request, status: 400, detail: 'the body is not valid JSON: key must be a string at line 1 column 2'}
     NotFound:
       description: No such cloud, job, artifact or route (type `not-found`).
       headers:
@@ -1162,8 +1211,8 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 404}
-                  type: {const: 'https://cssm.dev/problems/not-found'}
-          example: {type: 'https://cssm.dev/problems/not-found', title: Not Found, status: 404, detail: 'no job with id "nope"'}
+                  type: {const: '/problems/not-found'}
+          example: {type: '/problems/not-found', title: Not Found, status: 404, detail: 'no job with id "nope"'}
     MethodNotAllowed:
       description: The path exists but not with this method (type `method-not-allowed`).
       headers:
@@ -1183,8 +1232,8 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 405}
-                  type: {const: 'https://cssm.dev/problems/method-not-allowed'}
-          example: {type: 'https://cssm.dev/problems/method-not-allowed', title: Method Not Allowed, status: 405, detail: PUT is not allowed on /v1/jobs}
+                  type: {const: '/problems/method-not-allowed'}
+          example: {type: '/problems/method-not-allowed', title: Method Not Allowed, status: 405, detail: PUT is not allowed on /v1/jobs}
     Conflict:
       description: |
         The resource is not in a state that allows this: `cloud-in-use` (a queued or running
@@ -1203,11 +1252,11 @@ components:
                   status: {const: 409}
                   type:
                     enum:
-                      - https://cssm.dev/problems/cloud-in-use
-                      - https://cssm.dev/problems/job-finished
-                      - https://cssm.dev/problems/job-not-finished
-                      - https://cssm.dev/problems/init-job-not-finished
-          example: {type: 'https://cssm.dev/problems/job-finished', title: Conflict, status: 409, detail: job 0193b5c3-01d2-7f00-8c1b-2b9e3c4d5e6f is already succeeded}
+                      - /problems/cloud-in-use
+                      - /problems/job-finished
+                      - /problems/job-not-finished
+                      - /problems/init-job-not-finished
+          example: {type: '/problems/job-finished', title: Conflict, status: 409, detail: job 0193b5c3-01d2-7f00-8c1b-2b9e3c4d5e6f is already succeeded}
     PayloadTooLarge:
       description: An upload over `max_upload_bytes`, or a JSON job body or one-shot `params` field over 1 MiB (type `too-large`; `limit` names which).
       headers:
@@ -1221,9 +1270,9 @@ components:
               - required: [limit]
                 properties:
                   status: {const: 413}
-                  type: {const: 'https://cssm.dev/problems/too-large'}
+                  type: {const: '/problems/too-large'}
                   limit: {enum: [max_upload_bytes, json_body]}
-          example: {type: 'https://cssm.dev/problems/too-large', title: Payload Too Large, status: 413, detail: the upload exceeds the limit of 268435456 bytes, limit: max_upload_bytes}
+          example: {type: '/problems/too-large', title: Payload Too Large, status: 413, detail: the upload exceeds the limit of 268435456 bytes, limit: max_upload_bytes}
     UnsupportedMediaType:
       description: A `Content-Type` the operation does not take (type `unsupported-media-type`).
       headers:
@@ -1236,7 +1285,7 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 415}
-                  type: {const: 'https://cssm.dev/problems/unsupported-media-type'}
+                  type: {const: '/problems/unsupported-media-type'}
     RangeNotSatisfiable:
       description: The `Range` lies outside the file (type `range-not-satisfiable`).
       headers:
@@ -1251,7 +1300,7 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 416}
-                  type: {const: 'https://cssm.dev/problems/range-not-satisfiable'}
+                  type: {const: '/problems/range-not-satisfiable'}
     UnprocessableContent:
       description: |
         Well-formed but invalid: a parameter out of range, of the wrong type, unknown or
@@ -1272,10 +1321,10 @@ components:
                   status: {const: 422}
                   type:
                     anyOf:
-                      - enum: ['https://cssm.dev/problems/invalid-parameter', 'https://cssm.dev/problems/too-many-points']
-                      - pattern: '^https://cssm\.dev/problems/unreadable-cloud/[a-z_]+$'
+                      - enum: ['/problems/invalid-parameter', '/problems/too-many-points']
+                      - pattern: '^/problems/unreadable-cloud/[a-z_]+$'
                   limit: {enum: [max_frequency, max_epochs, max_points]}
-          example: {type: 'https://cssm.dev/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}
+          example: {type: '/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}
     TooManyRequests:
       description: 'The queue holds `queue_capacity` jobs (type `queue-full`, `limit` is `queue_capacity`).'
       headers:
@@ -1291,7 +1340,7 @@ components:
               - required: [limit]
                 properties:
                   status: {const: 429}
-                  type: {const: 'https://cssm.dev/problems/queue-full'}
+                  type: {const: '/problems/queue-full'}
                   limit: {const: queue_capacity}
     ServiceUnavailable:
       description: |
@@ -1315,7 +1364,7 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 503}
-                  type: {enum: ['https://cssm.dev/problems/unavailable', 'https://cssm.dev/problems/too-many-uploads', 'https://cssm.dev/problems/storage-unavailable']}
+                  type: {enum: ['/problems/unavailable', '/problems/too-many-uploads', '/problems/storage-unavailable']}
                   limit: {const: max_concurrent_uploads}
     Unauthorized:
       description: |
@@ -1338,8 +1387,8 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 401}
-                  type: {const: 'https://cssm.dev/problems/unauthorized'}
-          example: {type: 'https://cssm.dev/problems/unauthorized', title: Unauthorized, status: 401, detail: 'this server needs an API key: send Authorization: Bearer KEY'}
+                  type: {const: '/problems/unauthorized'}
+          example: {type: '/problems/unauthorized', title: Unauthorized, status: 401, detail: 'this server needs an API key: send Authorization: Bearer KEY'}
     UriTooLong:
       description: The request target (path and query) is longer than `max_uri_bytes` (type `uri-too-long`).
       headers:
@@ -1353,9 +1402,9 @@ components:
               - required: [limit]
                 properties:
                   status: {const: 414}
-                  type: {const: 'https://cssm.dev/problems/uri-too-long'}
+                  type: {const: '/problems/uri-too-long'}
                   limit: {const: max_uri_bytes}
-          example: {type: 'https://cssm.dev/problems/uri-too-long', title: URI Too Long, status: 414, detail: the request target has 9000 bytes; the limit is 8192, limit: max_uri_bytes}
+          example: {type: '/problems/uri-too-long', title: URI Too Long, status: 414, detail: the request target has 9000 bytes; the limit is 8192, limit: max_uri_bytes}
     HeadersTooLarge:
       description: More header fields than `max_headers`, or more bytes of them than `max_header_bytes` (type `headers-too-large`).
       headers:
@@ -1369,9 +1418,9 @@ components:
               - required: [limit]
                 properties:
                   status: {const: 431}
-                  type: {const: 'https://cssm.dev/problems/headers-too-large'}
+                  type: {const: '/problems/headers-too-large'}
                   limit: {enum: [max_headers, max_header_bytes]}
-          example: {type: 'https://cssm.dev/problems/headers-too-large', title: Request Header Fields Too Large, status: 431, detail: the header fields have 40017 bytes; the limit is 32768, limit: max_header_bytes}
+          example: {type: '/problems/headers-too-large', title: Request Header Fields Too Large, status: 431, detail: the header fields have 40017 bytes; the limit is 32768, limit: max_header_bytes}
     RequestTimeout:
       description: The request body stalled for `body_idle_timeout_s` or took longer than `body_timeout_s` (type `request-timeout`); the connection closes.
       headers:
@@ -1389,9 +1438,9 @@ components:
               - required: [limit]
                 properties:
                   status: {const: 408}
-                  type: {const: 'https://cssm.dev/problems/request-timeout'}
+                  type: {const: '/problems/request-timeout'}
                   limit: {const: body_timeout_s}
-          example: {type: 'https://cssm.dev/problems/request-timeout', title: Request Timeout, status: 408, detail: the request body stalled for 30 s or took longer than 600 s, limit: body_timeout_s}
+          example: {type: '/problems/request-timeout', title: Request Timeout, status: 408, detail: the request body stalled for 30 s or took longer than 600 s, limit: body_timeout_s}
     StorageUnavailable:
       description: The data folder is read-only, not writable or missing (type `storage-unavailable`); nothing was stored. Retry once an operator has fixed the folder.
       headers:
@@ -1404,8 +1453,8 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 503}
-                  type: {const: 'https://cssm.dev/problems/storage-unavailable'}
-          example: {type: 'https://cssm.dev/problems/storage-unavailable', title: Service Unavailable, status: 503, detail: "the server's data folder cannot be written; try again later"}
+                  type: {const: '/problems/storage-unavailable'}
+          example: {type: '/problems/storage-unavailable', title: Service Unavailable, status: 503, detail: "the server's data folder cannot be written; try again later"}
     InsufficientStorage:
       description: The data folder's disk is full, its quota used up, or a file-size limit reached (type `insufficient-storage`); nothing was stored. The same request succeeds once space returns.
       headers:
@@ -1418,8 +1467,8 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 507}
-                  type: {const: 'https://cssm.dev/problems/insufficient-storage'}
-          example: {type: 'https://cssm.dev/problems/insufficient-storage', title: Insufficient Storage, status: 507, detail: "the server's data folder is out of space; try again later"}
+                  type: {const: '/problems/insufficient-storage'}
+          example: {type: '/problems/insufficient-storage', title: Insufficient Storage, status: 507, detail: "the server's data folder is out of space; try again later"}
     InternalError:
       description: A failure of the server's database or disk, or a bug (type `internal`); the detail is generic, the log has the cause.
       headers:
@@ -1432,7 +1481,7 @@ components:
               - $ref: '#/components/schemas/Problem'
               - properties:
                   status: {const: 500}
-                  type: {const: 'https://cssm.dev/problems/internal'}
+                  type: {const: '/problems/internal'}
 
   schemas:
     Problem:
@@ -1442,10 +1491,13 @@ components:
       additionalProperties: false
       properties:
         type:
-          description: Stable per kind of error; match on this.
+          description: |
+            Stable per kind of error; match on this. A path of this service (a URI reference
+            relative to it): `GET` on it answers a page that says what went wrong and how to
+            fix it; `GET /problems/` lists every kind.
           type: string
-          format: uri
-          pattern: '^https://cssm\.dev/problems/[a-z0-9-]+(/[a-z0-9_]+)?$'
+          format: uri-reference
+          pattern: '^/problems/[a-z0-9-]+(/[a-z0-9_]+)?$'
         title:
           description: The HTTP reason phrase of `status`.
           type: string
@@ -1759,7 +1811,7 @@ components:
       properties:
         type:
           type: string
-          pattern: '^https://cssm\.dev/problems/[a-z0-9-]+$'
+          pattern: '^/problems/[a-z0-9-]+$'
         title: {type: string}
         status: {type: integer, enum: [422, 500, 503, 507]}
         detail: {type: string}

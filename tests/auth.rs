@@ -93,10 +93,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
                 .starts_with("Bearer"),
             "{why}"
         );
-        assert_eq!(
-            body["type"], "https://cssm.dev/problems/unauthorized",
-            "{why}"
-        );
+        assert_eq!(body["type"], "/problems/unauthorized", "{why}");
     }
     // The scheme is case-insensitive.
     let (st, _, _) = send(

@@ -142,11 +142,7 @@ fn assert_storage_problem(st: StatusCode, h: &header::HeaderMap, body: &Value, w
     } else {
         "storage-unavailable"
     };
-    assert_eq!(
-        body["type"],
-        format!("https://cssm.dev/problems/{kind}"),
-        "{body}"
-    );
+    assert_eq!(body["type"], format!("/problems/{kind}"), "{body}");
 }
 
 async fn readiness(c: &Client, s: &Server) -> (StatusCode, Value) {
@@ -298,10 +294,7 @@ async fn a_job_whose_results_do_not_fit_fails_with_507_and_succeeds_once_space_r
             "a job must not succeed without its artifacts: {j}"
         );
         assert_eq!(j["error"]["status"], 507, "{j}");
-        assert_eq!(
-            j["error"]["type"], "https://cssm.dev/problems/insufficient-storage",
-            "{j}"
-        );
+        assert_eq!(j["error"]["type"], "/problems/insufficient-storage", "{j}");
         assert_eq!(j["artifacts"], json!({}), "{j}");
         let events = read_events(&c, &s, id, None, usize::MAX).await;
         let last = events.last().unwrap();
@@ -414,10 +407,7 @@ async fn a_read_only_data_folder_answers_503_fails_jobs_with_503_and_recovers() 
         .await;
         assert_eq!(j["state"], "failed", "{j}");
         assert_eq!(j["error"]["status"], 503, "{j}");
-        assert_eq!(
-            j["error"]["type"], "https://cssm.dev/problems/storage-unavailable",
-            "{j}"
-        );
+        assert_eq!(j["error"]["type"], "/problems/storage-unavailable", "{j}");
         assert_eq!(j["artifacts"], json!({}), "{j}");
     } else {
         assert_storage_problem(st, &h, &job, StatusCode::SERVICE_UNAVAILABLE);

@@ -59,6 +59,8 @@ struct Contract {
     doc: Value,
     validators: Mutex<HashMap<String, Arc<jsonschema::Validator>>>,
     seen: Mutex<BTreeSet<(String, String, String)>>,
+    /// Every problem `type` an answer carried (each must resolve to its page).
+    problem_types: Mutex<BTreeSet<String>>,
 }
 
 /// One checked answer.
@@ -116,6 +118,7 @@ impl Contract {
             doc,
             validators: Mutex::new(HashMap::new()),
             seen: Mutex::new(BTreeSet::new()),
+            problem_types: Mutex::new(BTreeSet::new()),
         }
     }
 
@@ -300,6 +303,11 @@ impl Contract {
                     let schema = &spec["content"][m.as_str()]["schema"];
                     if !schema.is_null() {
                         self.validate(schema, &v, what);
+                    }
+                    if let Some(t) = v.get("type").and_then(Value::as_str) {
+                        if m.starts_with("application/problem+json") {
+                            self.problem_types.lock().unwrap().insert(t.to_string());
+                        }
                     }
                     json = Some(v);
                 } else if m.starts_with("model/gltf-binary") {
@@ -522,6 +530,7 @@ fn fill(path: &str, job: &str, cloud: &str) -> String {
         path.replace("{id}", job)
     };
     out.replace("{epoch}", "1")
+        .replace("{kind}", "unreadable-cloud/truncated")
 }
 
 // ---------------------------------------------------------------- tests
@@ -893,10 +902,7 @@ async fn the_running_server_matches_openapi_yaml() {
                 c.get(s.url(&fill(path, &running, &cloud))),
             )
             .await;
-        assert_eq!(
-            got.json()["type"],
-            "https://cssm.dev/problems/job-not-finished"
-        );
+        assert_eq!(got.json()["type"], "/problems/job-not-finished");
     }
     let got = k
         .expect(
@@ -906,7 +912,7 @@ async fn the_running_server_matches_openapi_yaml() {
             c.get(s.url(&format!("/v1/jobs/{running}/snapshots/1.glb"))),
         )
         .await;
-    assert_eq!(got.json()["type"], "https://cssm.dev/problems/not-found");
+    assert_eq!(got.json()["type"], "/problems/not-found");
     k.expect(
         "/v1/jobs/{id}",
         "delete",
@@ -930,10 +936,7 @@ async fn the_running_server_matches_openapi_yaml() {
             c.post(s.url("/v1/jobs")).json(&init),
         )
         .await;
-    assert_eq!(
-        got.json()["type"],
-        "https://cssm.dev/problems/init-job-not-finished"
-    );
+    assert_eq!(got.json()["type"], "/problems/init-job-not-finished");
     let quick = json!({"cloud_id": cloud, "frequency": 2, "epochs": 1, "refine_iterations": 0});
     let queued_a = id_of(
         &k.expect(
@@ -1389,6 +1392,27 @@ async fn the_running_server_matches_openapi_yaml() {
         .lock()
         .unwrap()
         .insert(("*".into(), "request-timeout".into(), "408".into()));
+    // ---- problem types: every `type` this test was answered with resolves to its page
+    let types = k.problem_types.lock().unwrap().clone();
+    assert!(types.len() > 10, "{types:?}");
+    for t in &types {
+        let got = k
+            .expect("/problems/{kind}", "get", 200, c.get(s.url(t)))
+            .await;
+        let page = String::from_utf8_lossy(&got.body).to_string();
+        assert!(page.contains("How to fix it"), "{t}: {page}");
+    }
+    let got = k
+        .expect("/problems/", "get", 200, c.get(s.url("/problems/")))
+        .await;
+    assert!(String::from_utf8_lossy(&got.body).matches("<li>").count() >= types.len());
+    k.expect(
+        "/problems/{kind}",
+        "get",
+        404,
+        c.get(s.url("/problems/no-such-kind")),
+    )
+    .await;
     drop(feed);
     drop(s);
 
@@ -1438,7 +1462,8 @@ fn router_routes() -> BTreeSet<(String, String)> {
     while let Some(i) = rest.find(".route(\"") {
         rest = &rest[i + 8..];
         let end = rest.find('"').unwrap();
-        let route = rest[..end].to_string();
+        // A catch-all `{*name}` is documented as the parameter `{name}`.
+        let route = rest[..end].replace("{*", "{");
         // The method-router expression: up to the `)` that closes `.route(`.
         let (mut depth, mut stop) = (1, rest.len());
         for (j, ch) in rest[end..].char_indices() {

@@ -293,7 +293,7 @@ impl Jobs {
             let id = job.id.clone();
             let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud, &listed, &control, &tx))) {
                 Ok(m) => m,
-                Err(_) => Msg::Failed(json!({"type": "https://cssm.dev/problems/internal", "title": "Internal error", "status": 500, "detail": "the engine panicked; this is a bug"})),
+                Err(_) => Msg::Failed(json!({"type": super::problem_types::uri("internal"), "title": "Internal error", "status": 500, "detail": "the engine panicked; this is a bug"})),
             };
             let _ = tx.send((id, msg));
         });
@@ -321,7 +321,7 @@ impl Jobs {
                 _ => 422,
             };
             Msg::Failed(json!({
-                "type": format!("https://cssm.dev/problems/{kind}"),
+                "type": super::problem_types::uri(kind),
                 "title": "Job failed",
                 "status": status,
                 "detail": detail,

@@ -21,6 +21,7 @@ pub mod hub;
 pub mod jobs;
 pub mod limits;
 pub mod problem;
+pub mod problem_types;
 pub mod store;
 pub mod upload;
 
@@ -90,6 +91,8 @@ pub fn router(state: AppState) -> Router {
         .route("/healthz", get(api::healthz))
         .route("/readyz", get(api::readyz))
         .route("/metrics", get(api::metrics))
+        .route("/problems/", get(problem_types::index))
+        .route("/problems/{*kind}", get(problem_types::show))
         .fallback(|req: Request| async move { Problem::new(StatusCode::NOT_FOUND, "not-found", format!("no route for {} {}", req.method(), req.uri().path())) })
         .method_not_allowed_fallback(|req: Request| async move { Problem::new(StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed", format!("{} is not allowed on {}", req.method(), req.uri().path())) })
         .with_state(state.clone())

@@ -1,7 +1,8 @@
 //! Every error the API returns, as RFC 9457 problem details (`application/problem+json`).
 //!
 //! This is the one place where typed errors of the other modules become HTTP answers; each
-//! kind has a stable `type` URI (`https://cssm.dev/problems/<kind>`) that clients may match on.
+//! kind has a stable `type`, a path of this service (`/problems/<kind>`) whose page says what
+//! went wrong and how to fix it ([`super::problem_types`]); clients may match on it.
 
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -29,7 +30,7 @@ pub type ApiResult<T> = Result<T, Problem>;
 impl Problem {
     pub fn new(status: StatusCode, kind: &str, detail: impl Into<String>) -> Problem {
         Problem {
-            kind: format!("https://cssm.dev/problems/{kind}"),
+            kind: super::problem_types::uri(kind),
             title: status.canonical_reason().unwrap_or("Error").to_string(),
             status: status.as_u16(),
             detail: detail.into(),
