@@ -961,10 +961,13 @@ paths:
         - name: kind
           in: path
           required: true
-          description: The kind, as in the problem's `type` after `/problems/` (it may hold one `/`).
+          description: |
+            The kind, as in the problem's `type` after `/problems/` (it may hold one `/`, as in
+            `unreadable-cloud/truncated`); `GET /problems/` lists them. An unknown kind is `404`.
           schema:
             type: string
-            enum: [malformed-request, unauthorized, not-found, method-not-allowed, request-timeout, cloud-in-use, job-finished, job-not-finished, init-job-not-finished, too-large, uri-too-long, unsupported-media-type, range-not-satisfiable, invalid-parameter, too-many-points, unreadable-cloud, unreadable-cloud/empty, unreadable-cloud/no-area, unreadable-cloud/unknown_format, unreadable-cloud/unknown_format_name, unreadable-cloud/truncated, unreadable-cloud/header_count_too_large, unreadable-cloud/unsupported_ply_format, unreadable-cloud/unknown_property_type, unreadable-cloud/syntax, unreadable-cloud/missing_element, unreadable-cloud/missing_property, unreadable-cloud/index_out_of_range, unreadable-cloud/non_finite, unreadable-cloud/too_few_distinct_points, unreadable-cloud/collinear, unreadable-cloud/coplanar, unreadable-cloud/no_faces, unreadable-cloud/external_reference, unreadable-cloud/gltf, unreadable-cloud/io, invalid-job, cloud-missing, init-missing, queue-full, headers-too-large, internal, storage, unavailable, too-many-uploads, storage-unavailable, insufficient-storage]
+            pattern: '^[a-z0-9-]+(/[a-z0-9_-]+)?$'
+          example: unreadable-cloud/truncated
       responses:
         '200':
           description: The page.
