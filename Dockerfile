@@ -7,6 +7,9 @@ COPY Cargo.toml Cargo.lock ./
 COPY src src
 COPY migrations migrations
 COPY tools tools
+# Cargo.toml declares the soak as a [[test]] target; cargo checks that its file exists even
+# when it builds only the binary.
+COPY tests/soak.rs tests/soak.rs
 RUN cargo build --release --locked --bin cssm
 
 FROM debian:bookworm-slim

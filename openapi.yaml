@@ -44,6 +44,15 @@ info:
     * Every response carries `X-Request-Id`: the request's own `X-Request-Id` if it sent one,
       otherwise a fresh UUID.
     * Ids are UUIDv7 strings. Timestamps are RFC 3339 in UTC.
+    * `POST /v1/clouds` and `POST /v1/jobs` take an `Idempotency-Key` (the IETF httpapi
+      draft): a retry with the same key and the same request (endpoint, query, content type
+      and body; a form's parts by name and content, whatever its boundary) gets the first
+      answer again, with `Idempotent-Replayed: true`, and creates nothing; the same key with
+      another request answers `422` (`idempotency-key-mismatch`), and while the key's first
+      request is still in progress `409` (`idempotency-key-in-use`). Keys are per owner and
+      kept 24 hours. Only `2xx` answers are kept: after an error the key is free again.
+      Finished jobs may be pruned after the server's `--job-retention`; a pruned job answers
+      `404` like a deleted one.
     * Access: when the server has API keys (`CSSM_API_KEYS`, `CSSM_API_KEYS_FILE`), every
       `/v1` operation needs `Authorization: Bearer KEY` and answers `401` (`Unauthorized`,
       with `WWW-Authenticate: Bearer`) without a valid one. Clouds and jobs belong to the key
@@ -115,6 +124,10 @@ paths:
         bytes are identical to a stored cloud is not parsed again: it answers `200` with the
         stored cloud (whatever `format` says this time).
 
+        With an `Idempotency-Key`, a retry gets the first answer (`201` stays `201`), and a
+        form's fields after `file` are read too (they are part of the request's
+        fingerprint).
+
         ```sh
         curl -sS --data-binary @igea.ply -H 'Content-Type: application/octet-stream' 'http://127.0.0.1:8080/v1/clouds?format=ply'
         curl -sS -F file=@igea.ply http://127.0.0.1:8080/v1/clouds
@@ -132,6 +145,7 @@ paths:
             type: string
             enum: [ply, obj, xyz, csv, txt, glb, gltf, '']
           example: ply
+        - $ref: '#/components/parameters/IdempotencyKey'
       requestBody:
         required: true
         content:
@@ -159,6 +173,8 @@ paths:
           headers:
             Location:
               $ref: '#/components/headers/Location'
+            Idempotent-Replayed:
+              $ref: '#/components/headers/IdempotentReplayed'
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
           content:
@@ -170,6 +186,8 @@ paths:
           headers:
             Location:
               $ref: '#/components/headers/Location'
+            Idempotent-Replayed:
+              $ref: '#/components/headers/IdempotentReplayed'
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
           content:
@@ -182,6 +200,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '413':
           $ref: '#/components/responses/PayloadTooLarge'
+        '409':
+          $ref: '#/components/responses/Conflict'
         '415':
           $ref: '#/components/responses/UnsupportedMediaType'
         '422':
@@ -245,6 +265,8 @@ paths:
       tags: [jobs]
       operationId: createJob
       summary: Start a reconstruction job
+      parameters:
+        - $ref: '#/components/parameters/IdempotencyKey'
       description: |
         Either JSON parameters naming a stored cloud (`cloud_id`), or the one-shot form: a
         `multipart/form-data` body with the cloud as `file` and, optionally, the parameters
@@ -253,8 +275,14 @@ paths:
         the parameters are checked.
 
         Parameters not given come from the `preset` (default `default`). Unknown fields are
-        an error (`422`). The job is in the database, `queued`, when the `202` is sent; more
-        than `queue_capacity` queued jobs answer `429` with `Retry-After`.
+        an error (`422`). The job is in the database, `queued`, when the `202` is sent (its
+        body is the job as queued); more than `queue_capacity` queued jobs answer `429` with
+        `Retry-After`.
+
+        With an `Idempotency-Key`, the job and its answer are stored in one transaction: a
+        client that retries a job creation (after a time-out, a dropped connection, a
+        restarted server) with the same key and request gets the first `202` again and never
+        a second job.
 
         ```sh
         curl -sS -H 'Content-Type: application/json' -d '{"cloud_id": "0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10", "frequency": 16, "epochs": 80}' http://127.0.0.1:8080/v1/jobs
@@ -312,6 +340,8 @@ paths:
           headers:
             Location:
               $ref: '#/components/headers/Location'
+            Idempotent-Replayed:
+              $ref: '#/components/headers/IdempotentReplayed'
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
           content:
@@ -1022,6 +1052,19 @@ components:
       description: '`ETag`s (or `*`), comma-separated; weak ones (`W/"…"`) match too. A match answers `304`.'
       schema:
         type: string
+    IdempotencyKey:
+      name: Idempotency-Key
+      in: header
+      required: false
+      description: |
+        A key the client makes for one request, to retry it safely: 1 to 255 visible ASCII
+        characters (a UUID, say), the whole field value (the draft's quoted form `"…"` works,
+        its quotes part of the key). One such header at most; otherwise `400`. Per owner,
+        kept 24 hours.
+      schema:
+        type: string
+        pattern: '^[!-~]{1,255}$'
+      example: 5b8e4f2a-61c9-4d7e-9a0b-3c2d1e0f9a8b
     Range:
       name: Range
       in: header
@@ -1039,6 +1082,12 @@ components:
         type: string
         format: uri-reference
         pattern: '^/v1/(clouds|jobs)/[^/]+$'
+    IdempotentReplayed:
+      description: '`true` on an answer replayed for a retried `Idempotency-Key`; absent on the first answer.'
+      required: false
+      schema:
+        type: string
+        const: 'true'
     RequestId:
       description: The request's `X-Request-Id`, or a fresh UUID.
       required: true
@@ -1107,7 +1156,7 @@ components:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
     BadRequest:
-      description: Malformed request (type `malformed-request`) — JSON that does not parse, a broken multipart body, an interrupted upload, an unusable `Last-Event-ID`, a query string that does not parse (a repeated parameter).
+      description: Malformed request (type `malformed-request`) — JSON that does not parse, a broken multipart body, an interrupted upload, an unusable `Last-Event-ID`, a query string that does not parse (a repeated parameter), an `Idempotency-Key` that is empty, longer than 255 characters, not visible ASCII or sent twice (`field` is `Idempotency-Key`).
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
@@ -1160,7 +1209,8 @@ components:
         The resource is not in a state that allows this: `cloud-in-use` (a queued or running
         job uses the cloud), `job-finished` (cancel after the end), `job-not-finished`
         (delete, or download an artifact, before the end), `init-job-not-finished`
-        (`init_job_id` names a job that has not succeeded).
+        (`init_job_id` names a job that has not succeeded), `idempotency-key-in-use` (a
+        request with this `Idempotency-Key` is still in progress; retry once it is answered).
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
@@ -1177,6 +1227,7 @@ components:
                       - https://cssm.dev/problems/job-finished
                       - https://cssm.dev/problems/job-not-finished
                       - https://cssm.dev/problems/init-job-not-finished
+                      - https://cssm.dev/problems/idempotency-key-in-use
           example: {type: 'https://cssm.dev/problems/job-finished', title: Conflict, status: 409, detail: job 0193b5c3-01d2-7f00-8c1b-2b9e3c4d5e6f is already succeeded}
     PayloadTooLarge:
       description: An upload over `max_upload_bytes`, or a JSON job body or one-shot `params` field over 1 MiB (type `too-large`; `limit` names which).
@@ -1229,7 +1280,9 @@ components:
         `max_frequency` and `max_epochs`); a cloud that cannot be read (type
         `unreadable-cloud/<reader kind>`, e.g. `unreadable-cloud/truncated`,
         `unreadable-cloud/too_few_distinct_points`, `unreadable-cloud/empty`); a cloud with
-        more than `max_points` points (type `too-many-points`, `limit: max_points`).
+        more than `max_points` points (type `too-many-points`, `limit: max_points`); an
+        `Idempotency-Key` used before for another request or the other endpoint (type
+        `idempotency-key-mismatch`, `field: Idempotency-Key`).
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
@@ -1242,7 +1295,7 @@ components:
                   status: {const: 422}
                   type:
                     anyOf:
-                      - enum: ['https://cssm.dev/problems/invalid-parameter', 'https://cssm.dev/problems/too-many-points']
+                      - enum: ['https://cssm.dev/problems/invalid-parameter', 'https://cssm.dev/problems/too-many-points', 'https://cssm.dev/problems/idempotency-key-mismatch']
                       - pattern: '^https://cssm\.dev/problems/unreadable-cloud/[a-z_]+$'
                   limit: {enum: [max_frequency, max_epochs, max_points]}
           example: {type: 'https://cssm.dev/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}

@@ -303,6 +303,7 @@ async fn cors_preflight_needs_no_key_and_lists_what_a_front_end_needs() {
         "content-type",
         "last-event-id",
         "if-none-match",
+        "idempotency-key",
     ] {
         assert!(allowed.contains(name), "{allowed}");
     }
@@ -328,6 +329,7 @@ async fn cors_preflight_needs_no_key_and_lists_what_a_front_end_needs() {
         "retry-after",
         "content-disposition",
         "x-request-id",
+        "idempotent-replayed",
     ] {
         assert!(exposed.contains(name), "{exposed}");
     }

@@ -17,10 +17,6 @@ use tokio::net::TcpStream;
 /// Longest a raw exchange may take before the test fails (the server hangs).
 const GUARD: Duration = Duration::from_secs(60);
 
-fn addr(s: &Server) -> String {
-    s.base.trim_start_matches("http://").to_string()
-}
-
 /// Writes `data` (ignoring a peer that closes early), optionally half-closes, and reads
 /// until the server closes the connection.
 async fn exchange(s: &Server, data: &[u8], half_close: bool) -> Vec<u8> {
@@ -42,45 +38,6 @@ async fn exchange(s: &Server, data: &[u8], half_close: bool) -> Vec<u8> {
     .await;
     assert!(read.is_ok(), "the server neither answered nor closed");
     out
-}
-
-/// One raw HTTP response: status, headers (lower-case names), body.
-type RawResponse = (u16, Vec<(String, String)>, Vec<u8>);
-
-/// The responses in `raw`, in order.
-fn responses(raw: &[u8]) -> Vec<RawResponse> {
-    let mut out = Vec::new();
-    let mut rest = raw;
-    while let Some(end) = rest.windows(4).position(|w| w == b"\r\n\r\n") {
-        let head = String::from_utf8_lossy(&rest[..end]).into_owned();
-        let mut lines = head.split("\r\n");
-        let status: u16 = lines
-            .next()
-            .unwrap()
-            .split(' ')
-            .nth(1)
-            .unwrap()
-            .parse()
-            .unwrap();
-        let headers: Vec<(String, String)> = lines
-            .filter_map(|l| l.split_once(':'))
-            .map(|(n, v)| (n.trim().to_ascii_lowercase(), v.trim().to_string()))
-            .collect();
-        let len: usize = headers
-            .iter()
-            .find(|(n, _)| n == "content-length")
-            .map(|(_, v)| v.parse().unwrap())
-            .unwrap_or(0);
-        let body_at = end + 4;
-        let body = rest[body_at..(body_at + len).min(rest.len())].to_vec();
-        out.push((status, headers, body));
-        rest = &rest[(body_at + len).min(rest.len())..];
-    }
-    out
-}
-
-fn header_of<'a>(h: &'a [(String, String)], name: &str) -> Option<&'a str> {
-    h.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
 }
 
 /// A raw response that is a problem+json with this status; returns its body.

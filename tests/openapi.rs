@@ -24,6 +24,7 @@ use futures_util::StreamExt;
 use reqwest::header::{self, HeaderMap};
 use reqwest::{Client, Method, RequestBuilder, StatusCode};
 use serde_json::{json, Value};
+use tokio::io::AsyncWriteExt;
 
 use common::{Server, IGEA};
 
@@ -1076,6 +1077,116 @@ async fn the_running_server_matches_openapi_yaml() {
         assert_eq!(got.json()["field"], field);
     }
 
+    // ---- idempotency keys
+    let key = "Idempotency-Key";
+    let keyed = json!({"cloud_id": cloud, "frequency": 2, "epochs": 1, "refine_iterations": 0});
+    let first = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            202,
+            post_jobs().header(key, "openapi-job").json(&keyed),
+        )
+        .await;
+    let again = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            202,
+            post_jobs().header(key, "openapi-job").json(&keyed),
+        )
+        .await;
+    assert_eq!(again.body, first.body, "a replay is the first answer");
+    assert_eq!(again.header("idempotent-replayed"), "true");
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            422,
+            post_jobs()
+                .header(key, "openapi-job")
+                .json(&json!({"cloud_id": cloud, "frequency": 3, "epochs": 1})),
+        )
+        .await;
+    assert_eq!(
+        got.json()["type"],
+        "https://cssm.dev/problems/idempotency-key-mismatch"
+    );
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            400,
+            post_jobs().header(key, "two words").json(&keyed),
+        )
+        .await;
+    assert_eq!(got.json()["field"], "Idempotency-Key");
+    // An upload in progress holds its key (the server asks for the body only after it has
+    // claimed it): another request with the key meanwhile is 409.
+    let upload = common::cloud_xyz(700, 77);
+    let mut conn = tokio::net::TcpStream::connect(common::addr(&s))
+        .await
+        .unwrap();
+    let head = format!(
+        "POST /v1/clouds HTTP/1.1\r\nHost: x\r\nContent-Type: application/octet-stream\r\n\
+         Content-Length: {}\r\n{key}: openapi-upload\r\nExpect: 100-continue\r\n\r\n",
+        upload.len()
+    );
+    conn.write_all(head.as_bytes()).await.unwrap();
+    assert_eq!(common::read_response(&mut conn).await.0, 100);
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            409,
+            post_clouds()
+                .header(key, "openapi-upload")
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(upload.clone()),
+        )
+        .await;
+    assert_eq!(
+        got.json()["type"],
+        "https://cssm.dev/problems/idempotency-key-in-use"
+    );
+    conn.write_all(&upload).await.unwrap();
+    let stored = common::read_response(&mut conn).await;
+    assert_eq!(stored.0, 201, "{}", String::from_utf8_lossy(&stored.2));
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            201,
+            post_clouds()
+                .header(key, "openapi-upload")
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(upload.clone()),
+        )
+        .await;
+    assert_eq!(&got.body[..], &stored.2[..]);
+    assert_eq!(got.header("idempotent-replayed"), "true");
+    k.expect(
+        "/v1/clouds",
+        "post",
+        422,
+        post_clouds()
+            .header(key, "openapi-upload")
+            .header(header::CONTENT_TYPE, "application/octet-stream")
+            .body(xyz_cloud()),
+    )
+    .await;
+    k.expect(
+        "/v1/clouds",
+        "post",
+        400,
+        post_clouds()
+            .header(key, "")
+            .header(header::CONTENT_TYPE, "application/octet-stream")
+            .body(xyz_cloud()),
+    )
+    .await;
+    wait_state(&k, &c, &s, &id_of(&first), &["succeeded"]).await;
+
     // ---- deleting clouds
     k.expect(
         "/v1/clouds/{id}",
@@ -1150,7 +1261,8 @@ async fn the_running_server_matches_openapi_yaml() {
     let got = k
         .expect("/metrics", "get", 200, c.get(s.url("/metrics")))
         .await;
-    assert!(String::from_utf8_lossy(&got.body).contains("cssm_jobs{state=\"succeeded\"} 3"));
+    // job, one_shot, queued_b and the keyed job (once: its replay made none).
+    assert!(String::from_utf8_lossy(&got.body).contains("cssm_jobs{state=\"succeeded\"} 4"));
     drop(s);
 
     // ---- a second server: a small upload limit, shutdown (503) and resumption

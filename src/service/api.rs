@@ -16,7 +16,8 @@ use tokio::io::{AsyncReadExt, AsyncSeekExt};
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::auth::Owner;
-use super::db::{now, JobRow};
+use super::db::{now, JobInsert, JobRow};
+use super::idempotency::{fingerprint_request, Answer, Begin, Endpoint, Fingerprint, Guard};
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, store_cloud, CloudView};
 use super::{AppState, ServeArgs};
@@ -89,15 +90,36 @@ async fn multipart(req: Request, state: &AppState) -> ApiResult<Multipart> {
         .map_err(|e| Problem::bad_request(format!("malformed multipart request: {e}")))
 }
 
-fn created(location: String, status: StatusCode, body: Value) -> Response {
-    let mut resp = (status, Json(body)).into_response();
-    if let Ok(v) = HeaderValue::from_str(&location) {
-        resp.headers_mut().insert(header::LOCATION, v);
+/// Reads the request's `Idempotency-Key` and claims it, or finds its answer; a refusal
+/// (`400`, `409`, `422`) is answered after a bounded drain of the body.
+async fn begin_keyed(
+    state: &AppState,
+    owner: &Owner,
+    req: Request,
+    endpoint: Endpoint,
+) -> ApiResult<(Begin, Request)> {
+    match state
+        .idempotency
+        .begin(owner, req.headers(), endpoint)
+        .await
+    {
+        Ok(b) => Ok((b, req)),
+        Err(p) => {
+            super::limits::drain(req.into_body()).await;
+            Err(p)
+        }
     }
-    resp
 }
 
-/// `POST /v1/clouds`: the body is the file, or a multipart form with a `file` field.
+fn upload_too_large(limit: u64) -> Problem {
+    Problem::too_large(
+        "max_upload_bytes",
+        format!("the upload exceeds the limit of {limit} bytes"),
+    )
+}
+
+/// `POST /v1/clouds`: the body is the file, or a multipart form with a `file` field; with an
+/// `Idempotency-Key`, a retry gets the first answer ([`super::idempotency`]).
 pub async fn upload_cloud(
     State(state): State<AppState>,
     owner: Owner,
@@ -105,18 +127,65 @@ pub async fn upload_cloud(
     req: Request,
 ) -> ApiResult<Response> {
     let format = parse_format(q.format.as_deref())?;
+    let endpoint = Endpoint::Clouds;
+    let (begin, req) = begin_keyed(&state, &owner, req, endpoint).await?;
+    match begin {
+        Begin::Unkeyed => Ok(receive_cloud(&state, &owner, format, req, None)
+            .await?
+            .into_response()),
+        Begin::Answered(recorded) => {
+            let mut limit = state.config.max_upload_bytes;
+            if is_multipart(req.headers()) {
+                limit += JSON_BODY_LIMIT as u64;
+            }
+            let fp = fingerprint_request(endpoint, req, limit, upload_too_large(limit)).await?;
+            recorded.replay(&fp)
+        }
+        Begin::Claimed(guard) => {
+            let mut fp = Fingerprint::of(endpoint, &req);
+            let result = receive_cloud(&state, &owner, format, req, Some(&mut fp)).await;
+            guard.finish(fp.hex(), result).await
+        }
+    }
+}
+
+/// Stores the cloud a request carries. With `fp` (a keyed request) the whole body goes into
+/// the fingerprint (the cloud by the hash the upload computes): a form's parts besides
+/// `file` are read too.
+async fn receive_cloud(
+    state: &AppState,
+    owner: &Owner,
+    format: Option<crate::io::read::Format>,
+    req: Request,
+    mut fp: Option<&mut Fingerprint>,
+) -> ApiResult<Answer> {
     let headers = req.headers().clone();
     let (row, new) = if is_multipart(&headers) {
-        let mut mp = multipart(req, &state).await?;
+        let mut mp = multipart(req, state).await?;
         let mut found = None;
         while let Some(field) = mp
             .next_field()
             .await
             .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
         {
-            if field.name() == Some("file") {
-                found = Some(store_cloud(&state, &owner, field, format).await?);
-                break;
+            let is_file = field.name() == Some("file") && found.is_none();
+            match fp.as_deref_mut() {
+                None if is_file => {
+                    found = Some(store_cloud(state, owner, field, format).await?);
+                    break;
+                }
+                None => {}
+                Some(fp) => {
+                    fp.begin_part(field.name().unwrap_or(""));
+                    if is_file {
+                        let stored = store_cloud(state, owner, field, format).await?;
+                        fp.content_sha256(&stored.0.sha256, stored.0.bytes as u64);
+                        found = Some(stored);
+                    } else {
+                        let limit = state.config.max_upload_bytes + JSON_BODY_LIMIT as u64;
+                        hash_field(field, fp, limit).await?;
+                    }
+                }
             }
         }
         found.ok_or_else(|| Problem::invalid("file", "the multipart form has no `file` field"))?
@@ -132,18 +201,43 @@ pub async fn upload_cloud(
                 "send the file as application/octet-stream or multipart/form-data, not {ct:?}"
             )));
         }
-        store_cloud(&state, &owner, req.into_body().into_data_stream(), format).await?
+        let stored = store_cloud(state, owner, req.into_body().into_data_stream(), format).await?;
+        if let Some(fp) = fp {
+            // The upload's own SHA-256 of the body: the fingerprint needs no second pass.
+            fp.content_sha256(&stored.0.sha256, stored.0.bytes as u64);
+        }
+        stored
     };
     let status = if new {
         StatusCode::CREATED
     } else {
         StatusCode::OK
     };
-    Ok(created(
-        format!("/v1/clouds/{}", row.id),
+    Ok(Answer::json(
         status,
-        json!(CloudView::from(&row)),
+        format!("/v1/clouds/{}", row.id),
+        &json!(CloudView::from(&row)),
     ))
+}
+
+/// Feeds a form field that is not stored to the fingerprint, held to `limit` bytes of the
+/// whole request.
+async fn hash_field(
+    mut field: axum::extract::multipart::Field<'_>,
+    fp: &mut Fingerprint,
+    limit: u64,
+) -> ApiResult<()> {
+    while let Some(chunk) = field
+        .chunk()
+        .await
+        .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
+    {
+        fp.update(&chunk);
+        if fp.bytes > limit {
+            return Err(upload_too_large(limit));
+        }
+    }
+    Ok(())
 }
 
 pub async fn get_cloud(
@@ -297,16 +391,22 @@ fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
 
 /// The job resource as the API shows it.
 async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
+    let artifacts = state.jobs.db.artifacts(&j.id).await?;
+    Ok(job_json(j, &artifacts))
+}
+
+/// The job resource of a row and its artifact rows.
+fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
     let parse = |s: &Option<String>| {
         s.as_deref()
             .and_then(|t| serde_json::from_str::<Value>(t).ok())
             .unwrap_or(Value::Null)
     };
     let mut artifacts = serde_json::Map::new();
-    for a in state.jobs.db.artifacts(&j.id).await? {
+    for a in artifact_rows {
         artifacts.insert(a.name.clone(), json!({"url": format!("/v1/jobs/{}/{}", j.id, a.name), "bytes": a.bytes, "sha256": a.sha256, "content_type": a.content_type}));
     }
-    Ok(json!({
+    json!({
         "id": j.id,
         "state": j.state,
         "cloud_id": j.cloud_id,
@@ -326,10 +426,20 @@ async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
             "events": format!("/v1/jobs/{}/events", j.id),
             "cancel": format!("/v1/jobs/{}/cancel", j.id),
         },
-    }))
+    })
 }
 
-async fn create_job_from(state: &AppState, owner: &Owner, req: JobRequest) -> ApiResult<Response> {
+/// A keyed request's guard and fingerprint, for the job's transaction to record its answer.
+type KeyedJob<'a> = Option<(&'a Guard, String)>;
+
+/// Checks a job request and queues the job; the answer is the job as queued. With `key`, the
+/// answer is recorded under the idempotency key in the job's own transaction.
+async fn create_job_from(
+    state: &AppState,
+    owner: &Owner,
+    req: JobRequest,
+    key: KeyedJob<'_>,
+) -> ApiResult<Answer> {
     if state.is_shutting_down() {
         return Err(Problem::unavailable("the server is shutting down"));
     }
@@ -385,58 +495,123 @@ async fn create_job_from(state: &AppState, owner: &Owner, req: JobRequest) -> Ap
         finished_at: None,
         version: 0,
     };
-    if !state
+    // The answer is the job as it is inserted (queued, no artifacts), so that it can be
+    // recorded in the same transaction.
+    let answer = Answer::json(
+        StatusCode::ACCEPTED,
+        format!("/v1/jobs/{}", row.id),
+        &job_json(&row, &[]),
+    );
+    let headers = answer.headers_json();
+    let key_answer = key
+        .as_ref()
+        .map(|(guard, fp)| guard.key_answer(fp, &answer, &headers));
+    match state
         .jobs
         .db
         .insert_job(
             &row,
             state.config.queue_capacity,
             &json!({"state": "queued"}).to_string(),
+            key_answer.as_ref(),
         )
         .await?
     {
-        return Err(Problem::queue_full(5));
+        JobInsert::Inserted => {}
+        JobInsert::QueueFull => return Err(Problem::queue_full(5)),
+        JobInsert::KeyLost => {
+            return Err(Problem::conflict(
+                "idempotency-key-in-use",
+                "another request with this Idempotency-Key took it over; no job was created",
+            )
+            .with_field("Idempotency-Key"))
+        }
+    }
+    if let Some((guard, _)) = key {
+        guard.mark_recorded();
     }
     state.jobs.poke();
-    let stored = state
-        .jobs
-        .db
-        .job(&row.id)
-        .await?
-        .ok_or_else(|| Problem::internal("job vanished"))?;
-    Ok(created(
-        format!("/v1/jobs/{}", row.id),
-        StatusCode::ACCEPTED,
-        job_view(state, &stored).await?,
-    ))
+    Ok(answer)
 }
 
-/// `POST /v1/jobs`: JSON parameters, or multipart with a `file` and a `params` part.
+/// `POST /v1/jobs`: JSON parameters, or multipart with a `file` and a `params` part; with an
+/// `Idempotency-Key`, a retry gets the first answer and never a second job
+/// ([`super::idempotency`]).
 pub async fn create_job(
     State(state): State<AppState>,
     owner: Owner,
     Query(q): Query<FormatQuery>,
     req: Request,
 ) -> ApiResult<Response> {
+    let endpoint = Endpoint::Jobs;
+    let (begin, req) = begin_keyed(&state, &owner, req, endpoint).await?;
+    match begin {
+        Begin::Unkeyed => Ok(receive_job(&state, &owner, q, req, None)
+            .await?
+            .into_response()),
+        Begin::Answered(recorded) => {
+            let (limit, over) = if is_multipart(req.headers()) {
+                let limit = state.config.max_upload_bytes + JSON_BODY_LIMIT as u64;
+                (limit, upload_too_large(limit))
+            } else {
+                (JSON_BODY_LIMIT as u64, json_too_large())
+            };
+            let fp = fingerprint_request(endpoint, req, limit, over).await?;
+            recorded.replay(&fp)
+        }
+        Begin::Claimed(guard) => {
+            let mut fp = Fingerprint::of(endpoint, &req);
+            let result = receive_job(&state, &owner, q, req, Some((&guard, &mut fp))).await;
+            guard.finish(fp.hex(), result).await
+        }
+    }
+}
+
+fn json_too_large() -> Problem {
+    Problem::too_large("json_body", "the JSON body exceeds 1 MiB")
+}
+
+/// Reads a job request (JSON, or the one-shot form whose cloud it stores) and queues the
+/// job. With `key`, the whole body goes into the fingerprint (the cloud by the hash the
+/// upload computes), and the job's transaction records the answer under the key.
+async fn receive_job(
+    state: &AppState,
+    owner: &Owner,
+    q: FormatQuery,
+    req: Request,
+    key: Option<(&Guard, &mut Fingerprint)>,
+) -> ApiResult<Answer> {
+    let (guard, mut fp) = match key {
+        Some((g, fp)) => (Some(g), Some(fp)),
+        None => (None, None),
+    };
     let headers = req.headers().clone();
     if is_multipart(&headers) {
         let format = parse_format(q.format.as_deref())?;
-        let mut mp = multipart(req, &state).await?;
+        let mut mp = multipart(req, state).await?;
         let (mut cloud, mut params) = (None, None);
         // Read the whole form first: a form that is wrong must not leave a stored cloud behind
         // whose id the client never learns.
         let read = async {
-            while let Some(field) = mp
+            while let Some(mut field) = mp
                 .next_field()
                 .await
                 .map_err(|e| Problem::bad_request(format!("malformed multipart body: {e}")))?
             {
+                if let (Some(fp), Some(name)) = (fp.as_deref_mut(), field.name()) {
+                    fp.begin_part(name);
+                }
                 match field.name() {
-                    Some("file") => cloud = Some(store_cloud(&state, &owner, field, format).await?),
+                    Some("file") => {
+                        let stored = store_cloud(state, owner, field, format).await?;
+                        if let Some(fp) = fp.as_deref_mut() {
+                            fp.content_sha256(&stored.0.sha256, stored.0.bytes as u64);
+                        }
+                        cloud = Some(stored);
+                    }
                     Some("params") => {
                         // Held to the JSON body's limit: uploads have no body limit, so
                         // `field.bytes()` would buffer whatever the client sends.
-                        let mut field = field;
                         let mut bytes = Vec::new();
                         while let Some(chunk) = field.chunk().await.map_err(|e| {
                             Problem::bad_request(format!("malformed multipart body: {e}"))
@@ -446,6 +621,9 @@ pub async fn create_job(
                                     "json_body",
                                     "the params field exceeds 1 MiB",
                                 ));
+                            }
+                            if let Some(fp) = fp.as_deref_mut() {
+                                fp.update(&chunk);
                             }
                             bytes.extend_from_slice(&chunk);
                         }
@@ -475,13 +653,14 @@ pub async fn create_job(
                 )),
                 (Some((row, _)), mut r) => {
                     r.cloud_id = Some(row.id.clone());
-                    create_job_from(&state, &owner, r).await
+                    let keyed = guard.zip(fp.as_deref().map(Fingerprint::hex));
+                    create_job_from(state, owner, r, keyed).await
                 }
             },
         };
         if outcome.is_err() {
             if let Some((row, true)) = &cloud {
-                let _ = super::upload::delete_cloud(&state, row).await;
+                let _ = super::upload::delete_cloud(state, row).await;
             }
         }
         return outcome;
@@ -494,8 +673,12 @@ pub async fn create_job(
     }
     let bytes = axum::body::to_bytes(req.into_body(), JSON_BODY_LIMIT)
         .await
-        .map_err(|_| Problem::too_large("json_body", "the JSON body exceeds 1 MiB"))?;
-    create_job_from(&state, &owner, parse_job_request(&bytes)?).await
+        .map_err(|_| json_too_large())?;
+    if let Some(fp) = fp.as_deref_mut() {
+        fp.update(&bytes);
+    }
+    let keyed = guard.zip(fp.as_deref().map(Fingerprint::hex));
+    create_job_from(state, owner, parse_job_request(&bytes)?, keyed).await
 }
 
 fn job_etag(j: &JobRow) -> String {

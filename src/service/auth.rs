@@ -161,15 +161,9 @@ fn unauthorized(detail: &str) -> Response {
     resp
 }
 
-/// How much of a refused request's body is read (and dropped) before the `401`, and for how
-/// long: a client that is still sending an upload would otherwise get a broken pipe instead
-/// of the answer. Beyond either, the answer goes out and the connection closes.
-const DRAIN_BYTES: usize = 4 << 20;
-const DRAIN_TIME: std::time::Duration = std::time::Duration::from_secs(5);
-
+/// The `401`, after a bounded drain of the body (see [`super::limits::drain`]).
 async fn refuse(req: Request, detail: &str) -> Response {
-    let body = req.into_body();
-    let _ = tokio::time::timeout(DRAIN_TIME, axum::body::to_bytes(body, DRAIN_BYTES)).await;
+    super::limits::drain(req.into_body()).await;
     unauthorized(detail)
 }
 

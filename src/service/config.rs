@@ -3,6 +3,7 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::time::Duration;
 
 use clap::Args;
 
@@ -70,6 +71,10 @@ pub struct ServeArgs {
     /// Most header fields in a request (`431`).
     #[arg(long, env = "CSSM_MAX_HEADERS", default_value_t = 100)]
     pub max_headers: usize,
+    /// Prune finished jobs (with their events and files) this long after they finished:
+    /// `30m`, `12h`, `7d`, `2w`, or a sum such as `1d12h`. Unset: keep them forever.
+    #[arg(long, env = "CSSM_JOB_RETENTION", value_parser = super::retention::parse_duration)]
+    pub job_retention: Option<Duration>,
 }
 
 /// A setting that must never be printed: its `Debug` is `[redacted]`.
@@ -121,6 +126,7 @@ impl Default for ServeArgs {
             max_uri_bytes: 8192,
             max_header_bytes: 32768,
             max_headers: 100,
+            job_retention: None,
         }
     }
 }

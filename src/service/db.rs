@@ -1,5 +1,5 @@
 //! The SQLite database (through sqlx; schema in `migrations/`): clouds, jobs, their events
-//! and artifacts. All SQL of the service lives here.
+//! and artifacts, idempotency keys. All SQL of the service lives here.
 //!
 //! Durability: WAL journal with `synchronous = FULL`, so a transaction that returned is on
 //! disk; the HTTP layer answers only after its transaction returned.
@@ -78,6 +78,56 @@ pub struct ArtifactRow {
     pub sha256: String,
     pub bytes: i64,
     pub content_type: String,
+}
+
+/// What [`Db::insert_job`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobInsert {
+    Inserted,
+    /// `capacity` jobs are queued already: nothing inserted.
+    QueueFull,
+    /// The request no longer holds its idempotency key: nothing inserted.
+    KeyLost,
+}
+
+/// A row of `idempotency_keys` (see `migrations/0003_idempotency_keys.sql`).
+#[derive(Debug, Clone, FromRow)]
+pub struct KeyRow {
+    pub owner: String,
+    pub key: String,
+    pub endpoint: String,
+    pub state: String,
+    pub holder: String,
+    pub process: String,
+    pub created_at: i64,
+    pub fingerprint: Option<String>,
+    pub status: Option<i64>,
+    pub headers: Option<String>,
+    pub body: Option<Vec<u8>>,
+}
+
+/// A request's claim of an idempotency key.
+#[derive(Debug, Clone, Copy)]
+pub struct KeyClaim<'a> {
+    pub owner: &'a str,
+    pub key: &'a str,
+    pub endpoint: &'a str,
+    pub holder: &'a str,
+    pub process: &'a str,
+    pub created_at: i64,
+}
+
+/// The answer recorded under an idempotency key by the request that holds it.
+#[derive(Debug, Clone, Copy)]
+pub struct KeyAnswer<'a> {
+    pub owner: &'a str,
+    pub key: &'a str,
+    pub holder: &'a str,
+    pub fingerprint: &'a str,
+    pub status: i64,
+    /// JSON `[[name, value], …]`.
+    pub headers: &'a str,
+    pub body: &'a [u8],
 }
 
 impl Db {
@@ -218,19 +268,28 @@ impl Db {
     }
 
     /// Inserts a queued job with its first `state` event, unless `capacity` jobs are already
-    /// queued (`Ok(false)`). One transaction, so the check and the insert cannot race.
+    /// queued. One transaction, so the check and the insert cannot race. With `key`, the
+    /// answer is recorded under its idempotency key in the same transaction, so that a job
+    /// exists exactly when its key's answer does; if the request no longer holds the key
+    /// (another request took it over), nothing is inserted.
     pub async fn insert_job(
         &self,
         row: &JobRow,
         capacity: usize,
         first_event: &str,
-    ) -> Result<bool, sqlx::Error> {
+        key: Option<&KeyAnswer<'_>>,
+    ) -> Result<JobInsert, sqlx::Error> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let (queued,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE state = 'queued'")
             .fetch_one(&mut *tx)
             .await?;
         if queued as usize >= capacity {
-            return Ok(false);
+            return Ok(JobInsert::QueueFull);
+        }
+        if let Some(answer) = key {
+            if !put_key_answer(&mut *tx, answer).await? {
+                return Ok(JobInsert::KeyLost);
+            }
         }
         sqlx::query(
             "INSERT INTO jobs (id, owner, seq, cloud_id, init_job_id, request, params, state, created_at) \
@@ -251,7 +310,7 @@ impl Db {
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;
-        Ok(true)
+        Ok(JobInsert::Inserted)
     }
 
     /// The owner's jobs, newest first; `before` is the `seq` cursor of the previous page.
@@ -352,6 +411,123 @@ impl Db {
         .execute(&self.pool)
         .await?;
         Ok(done.rows_affected() == 1)
+    }
+
+    /// Deletes up to `limit` finished jobs that finished before `before` (RFC 3339), with
+    /// their events and artifact rows, in one statement (one transaction); returns their ids.
+    /// A succeeded job whose weights a queued or running job starts from (`init_job_id`)
+    /// stays until that job has finished.
+    pub async fn prune_finished_jobs(
+        &self,
+        before: &str,
+        limit: i64,
+    ) -> Result<Vec<String>, sqlx::Error> {
+        let rows: Vec<(String,)> = sqlx::query_as(
+            "DELETE FROM jobs WHERE id IN ( \
+                 SELECT id FROM jobs AS j \
+                 WHERE j.state IN ('succeeded', 'failed', 'cancelled') \
+                   AND julianday(COALESCE(j.finished_at, j.created_at)) < julianday(?1) \
+                   AND NOT EXISTS (SELECT 1 FROM jobs AS n WHERE n.init_job_id = j.id AND n.state IN ('queued', 'running')) \
+                 ORDER BY j.seq LIMIT ?2) \
+             RETURNING id",
+        )
+        .bind(before)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|r| r.0).collect())
+    }
+
+    // ---- idempotency keys (see super::idempotency) ----
+
+    /// Claims a key that no row holds yet; `false` when one does.
+    pub async fn claim_key(&self, c: &KeyClaim<'_>) -> Result<bool, sqlx::Error> {
+        let done = sqlx::query(
+            "INSERT INTO idempotency_keys (owner, key, endpoint, state, holder, process, created_at) \
+             VALUES (?, ?, ?, 'in_progress', ?, ?, ?) ON CONFLICT (owner, key) DO NOTHING",
+        )
+        .bind(c.owner)
+        .bind(c.key)
+        .bind(c.endpoint)
+        .bind(c.holder)
+        .bind(c.process)
+        .bind(c.created_at)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    pub async fn idempotency_key(
+        &self,
+        owner: &str,
+        key: &str,
+    ) -> Result<Option<KeyRow>, sqlx::Error> {
+        sqlx::query_as("SELECT * FROM idempotency_keys WHERE owner = ? AND key = ?")
+            .bind(owner)
+            .bind(key)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// Claims a key whose row is abandoned or expired, if that row still has the holder
+    /// `old_holder` (so that of two requests taking it over, one wins).
+    pub async fn reclaim_key(
+        &self,
+        c: &KeyClaim<'_>,
+        old_holder: &str,
+    ) -> Result<bool, sqlx::Error> {
+        let done = sqlx::query(
+            "UPDATE idempotency_keys SET endpoint = ?, state = 'in_progress', holder = ?, process = ?, created_at = ?, \
+             fingerprint = NULL, status = NULL, headers = NULL, body = NULL \
+             WHERE owner = ? AND key = ? AND holder = ?",
+        )
+        .bind(c.endpoint)
+        .bind(c.holder)
+        .bind(c.process)
+        .bind(c.created_at)
+        .bind(c.owner)
+        .bind(c.key)
+        .bind(old_holder)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Records the answer under a key the request holds; `false` when it no longer does.
+    pub async fn record_key(&self, answer: &KeyAnswer<'_>) -> Result<bool, sqlx::Error> {
+        put_key_answer(&self.pool, answer).await
+    }
+
+    /// Gives up a key the request holds and has not answered under.
+    pub async fn release_key(
+        &self,
+        owner: &str,
+        key: &str,
+        holder: &str,
+    ) -> Result<(), sqlx::Error> {
+        sqlx::query(
+            "DELETE FROM idempotency_keys WHERE owner = ? AND key = ? AND holder = ? AND state = 'in_progress'",
+        )
+        .bind(owner)
+        .bind(key)
+        .bind(holder)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Deletes up to `limit` keys claimed at or before `before` (unix seconds); returns how
+    /// many.
+    pub async fn prune_keys(&self, before: i64, limit: i64) -> Result<u64, sqlx::Error> {
+        let done = sqlx::query(
+            "DELETE FROM idempotency_keys WHERE rowid IN \
+             (SELECT rowid FROM idempotency_keys WHERE created_at <= ? ORDER BY created_at LIMIT ?)",
+        )
+        .bind(before)
+        .bind(limit)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected())
     }
 
     // ---- events ----
@@ -498,6 +674,28 @@ impl Db {
         }
         Ok((shas.into_iter().map(|r| r.0).collect(), jobs))
     }
+}
+
+/// The one statement that records an answer under an idempotency key, on the pool or inside
+/// a transaction; `false` when the request no longer holds the key.
+async fn put_key_answer<'e>(
+    db: impl sqlx::SqliteExecutor<'e>,
+    a: &KeyAnswer<'_>,
+) -> Result<bool, sqlx::Error> {
+    let done = sqlx::query(
+        "UPDATE idempotency_keys SET state = 'done', fingerprint = ?, status = ?, headers = ?, body = ? \
+         WHERE owner = ? AND key = ? AND holder = ? AND state = 'in_progress'",
+    )
+    .bind(a.fingerprint)
+    .bind(a.status)
+    .bind(a.headers)
+    .bind(a.body)
+    .bind(a.owner)
+    .bind(a.key)
+    .bind(a.holder)
+    .execute(db)
+    .await?;
+    Ok(done.rows_affected() == 1)
 }
 
 /// The one statement that stores an artifact row, on the pool or inside a transaction.

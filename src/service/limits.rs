@@ -212,3 +212,16 @@ pub async fn upload_slot(State(state): State<AppState>, req: Request, next: Next
     };
     next.run(req).await
 }
+
+/// How much of a refused request's body [`drain`] reads (and drops) before the answer, and
+/// for how long.
+const DRAIN_BYTES: usize = 4 << 20;
+const DRAIN_TIME: Duration = Duration::from_secs(5);
+
+/// Reads and drops up to 4 MiB of a refused request's body, for at most 5 s, before its
+/// answer (a `401`, an idempotency-key refusal): a client that is still sending an upload
+/// would otherwise get a broken pipe instead of the answer. Beyond either bound the answer
+/// goes out and the connection closes.
+pub async fn drain(body: Body) {
+    let _ = tokio::time::timeout(DRAIN_TIME, axum::body::to_bytes(body, DRAIN_BYTES)).await;
+}

@@ -4,7 +4,9 @@
 //! problem+json ([`problem`]).
 //!
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
-//! the database and on disk before the answer is sent; a job left running by a crash resumes
+//! the database and on disk before the answer is sent; a request retried with the same
+//! `Idempotency-Key` gets the first answer, never a second job ([`idempotency`]); finished
+//! jobs older than `--job-retention` are pruned ([`retention`]); a job left running by a crash resumes
 //! from its last epoch checkpoint at the next start; SIGTERM/SIGINT stop accepting requests,
 //! send running jobs back to the queue with their checkpoints, and exit 0.
 
@@ -18,9 +20,11 @@ pub mod config;
 pub mod db;
 pub mod http;
 pub mod hub;
+pub mod idempotency;
 pub mod jobs;
 pub mod limits;
 pub mod problem;
+pub mod retention;
 pub mod store;
 pub mod upload;
 
@@ -54,6 +58,8 @@ pub struct AppState {
     pub keys: Arc<auth::ApiKeys>,
     /// One permit per upload being read (`--max-concurrent-uploads`).
     pub uploads: Arc<Semaphore>,
+    /// `Idempotency-Key`s of `POST /v1/clouds` and `POST /v1/jobs`.
+    pub idempotency: Arc<idempotency::Keys>,
 }
 
 impl AppState {
@@ -141,6 +147,7 @@ fn cors_layer(origins: Option<&str>) -> Option<CorsLayer> {
                 header::CONTENT_TYPE,
                 HeaderName::from_static("last-event-id"),
                 header::IF_NONE_MATCH,
+                idempotency::KEY_HEADER,
             ])
             .expose_headers([
                 header::ETAG,
@@ -148,6 +155,7 @@ fn cors_layer(origins: Option<&str>) -> Option<CorsLayer> {
                 header::RETRY_AFTER,
                 header::CONTENT_DISPOSITION,
                 REQUEST_ID,
+                idempotency::REPLAYED_HEADER,
             ])
             .max_age(Duration::from_secs(600)),
     )
@@ -223,7 +231,18 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
     let db = db::Db::open(&store.database_path()).await?;
     let interval = Duration::from_secs_f64(args.progress_interval_s.clamp(0.05, 1.0));
+    // A request holds its key at most for its body's time-out and its processing after.
+    let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);
+    let idempotency = Arc::new(idempotency::Keys::new(db.clone(), stale));
     let jobs = jobs::Jobs::start(db, store, args.workers, interval).await?;
+    idempotency.clone().spawn_pruner();
+    if let Some(keep) = args.job_retention {
+        tracing::info!(
+            retention_s = keep.as_secs(),
+            "finished jobs are pruned after the retention"
+        );
+        retention::spawn(jobs.clone(), keep);
+    }
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
     let shutting_down = Arc::new(AtomicBool::new(false));
     let state = AppState {
@@ -233,6 +252,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         shutting_down: shutting_down.clone(),
         keys: Arc::new(keys),
         uploads: Arc::new(Semaphore::new(args.max_concurrent_uploads)),
+        idempotency,
     };
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await

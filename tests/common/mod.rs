@@ -405,3 +405,78 @@ pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String
     drop(db);
     (problems, glbs)
 }
+
+// ---------------------------------------------------------------- raw sockets
+
+/// The server's `host:port`, for raw connections.
+pub fn addr(s: &Server) -> String {
+    s.base.trim_start_matches("http://").to_string()
+}
+
+/// One raw HTTP response: status, headers (lower-case names), body.
+pub type RawResponse = (u16, Vec<(String, String)>, Vec<u8>);
+
+/// The responses in `raw`, in order.
+pub fn responses(raw: &[u8]) -> Vec<RawResponse> {
+    let mut out = Vec::new();
+    let mut rest = raw;
+    while let Some(end) = rest.windows(4).position(|w| w == b"\r\n\r\n") {
+        let head = String::from_utf8_lossy(&rest[..end]).into_owned();
+        let mut lines = head.split("\r\n");
+        let status: u16 = lines
+            .next()
+            .unwrap()
+            .split(' ')
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap();
+        let headers: Vec<(String, String)> = lines
+            .filter_map(|l| l.split_once(':'))
+            .map(|(n, v)| (n.trim().to_ascii_lowercase(), v.trim().to_string()))
+            .collect();
+        let len: usize = headers
+            .iter()
+            .find(|(n, _)| n == "content-length")
+            .map(|(_, v)| v.parse().unwrap())
+            .unwrap_or(0);
+        let body_at = end + 4;
+        let body = rest[body_at..(body_at + len).min(rest.len())].to_vec();
+        out.push((status, headers, body));
+        rest = &rest[(body_at + len).min(rest.len())..];
+    }
+    out
+}
+
+pub fn header_of<'a>(h: &'a [(String, String)], name: &str) -> Option<&'a str> {
+    h.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
+}
+
+/// Reads one response from a raw connection (its head, then `Content-Length` bytes of
+/// body), failing the test after 60 s.
+pub async fn read_response(conn: &mut tokio::net::TcpStream) -> RawResponse {
+    use tokio::io::AsyncReadExt;
+    let mut got = Vec::new();
+    let read = tokio::time::timeout(Duration::from_secs(60), async {
+        let mut buf = [0u8; 65536];
+        loop {
+            if let Some(end) = got.windows(4).position(|w| w == b"\r\n\r\n") {
+                if let Some(r) = responses(&got).into_iter().next() {
+                    let len = header_of(&r.1, "content-length").map_or(0, |v| v.parse().unwrap());
+                    if got.len() >= end + 4 + len {
+                        return r;
+                    }
+                }
+            }
+            let n = conn.read(&mut buf).await.unwrap();
+            assert!(
+                n > 0,
+                "the server closed the connection mid-response: {:?}",
+                String::from_utf8_lossy(&got)
+            );
+            got.extend_from_slice(&buf[..n]);
+        }
+    })
+    .await;
+    read.expect("a response within 60 s")
+}
