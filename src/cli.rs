@@ -233,28 +233,12 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
     let (surface, in_format) = read::read_surface_path(&args.input)
         .with_context(|| format!("cannot read {}", args.input.display()))?;
     // A mesh is sampled by area (its vertices sit where its detail is); a cloud stays.
-    let (points, input_mesh) = if surface.triangles.is_empty() {
-        read::validate_cloud(&surface.points)
+    if args.sample_points == 0 {
+        bail!("--sample-points must be at least 1");
+    }
+    let (points, input_mesh) =
+        crate::io::sample::training_points(surface, args.sample_points, args.sample_seed)
             .with_context(|| format!("cannot read {}", args.input.display()))?;
-        (surface.points, None)
-    } else {
-        if args.sample_points == 0 {
-            bail!("--sample-points must be at least 1");
-        }
-        let samples = crate::io::sample::sample_surface(
-            &surface.points,
-            &surface.triangles,
-            args.sample_points,
-            args.sample_seed,
-        );
-        read::validate_cloud(&samples).with_context(|| {
-            format!(
-                "{} has faces but no surface to sample",
-                args.input.display()
-            )
-        })?;
-        (samples, Some(surface))
-    };
     let start = match &args.init {
         None => Start::Sphere,
         Some(p) => {
@@ -360,15 +344,9 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         points: points.len(),
         bbox_min: lo.to_array(),
         bbox_max: hi.to_array(),
-        mesh: input_mesh.as_ref().map(|m| {
-            serde_json::json!({
-                "faces": m.triangles.len(),
-                "vertices": m.points.len(),
-                "area": crate::io::sample::surface_area(&m.points, &m.triangles),
-                "sample_points": args.sample_points,
-                "seed": args.sample_seed,
-            })
-        }),
+        mesh: input_mesh
+            .as_ref()
+            .map(|m| crate::io::sample::mesh_summary(m, args.sample_points, args.sample_seed)),
         surface_fit: input_mesh.as_ref().map(|m| {
             crate::engine::measures::surface_fit(
                 &rec.vertices,

@@ -105,14 +105,7 @@ async fn finished_jobs_older_than_the_retention_are_pruned_with_their_files() {
             "{path}"
         );
     }
-    let list: Value = c
-        .get(s.url("/v1/jobs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let list: Value = get_json(&c, &s, "/v1/jobs").await;
     let ids: Vec<&str> = list["items"]
         .as_array()
         .unwrap()

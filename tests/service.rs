@@ -133,14 +133,7 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
         assert_eq!(r.status(), StatusCode::OK, "{name}");
         assert_eq!(r.headers()[header::CONTENT_TYPE], ct, "{name}");
     }
-    let report: Value = c
-        .get(s.url(&format!("/v1/jobs/{id}/report.json")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let report: Value = get_json(&c, &s, &format!("/v1/jobs/{id}/report.json")).await;
     for key in [
         "params",
         "paper",
@@ -284,14 +277,7 @@ async fn cancel_queue_full_and_pagination() {
     assert!(h.get(header::RETRY_AFTER).is_some());
 
     // Newest first, two per page.
-    let p1: Value = c
-        .get(s.url("/v1/jobs?limit=2"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let p1: Value = get_json(&c, &s, "/v1/jobs?limit=2").await;
     let ids: Vec<&str> = p1["items"]
         .as_array()
         .unwrap()
@@ -300,24 +286,10 @@ async fn cancel_queue_full_and_pagination() {
         .collect();
     assert_eq!(ids, [d.as_str(), b.as_str()]);
     let cursor = p1["next_cursor"].as_str().unwrap();
-    let p2: Value = c
-        .get(s.url(&format!("/v1/jobs?limit=2&cursor={cursor}")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let p2: Value = get_json(&c, &s, &format!("/v1/jobs?limit=2&cursor={cursor}")).await;
     assert_eq!(p2["items"][0]["id"], a.as_str());
     assert!(p2["next_cursor"].is_null());
-    let queued: Value = c
-        .get(s.url("/v1/jobs?state=queued"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let queued: Value = get_json(&c, &s, "/v1/jobs?state=queued").await;
     assert_eq!(queued["items"].as_array().unwrap().len(), 2);
 
     // Cancel a queued job (at once) and the running one (at its next check).
@@ -584,14 +556,7 @@ async fn sigterm_stops_cleanly_and_the_running_job_resumes_after_restart() {
     let status = s.terminate();
     assert!(status.success(), "exit status {status}");
     let s = Server::start(&s.data, &[]);
-    let j: Value = c
-        .get(s.url(&format!("/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let j: Value = get_json(&c, &s, &format!("/v1/jobs/{id}")).await;
     assert!(
         matches!(
             j["state"].as_str().unwrap(),
@@ -751,14 +716,7 @@ async fn a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its
         );
         assert!(m <= p && p <= x && x < 0.1, "{side}: {fit}");
     }
-    let report: Value = c
-        .get(s.url(&format!("/v1/jobs/{id}/report.json")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let report: Value = get_json(&c, &s, &format!("/v1/jobs/{id}/report.json")).await;
     assert_eq!(&report["input"]["surface_fit"], fit);
     assert_eq!(report["input"]["mesh"]["faces"], f.len());
     assert_valid_glb(&c, &s, &id, dir.path(), "spot.glb").await;

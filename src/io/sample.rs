@@ -9,8 +9,61 @@ use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::read::{validate_cloud, MeshData, ReadError};
+
 /// The samples of an upload with faces when the request names no count.
 pub const DEFAULT_SAMPLE_POINTS: usize = 50_000;
+
+/// Why a file gives no points to train on.
+#[derive(Debug)]
+pub enum InputError {
+    /// The points (a cloud's own, or a mesh's samples) fail [`validate_cloud`].
+    Invalid(ReadError),
+    /// The file has faces, all of them degenerate.
+    NoArea,
+}
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            InputError::Invalid(e) => e.fmt(f),
+            InputError::NoArea => f.write_str("the mesh's faces have no area to sample"),
+        }
+    }
+}
+
+impl std::error::Error for InputError {}
+
+/// The points a reconstruction of a file trains on: a file without faces is its own points;
+/// a file with faces gives `n` samples of its surface by area with `seed`, and the mesh is
+/// kept (the result is measured against it). Either way the points are validated.
+pub fn training_points(
+    surface: MeshData,
+    n: usize,
+    seed: u64,
+) -> Result<(Vec<DVec3>, Option<MeshData>), InputError> {
+    if surface.triangles.is_empty() {
+        validate_cloud(&surface.points).map_err(InputError::Invalid)?;
+        return Ok((surface.points, None));
+    }
+    let samples = sample_surface(&surface.points, &surface.triangles, n, seed);
+    if samples.is_empty() {
+        return Err(InputError::NoArea);
+    }
+    validate_cloud(&samples).map_err(InputError::Invalid)?;
+    Ok((samples, Some(surface)))
+}
+
+/// What a mesh input records: its faces, vertices and area, and how it was sampled.
+pub fn mesh_summary(mesh: &MeshData, n: usize, seed: u64) -> serde_json::Value {
+    serde_json::json!({
+        "faces": mesh.triangles.len(),
+        "vertices": mesh.points.len(),
+        "area": surface_area(&mesh.points, &mesh.triangles),
+        "sample_points": n,
+        "seed": seed,
+    })
+}
 
 /// The total area of the triangles.
 pub fn surface_area(points: &[DVec3], triangles: &[[u32; 3]]) -> f64 {

@@ -862,11 +862,7 @@ fn cloud_points(
         .ok_or("no sample_points on record")? as usize;
     let seed = m["seed"].as_u64().ok_or("no seed on record")?;
     let (surface, _) = read::read_surface(bytes, None).map_err(|e| e.to_string())?;
-    let samples = crate::io::sample::sample_surface(&surface.points, &surface.triangles, n, seed);
-    if samples.is_empty() {
-        return Err("the mesh has no area to sample".into());
-    }
-    Ok((samples, Some(surface)))
+    crate::io::sample::training_points(surface, n, seed).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

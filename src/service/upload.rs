@@ -14,7 +14,7 @@ use super::db::{now, CloudRow};
 use super::problem::{ApiResult, Problem};
 use super::AppState;
 use crate::io::read::{self, Format};
-use crate::io::sample::{sample_surface, surface_area, DEFAULT_SAMPLE_POINTS};
+use crate::io::sample::{mesh_summary, training_points, InputError, DEFAULT_SAMPLE_POINTS};
 
 /// The cloud resource as the API shows it.
 #[derive(Debug, Serialize)]
@@ -193,41 +193,24 @@ where
         let bytes = std::fs::read(tmp.path())?;
         let (surface, fmt) =
             read::read_surface(&bytes, format).map_err(|e| Problem::unreadable_cloud(&e))?;
-        let (points, key, mesh, lo, hi) = if surface.triangles.is_empty() {
-            read::validate_cloud(&surface.points).map_err(|e| Problem::unreadable_cloud(&e))?;
-            let (lo, hi) = crate::engine::measures::bbox(&surface.points);
-            (surface.points.len(), file_sha, None, lo, hi)
-        } else {
-            let samples = sample_surface(
-                &surface.points,
-                &surface.triangles,
-                sampling.points,
-                sampling.seed,
-            );
-            if samples.is_empty() {
-                return Err(Problem::new(
+        let (samples, mesh) =
+            training_points(surface, sampling.points, sampling.seed).map_err(|e| match e {
+                InputError::Invalid(e) => Problem::unreadable_cloud(&e),
+                InputError::NoArea => Problem::new(
                     axum::http::StatusCode::UNPROCESSABLE_ENTITY,
                     "unreadable-cloud/no-area",
-                    "the mesh's faces have no area to sample",
-                ));
+                    e.to_string(),
+                ),
+            })?;
+        let (lo, hi) = crate::engine::measures::bbox(&samples);
+        let points = samples.len();
+        let (key, mesh) = match mesh {
+            None => (file_sha, None),
+            Some(m) => {
+                let mut summary = mesh_summary(&m, sampling.points, sampling.seed);
+                summary["file_sha256"] = json!(file_sha);
+                (mesh_key(&file_sha, sampling), Some(summary))
             }
-            read::validate_cloud(&samples).map_err(|e| Problem::unreadable_cloud(&e))?;
-            let (lo, hi) = crate::engine::measures::bbox(&samples);
-            let mesh = json!({
-                "faces": surface.triangles.len(),
-                "vertices": surface.points.len(),
-                "area": surface_area(&surface.points, &surface.triangles),
-                "sample_points": sampling.points,
-                "seed": sampling.seed,
-                "file_sha256": file_sha,
-            });
-            (
-                samples.len(),
-                mesh_key(&file_sha, sampling),
-                Some(mesh),
-                lo,
-                hi,
-            )
         };
         if points > max_points {
             return Err(Problem::new(

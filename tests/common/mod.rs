@@ -158,6 +158,17 @@ pub async fn upload_bytes(
     (status, headers, r.json().await.unwrap())
 }
 
+/// `GET path` as JSON.
+pub async fn get_json(c: &Client, s: &Server, path: &str) -> Value {
+    c.get(s.url(path))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
 /// The text of `/metrics`.
 pub async fn metrics(c: &Client, s: &Server) -> String {
     c.get(s.url("/metrics"))

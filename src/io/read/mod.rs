@@ -184,16 +184,14 @@ pub fn read_mesh(bytes: &[u8], format: Option<Format>) -> Result<MeshData, ReadE
         Some(f) => f,
         None => detect_format(bytes).ok_or(ReadError::UnknownFormat)?,
     };
-    let (points, triangles) = match format {
-        Format::Ply => read_ply(bytes, true)?,
-        Format::Obj => read_obj(bytes, true)?,
-        Format::Gltf => read_gltf(bytes, None, true)?,
-        Format::Xyz => return Err(ReadError::NoFaces { format }),
-    };
-    if triangles.is_empty() {
+    if format == Format::Xyz {
         return Err(ReadError::NoFaces { format });
     }
-    Ok(MeshData { points, triangles })
+    let (mesh, format) = read_surface_impl(bytes, Some(format), None)?;
+    if mesh.triangles.is_empty() {
+        return Err(ReadError::NoFaces { format });
+    }
+    Ok(mesh)
 }
 
 /// Reads an upload as it is: its points and, where the file has them, its faces (PLY `face` /
