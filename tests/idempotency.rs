@@ -44,7 +44,7 @@ fn problem(got: &(StatusCode, header::HeaderMap, Vec<u8>), want: StatusCode) -> 
 }
 
 async fn job_count(c: &Client, s: &Server) -> usize {
-    let list: Value = get_json(&c, &s, "/v1/jobs?limit=100").await;
+    let list: Value = get_json(c, s, "/v1/jobs?limit=100").await;
     list["items"].as_array().unwrap().len()
 }
 
