@@ -1811,6 +1811,13 @@ components:
             seed: {type: integer, minimum: 0}
             cutoff: {type: number, minimum: 0, exclusiveMaximum: 1}
             snapshot_every: {type: integer, minimum: 0}
+            steps_per_neuron:
+              description: |
+                Each epoch visits at most this many points per neuron (the default schedule:
+                20, so 51,240 at f = 16; a cloud no larger than that is visited whole). Absent
+                (every point, every epoch) for the `paper` preset.
+              type: integer
+              minimum: 1
         refine:
           type: object
           required: [iterations, step, smoothing]
@@ -1819,6 +1826,13 @@ components:
             iterations: {type: integer, minimum: 0, maximum: 1000}
             step: {type: number, minimum: 0, maximum: 1}
             smoothing: {$ref: '#/components/schemas/Pair'}
+            points_per_neuron:
+              description: |
+                The fitting stage fits at most this many points per neuron, a seeded sample of
+                the cloud (the default schedule: 40, so 102,480 at f = 16). Absent when it fits
+                every point.
+              type: integer
+              minimum: 1
         conformal_map:
           description: Present (and `false`) only when the job turned the conformal map off.
           type: boolean

@@ -44,9 +44,11 @@ fn main() {
     // (its coarsest frequency), LAB_RADIUS (spacings), LAB_RCELLS, LAB_ERODE, LAB_ROUND,
     // LAB_CELLS.
     knob("LAB_EPOCHS", &mut params.train.epochs);
+    knob("LAB_SPN", &mut params.train.steps_per_neuron);
     knob_pair("LAB_SIGMA", &mut params.train.sigma);
     knob_pair("LAB_ALPHA", &mut params.train.alpha);
     knob("LAB_REFINE", &mut params.refine.iterations);
+    knob("LAB_RPN", &mut params.refine.points_per_neuron);
     knob("LAB_ATTRACT", &mut params.refine.attract);
     knob_pair("LAB_SMOOTH", &mut params.refine.smoothing);
     if std::env::var("LAB_WRAP").as_deref() == Ok("0") {

@@ -47,6 +47,7 @@ fn main() {
         seed: 1,
         cutoff: 1e-6,
         snapshot_every: 0,
+        steps_per_neuron: 0,
     };
     let ck = Checkpoint {
         epoch: 0,

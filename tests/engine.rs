@@ -39,6 +39,7 @@ fn one_training_step_adds_ln_k_to_exactly_the_two_relative_synapses() {
         seed: 0,
         cutoff: 0.0,
         snapshot_every: 0,
+        steps_per_neuron: 0,
     };
     let start = Checkpoint {
         epoch: 0,
@@ -98,6 +99,7 @@ fn cssm_and_ssom_differ_only_in_the_reference_vector() {
             seed: 0,
             cutoff: 0.0,
             snapshot_every: 0,
+            steps_per_neuron: 0,
         };
         let start = Checkpoint {
             epoch: 0,

@@ -1302,7 +1302,7 @@ async fn the_running_server_matches_openapi_yaml() {
         .await,
     );
     let resumable =
-        json!({"cloud_id": cloud, "frequency": 8, "epochs": 12, "refine_iterations": 0});
+        json!({"cloud_id": cloud, "frequency": 8, "epochs": 60, "refine_iterations": 0});
     let job = id_of(
         &k.expect(
             "/v1/jobs",

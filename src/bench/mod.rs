@@ -3,6 +3,7 @@
 //! whoever reads them, never by a timed test. `--shapes` (in [`shapes`]) benchmarks four
 //! shapes against their ground truths and, with `--anchor`, against Open3D's screened Poisson.
 
+pub mod large;
 pub mod shapes;
 
 use std::path::PathBuf;
@@ -34,11 +35,19 @@ pub struct BenchArgs {
     pub json: bool,
     /// Benchmark the default job on igea, spot, horse and armadillo (`--data`), each mesh
     /// measured against its ground-truth mesh, instead of the one-cloud benchmark.
-    #[arg(long, conflicts_with_all = ["input", "compare"])]
+    #[arg(long, conflicts_with_all = ["input", "compare", "large"])]
     pub shapes: bool,
-    /// With --shapes: also run Open3D's screened Poisson on each cloud (tools/anchor/run.sh;
-    /// installs Open3D into tools/anchor/.venv on first use) and report ratios to it.
-    #[arg(long, requires = "shapes")]
+    /// Benchmark the default job on samples of `--large-mesh` of these sizes (points,
+    /// comma-separated): time, peak memory and fit as the cloud grows.
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["input", "compare"])]
+    pub large: Vec<usize>,
+    /// With --large: the mesh the clouds are sampled from, and measured against.
+    #[arg(long, default_value = "../shared/data/igea.ply")]
+    pub large_mesh: PathBuf,
+    /// With --shapes or --large: also run Open3D's screened Poisson on each cloud
+    /// (tools/anchor/run.sh; installs Open3D into tools/anchor/.venv on first use) and report
+    /// ratios to it.
+    #[arg(long)]
     pub anchor: bool,
     /// With --shapes: the dome frequencies, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "16", requires = "shapes")]
@@ -147,6 +156,12 @@ pub fn machine() -> Value {
 pub fn run_bench(args: &BenchArgs) -> Result<()> {
     if args.shapes {
         return shapes::run_shapes(args);
+    }
+    if !args.large.is_empty() {
+        return large::run_large(args);
+    }
+    if args.anchor {
+        anyhow::bail!("--anchor goes with --shapes or --large");
     }
     let params = args.train.to_params()?;
     let (points, _) = read_input(&args.input)?;

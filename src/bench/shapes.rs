@@ -64,7 +64,7 @@ pub fn load_averages() -> Option<[f64; 3]> {
 }
 
 /// The machine as `cssm bench` gives it, plus the vector extensions present.
-fn machine_detail() -> Value {
+pub(crate) fn machine_detail() -> Value {
     let mut m = super::machine();
     let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     m["vector_extensions"] = json!(vector_extensions(&cpuinfo));
@@ -145,7 +145,7 @@ pub fn parse_anchor_output(stdout: &str) -> Result<(AnchorReport, Value)> {
 }
 
 /// Runs the anchor script on one cloud for the given vertex counts; its meshes go to `out`.
-fn run_anchor(
+pub(crate) fn run_anchor(
     script: &Path,
     cloud: &Path,
     vertices: &[usize],
@@ -190,7 +190,7 @@ fn side_json(s: Side) -> Value {
 }
 
 /// The ground-truth fit of a mesh: pooled (two-sided) and each side.
-fn fit_json(positions: &[DVec3], triangles: &[[u32; 3]], gt: &MeshData) -> (Value, Side) {
+pub(crate) fn fit_json(positions: &[DVec3], triangles: &[[u32; 3]], gt: &MeshData) -> (Value, Side) {
     let fit = GroundTruthFit::measure(positions, triangles, gt, 1);
     let pooled = fit.two_sided();
     (
@@ -204,7 +204,7 @@ fn fit_json(positions: &[DVec3], triangles: &[[u32; 3]], gt: &MeshData) -> (Valu
     )
 }
 
-fn read_mesh_path(path: &Path) -> Result<MeshData> {
+pub(crate) fn read_mesh_path(path: &Path) -> Result<MeshData> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     read::read_mesh(&bytes, None)
         .with_context(|| format!("cannot read the mesh {}", path.display()))

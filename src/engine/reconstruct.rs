@@ -47,6 +47,11 @@ fn is_yes(b: &bool) -> bool {
     *b
 }
 
+/// The default schedule's step budget: an epoch visits at most 20 points per neuron (51,240
+/// at f = 16, 204,840 at f = 32), so a cloud of a million points costs about what a 50k
+/// cloud does, and a cloud no larger than the budget is visited whole, as before.
+pub const DEFAULT_STEPS_PER_NEURON: u32 = 20;
+
 /// Named parameter sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -68,6 +73,7 @@ impl Params {
             seed: 0,
             cutoff: 1e-6,
             snapshot_every: 0,
+            steps_per_neuron: 0,
         };
         match p {
             Preset::Paper => Params {
@@ -83,6 +89,7 @@ impl Params {
                 frequency: 16,
                 train: TrainParams {
                     sigma: (0.3, 0.03),
+                    steps_per_neuron: DEFAULT_STEPS_PER_NEURON,
                     ..paper_train
                 },
                 refine: RefineParams::DEFAULT,

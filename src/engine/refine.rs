@@ -48,10 +48,19 @@ pub struct RefineParams {
     /// over a concavity) down onto the data. Not serialized when 0 (the presets' value).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub attract: f64,
+    /// The stage fits at most `points_per_neuron · V` of the points (a seeded sample, the
+    /// same at every iteration), so its cost follows the mesh, not the cloud; 0 fits every
+    /// point. Not serialized when 0.
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub points_per_neuron: u32,
 }
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
+}
+
+fn is_zero_u32(x: &u32) -> bool {
+    *x == 0
 }
 
 impl RefineParams {
@@ -65,6 +74,7 @@ impl RefineParams {
         step: 1.0,
         smoothing: (0.2, 0.0),
         attract: 0.0,
+        points_per_neuron: 40,
     };
 }
 
@@ -78,6 +88,8 @@ pub fn refine(
     mut on_iteration: impl FnMut(u32),
 ) -> bool {
     let tris = &dome.triangles;
+    let sample = fitted_points(points, dome.vertex_count(), params.points_per_neuron);
+    let points: &[DVec3] = &sample;
     let mut last: Vec<u32> = Vec::new();
     // The stage must never make the mesh intersect itself (on thin parts, such as a cow's
     // legs, points can pull one sheet through its neighbour). Every CHECK_EVERY iterations
@@ -179,6 +191,26 @@ pub fn refine(
     }
     true
 }
+
+/// The points the stage fits: all of them, or a seeded sample of `points_per_neuron · V`
+/// (the tail of a shuffle, put back in the cloud's order so that neighbouring points stay
+/// together).
+pub fn fitted_points(
+    points: &[DVec3],
+    neurons: usize,
+    points_per_neuron: u32,
+) -> std::borrow::Cow<'_, [DVec3]> {
+    let m = super::train::epoch_steps(points.len(), neurons, points_per_neuron);
+    if m >= points.len() {
+        return std::borrow::Cow::Borrowed(points);
+    }
+    let mut pick = super::train::epoch_visits(points.len(), REFINE_SAMPLE_SEED, 0, m);
+    pick.sort_unstable();
+    std::borrow::Cow::Owned(pick.iter().map(|&i| points[i as usize]).collect())
+}
+
+/// The seed of [`fitted_points`]' sample ("refine").
+const REFINE_SAMPLE_SEED: u64 = 0x656e_6966_6572;
 
 /// How far vertex `v` may move in one iteration: a third of its mean ring edge (a longer
 /// step can carry it across a neighbour and fold the fan).
@@ -286,6 +318,7 @@ mod tests {
             step: 1.0,
             smoothing: (0.5, 0.5),
             attract: 0.0,
+            points_per_neuron: 0,
         };
         assert!(refine(
             &dome,
@@ -319,6 +352,7 @@ mod tests {
             step: 1.0,
             smoothing: (0.5, 0.5),
             attract: 0.0,
+            points_per_neuron: 0,
         };
         refine(
             &dome,
@@ -330,5 +364,23 @@ mod tests {
         );
         assert!(w.iter().all(|p| p.is_finite()));
         assert!(w.iter().all(|p| p.length() < 1.1));
+    }
+
+    #[test]
+    fn the_fitted_sample_is_a_seeded_subset_in_cloud_order_or_the_whole_cloud() {
+        let points: Vec<DVec3> = (0..5000).map(|i| DVec3::new(i as f64, 0.0, 0.0)).collect();
+        // 0 per neuron, or a budget at least the cloud: the cloud itself.
+        assert_eq!(fitted_points(&points, 42, 0).len(), 5000);
+        assert!(matches!(
+            fitted_points(&points, 42, 200),
+            std::borrow::Cow::Borrowed(_)
+        ));
+        let a = fitted_points(&points, 42, 10);
+        assert_eq!(a.len(), 420);
+        assert_eq!(a, fitted_points(&points, 42, 10));
+        // Distinct points of the cloud, in increasing order, spread over all of it.
+        assert!(a.windows(2).all(|w| w[0].x < w[1].x));
+        assert!(a.iter().all(|p| p.x.fract() == 0.0 && p.x < 5000.0));
+        assert!(a[0].x < 100.0 && a[a.len() - 1].x > 4900.0);
     }
 }

@@ -65,6 +65,23 @@ pub struct TrainParams {
     pub cutoff: f64,
     /// Emit a snapshot every this many epochs (0 = never).
     pub snapshot_every: u32,
+    /// Each epoch visits at most `steps_per_neuron · V` points (the tail of its shuffled
+    /// order, [`epoch_visits`]; [`epoch_steps`]), so an epoch's cost follows the dome, not the cloud; 0 visits
+    /// every point (the paper). Not serialized when 0, so stored params keep their shape.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub steps_per_neuron: u32,
+}
+
+fn is_zero(x: &u32) -> bool {
+    *x == 0
+}
+
+/// The steps of one epoch: every point, or at most `steps_per_neuron · neurons` of them.
+pub fn epoch_steps(points: usize, neurons: usize, steps_per_neuron: u32) -> usize {
+    match steps_per_neuron {
+        0 => points,
+        k => points.min((k as usize).saturating_mul(neurons)),
+    }
 }
 
 impl TrainParams {
@@ -135,13 +152,22 @@ pub struct Trained {
 /// The permutation of `0..n` visited in epoch `epoch` (Fisher–Yates over a ChaCha8 stream;
 /// written out here so the order does not depend on a library's shuffle).
 pub fn epoch_order(n: usize, seed: u64, epoch: u32) -> Vec<u32> {
+    epoch_visits(n, seed, epoch, n)
+}
+
+/// The `steps` points visited in epoch `epoch`: the last `steps` entries of
+/// [`epoch_order`]`(n, seed, epoch)`, in the same order. Fisher–Yates fixes the permutation
+/// from its end, so only those `steps` draws are made: an epoch's cost follows `steps`, and
+/// with `steps ≥ n` it is the whole permutation, bit for bit.
+pub fn epoch_visits(n: usize, seed: u64, epoch: u32, steps: usize) -> Vec<u32> {
     let mut key = [0u8; 32];
     key[..8].copy_from_slice(&seed.to_le_bytes());
     key[8..12].copy_from_slice(&epoch.to_le_bytes());
     key[12..16].copy_from_slice(b"cssm");
     let mut rng = ChaCha8Rng::from_seed(key);
     let mut order: Vec<u32> = (0..n as u32).collect();
-    for i in (1..n).rev() {
+    let first = n.saturating_sub(steps).max(1);
+    for i in (first..n).rev() {
         // Lemire's unbiased bounded integer.
         let bound = (i + 1) as u64;
         let j = loop {
@@ -153,6 +179,7 @@ pub fn epoch_order(n: usize, seed: u64, epoch: u32) -> Vec<u32> {
         };
         order.swap(i, j);
     }
+    order.drain(..n.saturating_sub(steps));
     order
 }
 
@@ -513,14 +540,14 @@ fn train_with<K: Kernels>(
     let radius_factor =
         (params.cutoff > 0.0 && params.cutoff < 1.0).then(|| (-2.0 * params.cutoff.ln()).sqrt());
     let mut ranges = Vec::new();
-    let p = points.len() as u64;
+    let p = epoch_steps(points.len(), v, params.steps_per_neuron) as u64;
     let total = (params.epochs as u64 * p).max(1) as f64;
     let mut last_report = Instant::now();
     let mut steps = 0u64;
     let (mut alpha, mut sigma) = params.schedule(first_epoch as f64 * p as f64 / total);
 
     for epoch in first_epoch..params.epochs {
-        let order = epoch_order(points.len(), params.seed, epoch);
+        let order = epoch_visits(points.len(), params.seed, epoch, p as usize);
         let mut dist_sum = 0.0;
         for (s, &pi) in order.iter().enumerate() {
             let t = epoch as u64 * p + s as u64;
@@ -663,6 +690,7 @@ mod tests {
             seed: 9,
             cutoff: 1e-6,
             snapshot_every: 0,
+            steps_per_neuron: 0,
         }
     }
 
@@ -702,13 +730,15 @@ mod tests {
             mut weights,
             mut log_m,
         } = start;
-        let p = points.len() as u64;
+        let n_points = points.len();
+        let p = match params.steps_per_neuron {
+            0 => n_points,
+            k => n_points.min(k as usize * n.len()),
+        } as u64;
         let total = (params.epochs as u64 * p).max(1) as f64;
         for epoch in first_epoch..params.epochs {
-            for (s, &pi) in epoch_order(points.len(), params.seed, epoch)
-                .iter()
-                .enumerate()
-            {
+            let order = reference_order(n_points, params.seed, epoch);
+            for (s, &pi) in order[n_points - p as usize..].iter().enumerate() {
                 let t = epoch as u64 * p + s as u64;
                 let (alpha, sigma) = params.schedule(t as f64 / total);
                 let x = points[pi as usize];
@@ -789,6 +819,10 @@ mod tests {
         narrow.cutoff = 1e-3;
         narrow.sigma = (0.2, 0.01);
         cases.push(narrow);
+        // A step budget below the cloud (2 · 252 of 1500 points per epoch).
+        let mut budget = params(Method::Cssm, 3);
+        budget.steps_per_neuron = 2;
+        cases.push(budget);
         for pr in &cases {
             let (rw, rm) = reference_train(&dome, &pts, pr, fresh(&dome));
             let got = run::<Std>(&dome, &pts, pr, fresh(&dome));
@@ -913,6 +947,47 @@ mod tests {
             }
         }
         assert!(outside > 0);
+    }
+
+    /// The whole Fisher–Yates shuffle, as the crate first wrote it.
+    fn reference_order(n: usize, seed: u64, epoch: u32) -> Vec<u32> {
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&seed.to_le_bytes());
+        key[8..12].copy_from_slice(&epoch.to_le_bytes());
+        key[12..16].copy_from_slice(b"cssm");
+        let mut rng = ChaCha8Rng::from_seed(key);
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        for i in (1..n).rev() {
+            let bound = (i + 1) as u64;
+            let j = loop {
+                let m = (rng.next_u64() as u128) * (bound as u128);
+                if (m as u64) >= bound.wrapping_neg() % bound {
+                    break (m >> 64) as usize;
+                }
+            };
+            order.swap(i, j);
+        }
+        order
+    }
+
+    #[test]
+    fn an_epochs_visits_are_the_tail_of_the_whole_shuffle() {
+        for (n, seed, epoch) in [(0, 0, 0), (1, 3, 0), (2, 1, 5), (1000, 1, 0), (4097, 9, 3)] {
+            let whole = reference_order(n, seed, epoch);
+            assert_eq!(epoch_order(n, seed, epoch), whole);
+            for steps in [0, 1, 2, n / 3, n.saturating_sub(1), n, n + 7] {
+                let tail = &whole[n - steps.min(n)..];
+                assert_eq!(
+                    epoch_visits(n, seed, epoch, steps),
+                    tail,
+                    "n {n} steps {steps}"
+                );
+            }
+        }
+        assert_eq!(epoch_steps(50_000, 2562, 0), 50_000);
+        assert_eq!(epoch_steps(50_000, 2562, 20), 50_000);
+        assert_eq!(epoch_steps(1_000_000, 2562, 20), 51_240);
+        assert_eq!(epoch_steps(10, 2562, u32::MAX), 10);
     }
 
     #[test]
