@@ -7,6 +7,8 @@ COPY Cargo.toml Cargo.lock ./
 COPY src src
 COPY migrations migrations
 COPY tools tools
+# The web page's files are embedded in the binary (src/service/web.rs).
+COPY web web
 # Cargo.toml declares the soak as a [[test]] target; cargo checks that its file exists even
 # when it builds only the binary.
 COPY tests/soak.rs tests/soak.rs

@@ -93,6 +93,14 @@ tags:
       `409` (job-not-finished) before.
   - name: operations
     description: Health, readiness and Prometheus metrics.
+  - name: web
+    description: |
+      The web page (`web/` in the repository, embedded in the binary): `GET /` and its files
+      under `/app/`. It is a client of the `/v1` operations above (upload, parameters, the job
+      list, live progress, cancel and delete, the 3D viewer, the report, downloads) and
+      needs no key itself; with API keys it asks for one and sends it as
+      `Authorization: Bearer`. Every file has a strong `ETag` (its SHA-256) and
+      `Cache-Control: no-cache`; `If-None-Match` answers `304`.
 
 x-cssm-fallback-responses:
   description: What the router answers outside the operations listed under `paths`, and to any request over the server's request limits.
@@ -405,12 +413,16 @@ paths:
       summary: List jobs, newest first
       description: |
         Pages of at most `limit` jobs, newest first. Pass `next_cursor` back as `cursor` for
-        the next page; `next_cursor` is `null` on the last page.
+        the next page; `next_cursor` is `null` on the last page. The `ETag` is the SHA-256 of
+        the page: poll with `If-None-Match` and get `304` until anything on it changed (a
+        job's state, progress or artifacts, a job created or deleted).
 
         ```sh
         curl -sS 'http://127.0.0.1:8080/v1/jobs?state=running&limit=10'
+        curl -sS -i -H 'If-None-Match: "<etag>"' http://127.0.0.1:8080/v1/jobs
         ```
       parameters:
+        - $ref: '#/components/parameters/IfNoneMatch'
         - name: state
           in: query
           required: false
@@ -435,12 +447,23 @@ paths:
         '200':
           description: A page of jobs.
           headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            Cache-Control:
+              $ref: '#/components/headers/NoCache'
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobList'
+        '304':
+          description: The page is unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '400':
@@ -1011,6 +1034,93 @@ paths:
         '404':
           $ref: '#/components/responses/NotFound'
 
+  /:
+    get:
+      tags: [web]
+      operationId: webPage
+      security: []
+      summary: The web page
+      description: |
+        The page (HTML); its scripts, styles and three.js come from `/app/{file}`, nothing from
+        elsewhere. When the server has API keys, its `<html>` element carries
+        `data-auth="required"` and the page asks for a key before calling `/v1`.
+      parameters:
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The page.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            Cache-Control:
+              $ref: '#/components/headers/NoCache'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/html:
+              schema:
+                type: string
+        '304':
+          description: Unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+
+  /app/{file}:
+    get:
+      tags: [web]
+      operationId: webFile
+      security: []
+      summary: A file of the web page
+      description: |
+        The page's scripts (`app.js`, `api.js`, `viewer.js`), its style sheet (`style.css`)
+        and the vendored three.js (`vendor/three/…`, with its `LICENSE`), all embedded in the
+        binary. Any other name is `404`.
+      parameters:
+        - name: file
+          in: path
+          required: true
+          description: The file's path under `web/` in the repository (it may hold `/`).
+          schema:
+            type: string
+            pattern: '^[A-Za-z0-9._-]+(/[A-Za-z0-9._-]+)*$'
+          example: app.js
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            Cache-Control:
+              $ref: '#/components/headers/NoCache'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/javascript:
+              schema:
+                type: string
+            text/css:
+              schema:
+                type: string
+            text/plain:
+              schema:
+                type: string
+            application/json:
+              schema:
+                type: object
+        '304':
+          description: Unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+        '404':
+          $ref: '#/components/responses/NotFound'
+
   /healthz:
     get:
       tags: [operations]
@@ -1181,6 +1291,18 @@ components:
       schema:
         type: string
         pattern: '^"[^"]+-[0-9]+"$'
+    BodyETag:
+      description: The quoted SHA-256 of the body.
+      required: true
+      schema:
+        type: string
+        pattern: '^"[0-9a-f]{64}"$'
+    NoCache:
+      description: Always `no-cache` (revalidate with `If-None-Match`).
+      required: true
+      schema:
+        type: string
+        const: no-cache
     ArtifactETag:
       description: The quoted SHA-256 of the file.
       required: true

@@ -18,34 +18,7 @@ pub fn tool_dir() -> PathBuf {
 
 /// Installs the validator from the lockfile unless it is already there.
 pub fn ensure_installed() -> Result<(), String> {
-    let dir = tool_dir();
-    let module = dir.join("node_modules/gltf-validator/package.json");
-    if module.exists() {
-        return Ok(());
-    }
-    let lock_path = dir.join(".install.lock");
-    let lock = std::fs::File::create(&lock_path)
-        .map_err(|e| format!("cannot create {}: {e}", lock_path.display()))?;
-    lock.lock()
-        .map_err(|e| format!("cannot lock {}: {e}", lock_path.display()))?;
-    if module.exists() {
-        return Ok(());
-    }
-    let out = Command::new("npm")
-        .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"])
-        .current_dir(&dir)
-        .output()
-        .map_err(|e| {
-            format!("cannot run npm ({e}): install Node.js (>= 16) with npm to validate glTF files")
-        })?;
-    if !out.status.success() || !module.exists() {
-        return Err(format!(
-            "`npm ci` in {} failed: {}",
-            dir.display(),
-            String::from_utf8_lossy(&out.stderr)
-        ));
-    }
-    Ok(())
+    crate::node_tools::npm_ci_once(&tool_dir(), "gltf-validator")
 }
 
 /// The validator's summary for one file: `{numErrors, numWarnings, messages, …}`.

@@ -24,5 +24,6 @@ pub mod figures;
 pub mod fuzz_checks;
 pub mod gltf_validator;
 pub mod io;
+pub mod node_tools;
 pub mod report;
 pub mod service;

@@ -532,6 +532,7 @@ fn fill(path: &str, job: &str, cloud: &str) -> String {
     };
     out.replace("{epoch}", "1")
         .replace("{kind}", "unreadable-cloud/truncated")
+        .replace("{file}", "app.js")
 }
 
 // ---------------------------------------------------------------- tests
@@ -558,6 +559,33 @@ async fn the_running_server_matches_openapi_yaml() {
     // ---- operations
     k.expect("/healthz", "get", 200, c.get(s.url("/healthz")))
         .await;
+
+    // ---- the web page and its files (one of each media type), 304, 404
+    for path in [
+        "/",
+        "/app/app.js",
+        "/app/style.css",
+        "/app/vendor/three/LICENSE",
+        "/app/vendor/three/package.json",
+    ] {
+        let doc = if path == "/" { "/" } else { "/app/{file}" };
+        let got = k.expect(doc, "get", 200, c.get(s.url(path))).await;
+        let tag = got.header("etag").to_string();
+        k.expect(
+            doc,
+            "get",
+            304,
+            c.get(s.url(path)).header(header::IF_NONE_MATCH, &tag),
+        )
+        .await;
+    }
+    k.expect(
+        "/app/{file}",
+        "get",
+        404,
+        c.get(s.url("/app/no-such-file.js")),
+    )
+    .await;
     let got = k
         .expect(
             "/readyz",
@@ -864,6 +892,16 @@ async fn the_running_server_matches_openapi_yaml() {
         .await;
     assert_eq!(got.json()["items"].as_array().unwrap().len(), 2);
     assert!(got.json()["next_cursor"].is_null());
+    // The list's ETag: 304 while the page is unchanged.
+    let tag = got.header("etag").to_string();
+    k.expect(
+        "/v1/jobs",
+        "get",
+        304,
+        c.get(s.url("/v1/jobs?state=succeeded"))
+            .header(header::IF_NONE_MATCH, &tag),
+    )
+    .await;
     // A query string that does not parse (a repeated parameter): 400, found by schemathesis.
     k.expect(
         "/v1/jobs",

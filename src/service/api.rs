@@ -708,7 +708,8 @@ fn job_etag(j: &JobRow) -> String {
     format!("\"{}-{}\"", j.id, j.version)
 }
 
-fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
+/// Whether `If-None-Match` names `etag` (or `*`); weak tags compare by their opaque part.
+pub(crate) fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
     headers
         .get(header::IF_NONE_MATCH)
         .and_then(|v| v.to_str().ok())
@@ -749,11 +750,15 @@ pub struct ListQuery {
     cursor: Option<String>,
 }
 
+/// `GET /v1/jobs`: a page of the owner's jobs, newest first. The `ETag` is the SHA-256 of
+/// the page's bytes, so a poller's `If-None-Match` gets `304` until anything on the page
+/// changed (a job's progress, state, artifacts, or a job coming or going).
 pub async fn list_jobs(
     State(state): State<AppState>,
     owner: Owner,
     Query(q): Query<ListQuery>,
-) -> ApiResult<Json<Value>> {
+    headers: HeaderMap,
+) -> ApiResult<Response> {
     if let Some(s) = &q.state {
         if !matches!(
             s.as_str(),
@@ -794,7 +799,26 @@ pub async fn list_jobs(
     } else {
         None
     };
-    Ok(Json(json!({"items": items, "next_cursor": next})))
+    let body = serde_json::to_vec(&json!({"items": items, "next_cursor": next}))
+        .map_err(Problem::internal)?;
+    use sha2::Digest as _;
+    let etag = format!("\"{}\"", hex::encode(sha2::Sha256::digest(&body)));
+    let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
+    if etag_matches(&headers, &etag) {
+        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());
+    }
+    Ok((
+        [
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            ),
+            (header::ETAG, tag),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-cache")),
+        ],
+        body,
+    )
+        .into_response())
 }
 
 pub async fn cancel_job(

@@ -1,7 +1,7 @@
 //! The reconstruction service (SPEC §7): REST over HTTP/1.1 (axum on tokio), jobs on a rayon
 //! pool ([`jobs`]), state in SQLite through sqlx ([`db`], schema in `migrations/`), blobs in the
 //! data folder ([`store`]), live progress over server-sent events ([`hub`]), errors as
-//! problem+json ([`problem`]).
+//! problem+json ([`problem`]), and a web page over that API ([`web`]).
 //!
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
 //! the database and on disk before the answer is sent; a request retried with the same
@@ -28,6 +28,7 @@ pub mod problem_types;
 pub mod retention;
 pub mod store;
 pub mod upload;
+pub mod web;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -99,6 +100,8 @@ pub fn router(state: AppState) -> Router {
         .route("/metrics", get(api::metrics))
         .route("/problems/", get(problem_types::index))
         .route("/problems/{*kind}", get(problem_types::show))
+        .route("/", get(web::index))
+        .route("/app/{*file}", get(web::file))
         .fallback(|req: Request| async move { Problem::new(StatusCode::NOT_FOUND, "not-found", format!("no route for {} {}", req.method(), req.uri().path())) })
         .method_not_allowed_fallback(|req: Request| async move { Problem::new(StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed", format!("{} is not allowed on {}", req.method(), req.uri().path())) })
         .with_state(state.clone())
