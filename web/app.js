@@ -179,7 +179,7 @@ async function submitJob(e) {
 function jobPage(id) {
   let stopped = false;
   let stream = null;
-  let timer = null;
+  let dropped = false; // the event stream failed and is being reopened
   const frames = []; // {epoch, label, positions}
   let finalShown = false;
   let snapshotChain = Promise.resolve();
@@ -280,6 +280,10 @@ function jobPage(id) {
       if (j.progress) onProgress(j.progress);
       stream = api.followEvents(id, (name, data) => {
         if (stopped) return;
+        if (dropped) {
+          dropped = false;
+          notice('');
+        }
         if (name === 'state') {
           setState(data.state);
           if (data.state === 'running') $('job-error').hidden = true;
@@ -292,7 +296,13 @@ function jobPage(id) {
           setText('job-stage', `resumed from epoch ${data.epoch}`);
         }
       }, (e) => {
-        if (!stopped && e instanceof api.ApiError) fail(e);
+        if (stopped) return;
+        if (e instanceof api.ApiError && e.status >= 400 && e.status < 500) {
+          fail(e);
+        } else {
+          dropped = true;
+          notice('The connection to the server dropped; reconnecting (the stream resumes after the last event seen)…');
+        }
       });
     } catch (e) {
       fail(e);
@@ -336,7 +346,6 @@ function jobPage(id) {
   return {
     stop() {
       stopped = true;
-      clearTimeout(timer);
       if (stream) stream.stop();
       stopPlayback();
     },

@@ -47,9 +47,14 @@ done
 [ -n "$addr" ] || { echo "the server did not start"; cat "$log"; exit 1; }
 echo "schemathesis against http://$addr (max $max_examples examples per operation)"
 
+# One worker: with two, CPython 3.11's ast.parse, called from two threads at once while
+# hypothesis describes its filter lambdas, fails with "SystemError: AST constructor recursion
+# depth mismatch" in the coverage phase (a race in the AST recursion-depth bookkeeping,
+# apparently CPython gh-106905), which fails the run without any answer being wrong. One
+# worker is no slower here (the server runs one job at a time).
 "$venv/bin/schemathesis" run openapi.yaml --url "http://$addr" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance \
   --phases examples,coverage,fuzzing \
-  --max-examples "$max_examples" --seed 1 --workers 2 --request-timeout 30 \
+  --max-examples "$max_examples" --seed 1 --workers 1 --request-timeout 30 \
   --generation-database none --no-color \
   --suppress-health-check all
