@@ -708,6 +708,12 @@ fn job_etag(j: &JobRow) -> String {
     format!("\"{}-{}\"", j.id, j.version)
 }
 
+/// A strong `ETag` for content: the quoted SHA-256 of its bytes (the job list, the web page).
+pub(crate) fn content_etag(bytes: &[u8]) -> String {
+    use sha2::Digest as _;
+    format!("\"{}\"", hex::encode(sha2::Sha256::digest(bytes)))
+}
+
 /// Whether `If-None-Match` names `etag` (or `*`); weak tags compare by their opaque part.
 pub(crate) fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
     headers
@@ -801,8 +807,7 @@ pub async fn list_jobs(
     };
     let body = serde_json::to_vec(&json!({"items": items, "next_cursor": next}))
         .map_err(Problem::internal)?;
-    use sha2::Digest as _;
-    let etag = format!("\"{}\"", hex::encode(sha2::Sha256::digest(&body)));
+    let etag = content_etag(&body);
     let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
     if etag_matches(&headers, &etag) {
         return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());

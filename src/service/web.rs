@@ -18,9 +18,8 @@ use std::sync::LazyLock;
 use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
-use sha2::{Digest, Sha256};
 
-use super::api::etag_matches;
+use super::api::{content_etag, etag_matches};
 use super::problem::Problem;
 use super::AppState;
 
@@ -63,11 +62,6 @@ pub const ASSETS: &[Asset] = &[
 
 const INDEX: &str = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/web/index.html"));
 
-/// A quoted strong ETag: the SHA-256 of the bytes.
-fn etag_of(bytes: &[u8]) -> String {
-    format!("\"{}\"", hex::encode(Sha256::digest(bytes)))
-}
-
 /// The page for an open server and for one with API keys (`data-auth="required"`), with
 /// their tags.
 static PAGES: LazyLock<[(String, String); 2]> = LazyLock::new(|| {
@@ -80,11 +74,11 @@ static PAGES: LazyLock<[(String, String); 2]> = LazyLock::new(|| {
         keyed, INDEX,
         "web/index.html starts with <html lang=\"en\">"
     );
-    [INDEX.to_string(), keyed].map(|page| (etag_of(page.as_bytes()), page))
+    [INDEX.to_string(), keyed].map(|page| (content_etag(page.as_bytes()), page))
 });
 
 static ETAGS: LazyLock<Vec<String>> =
-    LazyLock::new(|| ASSETS.iter().map(|a| etag_of(a.bytes)).collect());
+    LazyLock::new(|| ASSETS.iter().map(|a| content_etag(a.bytes)).collect());
 
 /// The answer for one file: `304` when `If-None-Match` names its tag.
 fn answer(
