@@ -54,6 +54,17 @@ info:
       kept 24 hours. Only `2xx` answers are kept: after an error the key is free again.
       Finished jobs may be pruned after the server's `--job-retention`; a pruned job answers
       `404` like a deleted one.
+    * Webhooks: a job created with a `callback_url` is POSTed there (the `jobFinished`
+      callback of `createJob`) when it succeeds, fails or is cancelled: the body is the job
+      exactly as `GET /v1/jobs/{id}` answers it then, signed as the Standard Webhooks
+      specification says (`webhook-id`, `webhook-timestamp`, `webhook-signature: v1,<base64
+      HMAC-SHA256 of "{webhook-id}.{webhook-timestamp}.{body}">`) with the secret the server
+      holds for the caller's API key. The delivery is stored with the job's terminal state;
+      anything but a `2xx` is retried with exponential backoff and jitter for up to 24 hours
+      (`410 Gone` stops at once); `GET /v1/jobs/{id}/deliveries` lists every attempt.
+      Callback hosts that resolve to loopback, private, link-local or other internal
+      addresses are refused (`422`, `callback-url-forbidden`) unless the server runs with
+      `--allow-private-callbacks`.
     * Access: when the server has API keys (`CSSM_API_KEYS`, `CSSM_API_KEYS_FILE`), every
       `/v1` operation needs `Authorization: Bearer KEY` and answers `401` (`Unauthorized`,
       with `WWW-Authenticate: Bearer`) without a valid one. Clouds and jobs belong to the key
@@ -315,6 +326,14 @@ paths:
         restarted server) with the same key and request gets the first `202` again and never
         a second job.
 
+        With a `callback_url` (in the JSON body, or in the one-shot form's `params`), the job
+        is POSTed there when it ends (the `jobFinished` callback below). The URL is checked
+        here: an absolute `http`/`https` URL of at most 2048 bytes without user name,
+        password or fragment (else `422` `callback-url`), whose host resolves only to public
+        addresses (else `422` `callback-url-forbidden`, unless the server runs with
+        `--allow-private-callbacks`), and the server must have a webhook secret for the
+        caller's key (else `422` `webhook-secret-missing`: webhooks are never sent unsigned).
+
         ```sh
         curl -sS -H 'Content-Type: application/json' -d '{"cloud_id": "0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10", "frequency": 16, "epochs": 80}' http://127.0.0.1:8080/v1/jobs
         curl -sS -F file=@igea.ply -F 'params={"frequency": 8, "epochs": 20}' http://127.0.0.1:8080/v1/jobs
@@ -399,6 +418,57 @@ paths:
           $ref: '#/components/responses/InsufficientStorage'
         '503':
           $ref: '#/components/responses/ServiceUnavailable'
+      callbacks:
+        jobFinished:
+          '{$request.body#/callback_url}':
+            post:
+              summary: The job reached a terminal state
+              description: |
+                Sent once per job, when it succeeds, fails or is cancelled, and retried until
+                the receiver answers `2xx` (for up to 24 hours after the first attempt, with
+                exponential backoff and jitter: about 30 s, 1 min, 2 min, … up to 1 h between
+                attempts); `410 Gone` stops the retries. Redirects are not followed; each
+                attempt has `--webhook-timeout-s` (default 10 s) to get the receiver's status.
+
+                Verify it as the Standard Webhooks specification says: compute HMAC-SHA256
+                with the key (the base64 after `whsec_` in your secret, decoded) over
+                `{webhook-id}.{webhook-timestamp}.{raw body}`, base64 it, and compare it in
+                constant time with each space-separated `v1,<signature>` of
+                `webhook-signature`; refuse timestamps far from now (replays) and use
+                `webhook-id` to drop repeats (a retry after a lost answer has the same id).
+              parameters:
+                - name: webhook-id
+                  in: header
+                  required: true
+                  description: The delivery's id (`msg_` and 32 hex digits), the same on every retry.
+                  schema: {type: string, pattern: '^msg_[0-9a-f]{32}$'}
+                - name: webhook-timestamp
+                  in: header
+                  required: true
+                  description: Unix seconds of this attempt.
+                  schema: {type: string, pattern: '^[0-9]+$'}
+                - name: webhook-signature
+                  in: header
+                  required: true
+                  description: '`v1,` and the base64 HMAC-SHA256 of `{webhook-id}.{webhook-timestamp}.{body}`.'
+                  schema: {type: string, pattern: '^v1,[A-Za-z0-9+/]{43}=$'}
+                - name: User-Agent
+                  in: header
+                  required: true
+                  schema: {type: string, pattern: '^cssm-webhooks/'}
+              requestBody:
+                required: true
+                content:
+                  application/json:
+                    schema:
+                      $ref: '#/components/schemas/Job'
+              responses:
+                '2XX':
+                  description: Delivered; nothing more is sent for this job.
+                '410':
+                  description: The receiver does not want it; no more attempts.
+                default:
+                  description: Not delivered; retried later.
     get:
       tags: [jobs]
       operationId: listJobs
@@ -633,6 +703,53 @@ paths:
           $ref: '#/components/responses/Unauthorized'
         '400':
           $ref: '#/components/responses/BadRequest'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/deliveries:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobDeliveries
+      summary: The job's webhook deliveries and their attempts
+      description: |
+        The webhook of a job created with a `callback_url` (one delivery, stored when the job
+        ended; none before, and none for a job without `callback_url`): its state (`pending`
+        until a `2xx`, then `delivered`; `failed` after `410 Gone` or 24 hours of retries),
+        when the next attempt is due, and every attempt with its time, duration and the
+        receiver's status code or why there was none (a time-out, a refused address, a
+        connection error). Another key's job answers `404`, as everywhere.
+
+        ```sh
+        curl -sS http://127.0.0.1:8080/v1/jobs/<id>/deliveries
+        ```
+      responses:
+        '200':
+          description: The deliveries, oldest first.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/DeliveryList'
+              example:
+                items:
+                  - id: msg_0193b5c301d27f008c1b2b9e3c4d5e6f
+                    event: job.succeeded
+                    url: https://hooks.example.com/cssm
+                    state: delivered
+                    created_at: '2026-12-21T15:04:05.123Z'
+                    next_attempt_at: null
+                    finished_at: '2026-12-21T15:04:36.900Z'
+                    attempts:
+                      - {n: 1, at: '2026-12-21T15:04:05.130Z', duration_ms: 412, status_code: 503, error: null}
+                      - {n: 2, at: '2026-12-21T15:04:36.450Z', duration_ms: 450, status_code: 200, error: null}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -1364,7 +1481,10 @@ components:
         `unreadable-cloud/too_few_distinct_points`, `unreadable-cloud/empty`); a cloud with
         more than `max_points` points (type `too-many-points`, `limit: max_points`); an
         `Idempotency-Key` used before for another request or the other endpoint (type
-        `idempotency-key-mismatch`, `field: Idempotency-Key`).
+        `idempotency-key-mismatch`, `field: Idempotency-Key`); a `callback_url` that is not
+        an absolute http(s) URL or does not resolve (type `callback-url`), whose host is an
+        internal address (type `callback-url-forbidden`), or for which the server has no
+        webhook secret (type `webhook-secret-missing`), each with `field: callback_url`.
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
@@ -1377,7 +1497,7 @@ components:
                   status: {const: 422}
                   type:
                     anyOf:
-                      - enum: ['/problems/invalid-parameter', '/problems/too-many-points', '/problems/idempotency-key-mismatch']
+                      - enum: ['/problems/invalid-parameter', '/problems/too-many-points', '/problems/idempotency-key-mismatch', '/problems/callback-url', '/problems/callback-url-forbidden', '/problems/webhook-secret-missing']
                       - pattern: '^/problems/unreadable-cloud/[a-z_]+$'
                   limit: {enum: [max_frequency, max_epochs, max_points]}
           example: {type: '/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}
@@ -1781,9 +1901,16 @@ components:
             and `qc_conformal`), `conformal_map` in `report.json` and in the job's `result`.
             `false` leaves all of those out.
           type: [boolean, 'null']
+        callback_url:
+          description: |
+            Where to POST the job when it ends (a webhook, see `createJob`'s `jobFinished`
+            callback): an absolute `http` or `https` URL, at most 2048 bytes, without user
+            name, password or fragment, whose host resolves only to public addresses.
+          type: [string, 'null']
+          maxLength: 2048
 
     JobRequestEcho:
-      description: The request as the server stored it, every field present (`null` where not given; `cloud_id` filled in for the one-shot form).
+      description: The request as the server stored it, every field present (`null` where not given; `cloud_id` filled in for the one-shot form; `callback_url` is absent on jobs stored before webhooks).
       allOf:
         - $ref: '#/components/schemas/JobRequest'
         - required: [cloud_id, method, frequency, target_vertices, epochs, alpha, sigma, mapping, seed, preset, init_job_id, snapshot_every, cutoff, refine_iterations, conformal_map]
@@ -2063,12 +2190,13 @@ components:
           additionalProperties: {$ref: '#/components/schemas/Artifact'}
         links:
           type: object
-          required: [self, events, cancel]
+          required: [self, events, cancel, deliveries]
           additionalProperties: false
           properties:
             self: {type: string, pattern: '^/v1/jobs/[^/]+$'}
             events: {type: string, pattern: '^/v1/jobs/[^/]+/events$'}
             cancel: {type: string, pattern: '^/v1/jobs/[^/]+/cancel$'}
+            deliveries: {type: string, pattern: '^/v1/jobs/[^/]+/deliveries$'}
       allOf:
         - if: {properties: {state: {const: succeeded}}}
           then: {properties: {result: {type: object}}}
@@ -2076,6 +2204,75 @@ components:
           then: {properties: {error: {type: object}}}
         - if: {properties: {state: {const: queued}}}
           then: {properties: {timings: {properties: {finished_at: {type: 'null'}}}}}
+
+    Delivery:
+      description: A job's webhook delivery (see `jobDeliveries`).
+      type: object
+      required: [id, event, url, state, created_at, next_attempt_at, finished_at, attempts]
+      additionalProperties: false
+      properties:
+        id:
+          description: The `webhook-id` header, the same on every attempt.
+          type: string
+          pattern: '^msg_[0-9a-f]{32}$'
+        event:
+          type: string
+          enum: [job.succeeded, job.failed, job.cancelled]
+        url:
+          description: The callback URL as it is called (normalized).
+          type: string
+        state:
+          description: '`pending` until a `2xx`; `failed` after `410 Gone` or 24 hours of retries.'
+          type: string
+          enum: [pending, delivered, failed]
+        created_at:
+          description: When the job ended and the delivery was stored.
+          $ref: '#/components/schemas/Timestamp'
+        next_attempt_at:
+          description: When the next attempt is due (`pending` only).
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Timestamp'
+        finished_at:
+          description: When it was delivered or given up.
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Timestamp'
+        attempts:
+          type: array
+          items: {$ref: '#/components/schemas/DeliveryAttempt'}
+      allOf:
+        - if: {properties: {state: {const: pending}}}
+          then: {properties: {finished_at: {type: 'null'}}}
+          else: {properties: {next_attempt_at: {type: 'null'}, finished_at: {type: string}}}
+
+    DeliveryAttempt:
+      type: object
+      required: [n, at, duration_ms, status_code, error]
+      additionalProperties: false
+      properties:
+        n: {type: integer, minimum: 1}
+        at:
+          description: When the attempt started.
+          $ref: '#/components/schemas/Timestamp'
+        duration_ms: {type: integer, minimum: 0}
+        status_code:
+          description: The receiver's status; `null` when no answer came.
+          type: [integer, 'null']
+          minimum: 100
+          maximum: 599
+        error:
+          description: Why no status came (`timed out after 10 s`, `refused: 10.0.0.2 is a private address`, `cannot connect: …`); `null` with a status.
+          type: [string, 'null']
+
+    DeliveryList:
+      type: object
+      required: [items]
+      additionalProperties: false
+      properties:
+        items:
+          type: array
+          items: {$ref: '#/components/schemas/Delivery'}
 
     JobList:
       type: object

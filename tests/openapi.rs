@@ -542,6 +542,20 @@ async fn the_running_server_matches_openapi_yaml() {
     let k = Contract::load();
     let c = client();
     let dir = tempfile::tempdir().unwrap();
+    // A webhook receiver for the small job's callback_url (its bodies are checked against
+    // createJob's jobFinished callback below).
+    let hook = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let hook_url = format!("http://{}/hook", hook.local_addr().unwrap());
+    let hook_bodies = Arc::new(Mutex::new(Vec::<bytes::Bytes>::new()));
+    let bodies = hook_bodies.clone();
+    let app = axum::Router::new().route(
+        "/hook",
+        axum::routing::post(move |body: bytes::Bytes| async move {
+            bodies.lock().unwrap().push(body);
+            axum::http::StatusCode::NO_CONTENT
+        }),
+    );
+    tokio::spawn(async move { axum::serve(hook, app).await });
     let s = Server::start(
         dir.path(),
         &[
@@ -551,6 +565,9 @@ async fn the_running_server_matches_openapi_yaml() {
             "2",
             "--progress-interval-s",
             "0.05",
+            "--webhook-secret",
+            "whsec_b3BlbmFwaS10ZXN0LXdlYmhvb2stc2VjcmV0LTAx",
+            "--allow-private-callbacks",
         ],
     );
     let igea = std::fs::read(IGEA).unwrap();
@@ -684,7 +701,7 @@ async fn the_running_server_matches_openapi_yaml() {
 
     // ---- a small job, followed to its end
     let job_schema = k.request_schema("/v1/jobs", "post", "application/json");
-    let small = json!({"cloud_id": cloud, "frequency": 3, "epochs": 1, "refine_iterations": 1, "snapshot_every": 1, "seed": 1});
+    let small = json!({"cloud_id": cloud, "frequency": 3, "epochs": 1, "refine_iterations": 1, "snapshot_every": 1, "seed": 1, "callback_url": hook_url});
     k.validate(&job_schema, &small, "the test's own request");
     let got = k
         .expect(
@@ -754,6 +771,40 @@ async fn the_running_server_matches_openapi_yaml() {
     .await;
     k.expect("/v1/jobs/{id}", "get", 404, c.get(s.url("/v1/jobs/nope")))
         .await;
+
+    // ---- its webhook: delivered, listed, and its body is the documented callback's
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let delivered = loop {
+        let got = k
+            .expect(
+                "/v1/jobs/{id}/deliveries",
+                "get",
+                200,
+                c.get(s.url(&format!("/v1/jobs/{job}/deliveries"))),
+            )
+            .await;
+        if got.json()["items"][0]["state"] == "delivered" {
+            break got.json().clone();
+        }
+        assert!(Instant::now() < deadline, "webhook not delivered: {}", got.json());
+        tokio::time::sleep(Duration::from_millis(40)).await;
+    };
+    assert_eq!(delivered["items"][0]["attempts"][0]["status_code"], 204);
+    let callback = &k.doc["paths"]["/v1/jobs"]["post"]["callbacks"]["jobFinished"]
+        ["{$request.body#/callback_url}"]["post"];
+    let body_schema = callback["requestBody"]["content"]["application/json"]["schema"].clone();
+    let bodies = hook_bodies.lock().unwrap().clone();
+    assert_eq!(bodies.len(), 1);
+    let body: Value = serde_json::from_slice(&bodies[0]).unwrap();
+    k.validate(&body_schema, &body, "the webhook body");
+    assert_eq!(body["id"], job.as_str());
+    k.expect(
+        "/v1/jobs/{id}/deliveries",
+        "get",
+        404,
+        c.get(s.url("/v1/jobs/nope/deliveries")),
+    )
+    .await;
 
     // ---- artifacts of the finished job
     let artifacts = [
@@ -1084,6 +1135,10 @@ async fn the_running_server_matches_openapi_yaml() {
         (json!({}), "cloud_id"),
         (json!({"cloud_id": "nope"}), "cloud_id"),
         (json!({"cloud_id": cloud, "frequency": 100}), "frequency"),
+        (
+            json!({"cloud_id": cloud, "callback_url": "ftp://example.com/hook"}),
+            "callback_url",
+        ),
     ] {
         assert!(k.is_valid(&job_schema, &body), "{body}");
         let got = k
@@ -1301,6 +1356,17 @@ async fn the_running_server_matches_openapi_yaml() {
         )
         .await,
     );
+    // No webhook secret on this server: a callback_url cannot be signed, so it is refused.
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            422,
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": cloud, "callback_url": "https://example.com/hook"})),
+        )
+        .await;
+    assert_eq!(got.json()["type"], "/problems/webhook-secret-missing");
     let resumable =
         json!({"cloud_id": cloud, "frequency": 8, "epochs": 12, "refine_iterations": 0});
     let job = id_of(

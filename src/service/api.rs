@@ -312,6 +312,8 @@ pub struct JobRequest {
     pub refine_iterations: Option<u32>,
     /// The mesh's own conformal sphere map (default true).
     pub conformal_map: Option<bool>,
+    /// Where the job is POSTed when it ends ([`super::webhooks`]).
+    pub callback_url: Option<String>,
 }
 
 /// Parses the job body; a value of the wrong type names its field (via serde_path_to_error).
@@ -417,8 +419,9 @@ async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
     Ok(job_json(j, &artifacts))
 }
 
-/// The job resource of a row and its artifact rows.
-fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
+/// The job resource of a row and its artifact rows: what `GET /v1/jobs/{id}` answers, and
+/// the body of the job's webhook ([`super::db::Db::finish_job`]).
+pub fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
     let parse = |s: &Option<String>| {
         s.as_deref()
             .and_then(|t| serde_json::from_str::<Value>(t).ok())
@@ -447,6 +450,7 @@ fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
             "self": format!("/v1/jobs/{}", j.id),
             "events": format!("/v1/jobs/{}/events", j.id),
             "cancel": format!("/v1/jobs/{}/cancel", j.id),
+            "deliveries": format!("/v1/jobs/{}/deliveries", j.id),
         },
     })
 }
@@ -497,6 +501,10 @@ async fn create_job_from(
             ));
         }
     }
+    let callback_url = match &req.callback_url {
+        Some(url) => Some(state.webhooks.check_callback(owner, url).await?),
+        None => None,
+    };
     let row = JobRow {
         id: uuid::Uuid::now_v7().to_string(),
         owner: owner.0.clone(),
@@ -516,6 +524,7 @@ async fn create_job_from(
         started_at: None,
         finished_at: None,
         version: 0,
+        callback_url,
     };
     // The answer is the job as it is inserted (queued, no artifacts), so that it can be
     // recorded in the same transaction.
@@ -837,6 +846,26 @@ pub async fn delete_job(
         let _ = tokio::fs::remove_dir_all(state.jobs.store.job_dir(&id)).await;
     }
     Ok(StatusCode::NO_CONTENT)
+}
+
+// ---------------------------------------------------------------- webhooks
+
+/// `GET /v1/jobs/{id}/deliveries`: the job's webhook deliveries with every attempt.
+pub async fn job_deliveries(
+    State(state): State<AppState>,
+    owner: Owner,
+    Path(id): Path<String>,
+) -> ApiResult<Json<Value>> {
+    find_job(&state, &owner, &id).await?;
+    let items: Vec<Value> = state
+        .jobs
+        .db
+        .deliveries(&id)
+        .await?
+        .iter()
+        .map(|(d, attempts)| super::webhooks::delivery_json(d, attempts))
+        .collect();
+    Ok(Json(json!({"items": items})))
 }
 
 // ---------------------------------------------------------------- events

@@ -8,6 +8,7 @@
 //! constant time (SHA-256 digests, `subtle`), so the answer time says nothing about how close
 //! a guess was; a key never reaches a log line, a problem body or the database.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use axum::extract::{FromRequestParts, Request, State};
@@ -20,6 +21,7 @@ use subtle::ConstantTimeEq;
 
 use super::config::ServeArgs;
 use super::problem::Problem;
+use super::webhooks::sign::SigningKey;
 use super::AppState;
 
 /// The owner of what a request creates and may see: `anonymous` when the service is open,
@@ -49,10 +51,12 @@ impl<S: Send + Sync> FromRequestParts<S> for Owner {
     }
 }
 
-/// The configured keys, as digests only.
+/// The configured keys, as digests only, and the webhook secrets the keys file gives some
+/// of them (by owner).
 #[derive(Clone, Default)]
 pub struct ApiKeys {
     digests: Vec<[u8; 32]>,
+    pub webhook_secrets: HashMap<String, SigningKey>,
 }
 
 impl std::fmt::Debug for ApiKeys {
@@ -71,6 +75,7 @@ impl ApiKeys {
     /// (naming where, never the key), so that a typo cannot leave the service open.
     pub fn load(args: &ServeArgs) -> anyhow::Result<ApiKeys> {
         let mut keys = Vec::new();
+        let mut webhook_secrets = HashMap::new();
         let env_set_empty = std::env::var_os("CSSM_API_KEYS").is_some_and(|v| v.is_empty());
         if env_set_empty && args.api_keys.is_none() {
             anyhow::bail!("CSSM_API_KEYS is set but empty; unset it to run without keys");
@@ -85,13 +90,19 @@ impl ApiKeys {
         }
         if let Some(path) = &args.api_keys_file {
             let n = keys.len();
-            keys.extend(read_key_file(path)?);
+            for (key, secret) in read_key_file(path)? {
+                if let Some(secret) = secret {
+                    webhook_secrets.insert(Owner::of_digest(&digest(key.as_bytes())).0, secret);
+                }
+                keys.push(key);
+            }
             if keys.len() == n {
                 anyhow::bail!("the API key file {} holds no key", path.display());
             }
         }
         Ok(ApiKeys {
             digests: keys.iter().map(|k| digest(k.as_bytes())).collect(),
+            webhook_secrets,
         })
     }
 
@@ -99,6 +110,7 @@ impl ApiKeys {
     pub fn from_keys<'a>(keys: impl IntoIterator<Item = &'a str>) -> ApiKeys {
         ApiKeys {
             digests: keys.into_iter().map(|k| digest(k.as_bytes())).collect(),
+            webhook_secrets: HashMap::new(),
         }
     }
 
@@ -135,7 +147,10 @@ fn check_key(k: &str, at: &str) -> anyhow::Result<String> {
     Ok(k.to_string())
 }
 
-fn read_key_file(path: &Path) -> anyhow::Result<Vec<String>> {
+/// The keys file: one key per line, optionally followed (after whitespace) by
+/// `webhook_secret=whsec_…`, the secret that signs that key's webhooks; blank lines and `#`
+/// comments are skipped.
+fn read_key_file(path: &Path) -> anyhow::Result<Vec<(String, Option<SigningKey>)>> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| anyhow::anyhow!("cannot read the API key file {}: {e}", path.display()))?;
     let mut keys = Vec::new();
@@ -144,10 +159,24 @@ fn read_key_file(path: &Path) -> anyhow::Result<Vec<String>> {
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        keys.push(check_key(
-            line,
-            &format!("the API key file {}, line {}", path.display(), i + 1),
-        )?);
+        let at = format!("the API key file {}, line {}", path.display(), i + 1);
+        let mut words = line.split_ascii_whitespace();
+        let key = check_key(words.next().unwrap_or(""), &at)?;
+        let mut secret = None;
+        for w in words {
+            match w.split_once('=') {
+                Some(("webhook_secret", v)) if secret.is_none() => {
+                    secret = Some(SigningKey::parse(v).map_err(|e| anyhow::anyhow!("{at}: {e}"))?);
+                }
+                Some(("webhook_secret", _)) => {
+                    anyhow::bail!("{at}: webhook_secret is given twice")
+                }
+                _ => anyhow::bail!(
+                    "{at}: after the key, only `webhook_secret=whsec_…` may follow (or a `#` comment on a line of its own)"
+                ),
+            }
+        }
+        keys.push((key, secret));
     }
     Ok(keys)
 }
@@ -257,5 +286,39 @@ mod tests {
         std::fs::write(&path, "ok-key-0123456789\nbad key\n").unwrap();
         let e = ApiKeys::load(&args).unwrap_err().to_string();
         assert!(e.contains("line 2") && !e.contains("bad key"), "{e}");
+    }
+
+    #[test]
+    fn a_key_may_carry_its_webhook_secret() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("keys");
+        let secret = "whsec_MDEyMzQ1Njc4OWFiY2RlZjAxMjM0NTY3";
+        std::fs::write(
+            &path,
+            format!("plain-key-0123456789\nsigned-key-0123456789   webhook_secret={secret}\n"),
+        )
+        .unwrap();
+        let args = ServeArgs {
+            api_keys_file: Some(path.clone()),
+            ..ServeArgs::default()
+        };
+        let keys = ApiKeys::load(&args).unwrap();
+        assert_eq!(keys.len(), 2);
+        let signed = keys.owner_of(b"signed-key-0123456789").unwrap();
+        let plain = keys.owner_of(b"plain-key-0123456789").unwrap();
+        assert_eq!(
+            keys.webhook_secrets.get(&signed.0),
+            Some(&SigningKey::parse(secret).unwrap())
+        );
+        assert!(!keys.webhook_secrets.contains_key(&plain.0));
+        for bad in [
+            "k-0123456789abcdef webhook_secret=plain-text",
+            "k-0123456789abcdef colour=red",
+            "k-0123456789abcdef webhook_secret=whsec_MDEyMzQ1Njc4OWFiY2RlZjAxMjM0NTY3 webhook_secret=whsec_MDEyMzQ1Njc4OWFiY2RlZjAxMjM0NTY3",
+        ] {
+            std::fs::write(&path, bad).unwrap();
+            let e = ApiKeys::load(&args).unwrap_err().to_string();
+            assert!(e.contains("line 1") && !e.contains("plain-text") && !e.contains("MDEy"), "{e}");
+        }
     }
 }

@@ -75,6 +75,20 @@ pub struct ServeArgs {
     /// `30m`, `12h`, `7d`, `2w`, or a sum such as `1d12h`. Unset: keep them forever.
     #[arg(long, env = "CSSM_JOB_RETENTION", value_parser = super::retention::parse_duration)]
     pub job_retention: Option<Duration>,
+    /// The secret that signs webhooks (`whsec_` and base64 of 24 to 64 random bytes) for
+    /// every owner without its own in the keys file. Without any, `callback_url` is refused.
+    #[arg(long, env = "CSSM_WEBHOOK_SECRET", hide_env_values = true)]
+    pub webhook_secret: Option<Secret>,
+    /// Let callbacks go to loopback, private and link-local addresses (receivers on this
+    /// host or network). Off: only public addresses.
+    #[arg(long, env = "CSSM_ALLOW_PRIVATE_CALLBACKS")]
+    pub allow_private_callbacks: bool,
+    /// Seconds a webhook receiver has to answer one attempt (connect, send, status line).
+    #[arg(long, env = "CSSM_WEBHOOK_TIMEOUT_S", default_value_t = 10.0)]
+    pub webhook_timeout_s: f64,
+    /// Seconds before the first webhook retry; each retry doubles it (tests shorten it).
+    #[arg(long, env = "CSSM_WEBHOOK_RETRY_BASE_S", default_value_t = 30.0, hide = true)]
+    pub webhook_retry_base_s: f64,
 }
 
 /// A setting that must never be printed: its `Debug` is `[redacted]`.
@@ -127,6 +141,10 @@ impl Default for ServeArgs {
             max_header_bytes: 32768,
             max_headers: 100,
             job_retention: None,
+            webhook_secret: None,
+            allow_private_callbacks: false,
+            webhook_timeout_s: 10.0,
+            webhook_retry_base_s: 30.0,
         }
     }
 }

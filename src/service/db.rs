@@ -1,5 +1,6 @@
 //! The SQLite database (through sqlx; schema in `migrations/`): clouds, jobs, their events
-//! and artifacts, idempotency keys. All SQL of the service lives here.
+//! and artifacts, idempotency keys, webhook deliveries and their attempts. All SQL of the
+//! service lives here.
 //!
 //! Durability: WAL journal with `synchronous = FULL`, so a transaction that returned is on
 //! disk; the HTTP layer answers only after its transaction returned.
@@ -60,6 +61,8 @@ pub struct JobRow {
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
     pub version: i64,
+    /// Where its terminal state is POSTed (see [`super::webhooks`]); checked at creation.
+    pub callback_url: Option<String>,
 }
 
 impl JobRow {
@@ -82,6 +85,48 @@ pub struct ArtifactRow {
     pub sha256: String,
     pub bytes: i64,
     pub content_type: String,
+}
+
+/// A row of `webhook_deliveries` (see `migrations/0005_webhook_deliveries.sql`); times are
+/// unix milliseconds.
+#[derive(Debug, Clone, FromRow)]
+pub struct DeliveryRow {
+    pub id: String,
+    pub job_id: String,
+    pub owner: String,
+    pub url: String,
+    pub event: String,
+    pub body: String,
+    pub state: String,
+    pub created_at: i64,
+    pub next_attempt_at: Option<i64>,
+    pub lease_until: Option<i64>,
+    pub attempts: i64,
+    pub finished_at: Option<i64>,
+}
+
+/// A row of `webhook_attempts`.
+#[derive(Debug, Clone, FromRow)]
+pub struct AttemptRow {
+    pub delivery_id: String,
+    pub n: i64,
+    pub started_at: i64,
+    pub duration_ms: i64,
+    pub status_code: Option<i64>,
+    pub error: Option<String>,
+}
+
+/// How an attempt ends a delivery, or when the next one is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeliveryNext {
+    Delivered,
+    Failed,
+    RetryAt(i64),
+}
+
+/// Unix milliseconds now.
+pub fn now_ms() -> i64 {
+    (time::OffsetDateTime::now_utc().unix_timestamp_nanos() / 1_000_000) as i64
 }
 
 /// What [`Db::insert_job`] did.
@@ -298,8 +343,8 @@ impl Db {
             }
         }
         sqlx::query(
-            "INSERT INTO jobs (id, owner, seq, cloud_id, init_job_id, request, params, state, created_at) \
-             VALUES (?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, 'queued', ?)",
+            "INSERT INTO jobs (id, owner, seq, cloud_id, init_job_id, request, params, state, created_at, callback_url) \
+             VALUES (?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, 'queued', ?, ?)",
         )
         .bind(&row.id)
         .bind(&row.owner)
@@ -308,6 +353,7 @@ impl Db {
         .bind(&row.request)
         .bind(&row.params)
         .bind(&row.created_at)
+        .bind(&row.callback_url)
         .execute(&mut *tx)
         .await?;
         sqlx::query("INSERT INTO job_events (job_id, seq, kind, data) VALUES (?, 1, 'state', ?)")
@@ -598,8 +644,10 @@ impl Db {
 
     /// Ends a job that is in state `from` (`running`, or `queued` for a cancel) in one
     /// transaction: its artifact rows, its new state and its terminal `state` event
-    /// (`event`), so that a job is never finished without them. Returns the event's id, or
-    /// `None` when the job was no longer in `from`.
+    /// (`event`), so that a job is never finished without them; a job with a `callback_url`
+    /// gets its webhook delivery in the same transaction, its body the job as
+    /// `GET /v1/jobs/{id}` shows it now (so a crash after this cannot lose the webhook).
+    /// Returns the event's id, or `None` when the job was no longer in `from`.
     #[allow(clippy::too_many_arguments)]
     pub async fn finish_job(
         &self,
@@ -612,9 +660,9 @@ impl Db {
         event: &str,
     ) -> Result<Option<i64>, sqlx::Error> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let done = sqlx::query(
+        let done: Option<JobRow> = sqlx::query_as(
             "UPDATE jobs SET state = ?, error = COALESCE(?, error), result = COALESCE(?, result), finished_at = ?, version = version + 1 \
-             WHERE id = ? AND state = ?",
+             WHERE id = ? AND state = ? RETURNING *",
         )
         .bind(to)
         .bind(error)
@@ -622,13 +670,35 @@ impl Db {
         .bind(now())
         .bind(id)
         .bind(from)
-        .execute(&mut *tx)
+        .fetch_optional(&mut *tx)
         .await?;
-        if done.rows_affected() != 1 {
+        let Some(job) = done else {
             return Ok(None);
-        }
+        };
         for a in artifacts {
             put_artifact(&mut *tx, id, a).await?;
+        }
+        if let Some(url) = &job.callback_url {
+            let listed: Vec<ArtifactRow> = sqlx::query_as("SELECT name, path, sha256, bytes, content_type FROM artifacts WHERE job_id = ? ORDER BY name")
+                .bind(id)
+                .fetch_all(&mut *tx)
+                .await?;
+            let body = super::api::job_json(&job, &listed).to_string();
+            let created = now_ms();
+            sqlx::query(
+                "INSERT INTO webhook_deliveries (id, job_id, owner, url, event, body, state, created_at, next_attempt_at) \
+                 VALUES (?, ?, ?, ?, ?, ?, 'pending', ?, ?)",
+            )
+            .bind(format!("msg_{}", uuid::Uuid::now_v7().simple()))
+            .bind(id)
+            .bind(&job.owner)
+            .bind(url)
+            .bind(format!("job.{to}"))
+            .bind(body)
+            .bind(created)
+            .bind(created)
+            .execute(&mut *tx)
+            .await?;
         }
         let (seq,): (i64,) = sqlx::query_as(
             "INSERT INTO job_events (job_id, seq, kind, data) VALUES (?1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = ?1), 'state', ?2) RETURNING seq",
@@ -639,6 +709,108 @@ impl Db {
         .await?;
         tx.commit().await?;
         Ok(Some(seq))
+    }
+
+    // ---- webhook deliveries (see super::webhooks) ----
+
+    /// Takes up to `limit` pending deliveries due at `now` that no attempt holds, and holds
+    /// them until `lease_until` (an attempt a crash cut off is retried after that).
+    pub async fn claim_due_deliveries(
+        &self,
+        now: i64,
+        lease_until: i64,
+        limit: i64,
+    ) -> Result<Vec<DeliveryRow>, sqlx::Error> {
+        sqlx::query_as(
+            "UPDATE webhook_deliveries SET lease_until = ?2 WHERE id IN ( \
+                 SELECT id FROM webhook_deliveries \
+                 WHERE state = 'pending' AND next_attempt_at <= ?1 AND (lease_until IS NULL OR lease_until <= ?1) \
+                 ORDER BY next_attempt_at LIMIT ?3) \
+             RETURNING *",
+        )
+        .bind(now)
+        .bind(lease_until)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await
+    }
+
+    /// At start-up: the leases of attempts a stopped process had in flight end now.
+    pub async fn release_delivery_leases(&self) -> Result<u64, sqlx::Error> {
+        let done = sqlx::query(
+            "UPDATE webhook_deliveries SET lease_until = NULL WHERE lease_until IS NOT NULL",
+        )
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected())
+    }
+
+    /// When the next pending delivery is due (or its lease ends), if any is pending.
+    pub async fn next_delivery_due(&self) -> Result<Option<i64>, sqlx::Error> {
+        let (t,): (Option<i64>,) = sqlx::query_as(
+            "SELECT MIN(MAX(next_attempt_at, COALESCE(lease_until, 0))) FROM webhook_deliveries WHERE state = 'pending'",
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(t)
+    }
+
+    /// Records an attempt and what follows from it, in one transaction.
+    pub async fn record_attempt(
+        &self,
+        attempt: &AttemptRow,
+        next: DeliveryNext,
+    ) -> Result<(), sqlx::Error> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        sqlx::query("INSERT OR REPLACE INTO webhook_attempts (delivery_id, n, started_at, duration_ms, status_code, error) VALUES (?, ?, ?, ?, ?, ?)")
+            .bind(&attempt.delivery_id)
+            .bind(attempt.n)
+            .bind(attempt.started_at)
+            .bind(attempt.duration_ms)
+            .bind(attempt.status_code)
+            .bind(&attempt.error)
+            .execute(&mut *tx)
+            .await?;
+        let (state, next_at, finished) = match next {
+            DeliveryNext::Delivered => ("delivered", None, Some(now_ms())),
+            DeliveryNext::Failed => ("failed", None, Some(now_ms())),
+            DeliveryNext::RetryAt(t) => ("pending", Some(t), None),
+        };
+        sqlx::query(
+            "UPDATE webhook_deliveries SET state = ?, next_attempt_at = ?, finished_at = ?, lease_until = NULL, attempts = ? WHERE id = ?",
+        )
+        .bind(state)
+        .bind(next_at)
+        .bind(finished)
+        .bind(attempt.n)
+        .bind(&attempt.delivery_id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// A job's deliveries, oldest first, with their attempts in order.
+    pub async fn deliveries(
+        &self,
+        job_id: &str,
+    ) -> Result<Vec<(DeliveryRow, Vec<AttemptRow>)>, sqlx::Error> {
+        let rows: Vec<DeliveryRow> =
+            sqlx::query_as("SELECT * FROM webhook_deliveries WHERE job_id = ? ORDER BY created_at, id")
+                .bind(job_id)
+                .fetch_all(&self.pool)
+                .await?;
+        let mut out = Vec::with_capacity(rows.len());
+        for d in rows {
+            let attempts = sqlx::query_as(
+                "SELECT * FROM webhook_attempts WHERE delivery_id = ? ORDER BY n",
+            )
+            .bind(&d.id)
+            .fetch_all(&self.pool)
+            .await?;
+            out.push((d, attempts));
+        }
+        Ok(out)
     }
 
     /// The files the rows name: every cloud's SHA-256, and each job's state and artifact

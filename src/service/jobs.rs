@@ -97,6 +97,8 @@ pub struct Jobs {
     shutting_down: AtomicBool,
     dispatcher_alive: AtomicBool,
     tx: mpsc::UnboundedSender<(String, Msg)>,
+    /// Notified when a job's end stored a webhook delivery ([`super::webhooks`]).
+    pub deliveries_due: Arc<Notify>,
 }
 
 impl Jobs {
@@ -137,6 +139,7 @@ impl Jobs {
             shutting_down: AtomicBool::new(false),
             dispatcher_alive: AtomicBool::new(false),
             tx,
+            deliveries_due: Arc::new(Notify::new()),
         });
         for id in jobs.db.requeue_interrupted().await? {
             tracing::warn!(job = %id, "job was running when the server stopped; re-queued to resume from its checkpoint");
@@ -200,6 +203,7 @@ impl Jobs {
             .finish_job(&job.id, "queued", "cancelled", None, None, &[], &data)
             .await?
         {
+            self.deliveries_due.notify_one();
             self.hub.publish(
                 &job.id,
                 JobEvent {
@@ -711,6 +715,7 @@ impl Jobs {
                 .await
             {
                 Ok(Some(seq)) => {
+                    self.deliveries_due.notify_one();
                     self.hub.publish(
                         id,
                         JobEvent {

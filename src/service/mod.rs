@@ -28,6 +28,7 @@ pub mod problem_types;
 pub mod retention;
 pub mod store;
 pub mod upload;
+pub mod webhooks;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -61,6 +62,8 @@ pub struct AppState {
     pub uploads: Arc<Semaphore>,
     /// `Idempotency-Key`s of `POST /v1/clouds` and `POST /v1/jobs`.
     pub idempotency: Arc<idempotency::Keys>,
+    /// `callback_url` checks, secrets and the delivery loop.
+    pub webhooks: Arc<webhooks::Webhooks>,
 }
 
 impl AppState {
@@ -88,6 +91,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}", get(api::get_job).delete(api::delete_job))
         .route("/v1/jobs/{id}/cancel", post(api::cancel_job))
         .route("/v1/jobs/{id}/events", get(api::job_events))
+        .route("/v1/jobs/{id}/deliveries", get(api::job_deliveries))
         .route("/v1/jobs/{id}/snapshots/{file}", get(api::snapshot))
         .route("/v1/jobs/{id}/{name}", get(api::artifact))
         .route_layer(from_fn_with_state(state.clone(), auth::require_key));
@@ -171,6 +175,8 @@ fn check_settings(args: &ServeArgs) -> anyhow::Result<()> {
         ("--header-read-timeout-s", args.header_read_timeout_s),
         ("--body-idle-timeout-s", args.body_idle_timeout_s),
         ("--body-timeout-s", args.body_timeout_s),
+        ("--webhook-timeout-s", args.webhook_timeout_s),
+        ("--webhook-retry-base-s", args.webhook_retry_base_s),
     ] {
         if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
             anyhow::bail!("{name} must be a number of seconds in (0, 86400], not {v}");
@@ -237,8 +243,32 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     // A request holds its key at most for its body's time-out and its processing after.
     let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);
     let idempotency = Arc::new(idempotency::Keys::new(db.clone(), stale));
-    let jobs = jobs::Jobs::start(db, store, args.workers, interval).await?;
+    let jobs = jobs::Jobs::start(db.clone(), store, args.workers, interval).await?;
     idempotency.clone().spawn_pruner();
+    let mut secrets = webhooks::Secrets {
+        default: None,
+        by_owner: keys.webhook_secrets.clone(),
+    };
+    if let Some(s) = &args.webhook_secret {
+        secrets.default = Some(
+            webhooks::sign::SigningKey::parse(&s.0)
+                .map_err(|e| anyhow::anyhow!("--webhook-secret / CSSM_WEBHOOK_SECRET: {e}"))?,
+        );
+    }
+    if args.allow_private_callbacks {
+        tracing::warn!("--allow-private-callbacks: webhooks may call loopback, private and link-local addresses");
+    }
+    let hooks = Arc::new(webhooks::Webhooks::new(
+        db,
+        webhooks::Settings {
+            timeout: Duration::from_secs_f64(args.webhook_timeout_s),
+            retry_base: Duration::from_secs_f64(args.webhook_retry_base_s),
+            allow_private: args.allow_private_callbacks,
+        },
+        secrets,
+        jobs.deliveries_due.clone(),
+    )?);
+    hooks.spawn();
     if let Some(keep) = args.job_retention {
         tracing::info!(
             retention_s = keep.as_secs(),
@@ -256,6 +286,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         keys: Arc::new(keys),
         uploads: Arc::new(Semaphore::new(args.max_concurrent_uploads)),
         idempotency,
+        webhooks: hooks,
     };
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await

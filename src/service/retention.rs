@@ -198,6 +198,7 @@ mod tests {
             started_at: None,
             finished_at: None,
             version: 0,
+            callback_url: None,
         }
     }
 
