@@ -2262,7 +2262,7 @@ components:
           minimum: 100
           maximum: 599
         error:
-          description: Why no status came (`timed out after 10 s`, `refused: 10.0.0.2 is a private address`, `cannot connect: …`); `null` with a status.
+          description: 'Why no status came (`timed out after 10 s`, `refused: 10.0.0.2 is a private address`, `cannot connect: …`); `null` with a status.'
           type: [string, 'null']
 
     DeliveryList:

@@ -786,7 +786,11 @@ async fn the_running_server_matches_openapi_yaml() {
         if got.json()["items"][0]["state"] == "delivered" {
             break got.json().clone();
         }
-        assert!(Instant::now() < deadline, "webhook not delivered: {}", got.json());
+        assert!(
+            Instant::now() < deadline,
+            "webhook not delivered: {}",
+            got.json()
+        );
         tokio::time::sleep(Duration::from_millis(40)).await;
     };
     assert_eq!(delivered["items"][0]["attempts"][0]["status_code"], 204);

@@ -130,12 +130,7 @@ async fn tiny_job(c: &Client, s: &Server, seed: u64, callback: &str) -> String {
 }
 
 /// Polls the job's deliveries (at most 60 s) until `done` holds for the first one.
-async fn wait_delivery(
-    c: &Client,
-    s: &Server,
-    job: &str,
-    done: impl Fn(&Value) -> bool,
-) -> Value {
+async fn wait_delivery(c: &Client, s: &Server, job: &str, done: impl Fn(&Value) -> bool) -> Value {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         let r = c
@@ -174,7 +169,10 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     let d = wait_delivery(&c, &s, &job, state_is("delivered")).await;
     assert_eq!(d["event"], "job.succeeded");
     assert_eq!(d["url"], url.as_str());
-    assert!(d["next_attempt_at"].is_null() && d["finished_at"].is_string(), "{d}");
+    assert!(
+        d["next_attempt_at"].is_null() && d["finished_at"].is_string(),
+        "{d}"
+    );
     let attempts = d["attempts"].as_array().unwrap();
     assert_eq!(attempts.len(), 1, "{d}");
     assert_eq!(attempts[0]["status_code"], 200);
@@ -183,12 +181,18 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     let hits = recv.hits();
     assert_eq!(hits.len(), 1);
     let (h, body) = &hits[0];
-    assert!(signature_ok(KEY, h, body), "signature does not verify: {h:?}");
+    assert!(
+        signature_ok(KEY, h, body),
+        "signature does not verify: {h:?}"
+    );
     assert!(!signature_ok(KEY_B, h, body), "another key must not verify");
     assert_eq!(header_of(h, "webhook-id"), d["id"].as_str().unwrap());
     let ts: i64 = header_of(h, "webhook-timestamp").parse().unwrap();
     let now = time::OffsetDateTime::now_utc().unix_timestamp();
-    assert!((now - ts).abs() < 120, "timestamp {ts} is not about now ({now})");
+    assert!(
+        (now - ts).abs() < 120,
+        "timestamp {ts} is not about now ({now})"
+    );
     assert_eq!(header_of(h, "content-type"), "application/json");
     assert!(header_of(h, "user-agent").starts_with("cssm-webhooks/"));
     // The body is the job exactly as GET /v1/jobs/{id} answers it now.
@@ -204,7 +208,10 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     let j: Value = serde_json::from_slice(body).unwrap();
     assert_eq!(j["state"], "succeeded");
     assert_eq!(j["request"]["callback_url"], url.as_str());
-    assert_eq!(j["links"]["deliveries"], format!("/v1/jobs/{job}/deliveries"));
+    assert_eq!(
+        j["links"]["deliveries"],
+        format!("/v1/jobs/{job}/deliveries")
+    );
 
     // The one-shot form takes callback_url in its params, like every job parameter.
     let form = reqwest::multipart::Form::new()
@@ -217,16 +224,27 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
             json!({"frequency": 2, "epochs": 1, "refine_iterations": 0, "callback_url": url})
                 .to_string(),
         );
-    let r = c.post(s.url("/v1/jobs")).multipart(form).send().await.unwrap();
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let form_job = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let form_job = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
     wait_delivery(&c, &s, &form_job, state_is("delivered")).await;
     let hits = recv.hits();
     assert_eq!(hits.len(), 2);
     assert!(signature_ok(KEY, &hits[1].0, &hits[1].1));
     let j: Value = serde_json::from_slice(&hits[1].1).unwrap();
     assert_eq!(j["id"], form_job.as_str());
-    assert_ne!(header_of(&hits[1].0, "webhook-id"), header_of(&hits[0].0, "webhook-id"));
+    assert_ne!(
+        header_of(&hits[1].0, "webhook-id"),
+        header_of(&hits[0].0, "webhook-id")
+    );
 
     // A job without callback_url has no deliveries; an unknown job is 404.
     let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(400, 3)).await;
@@ -239,7 +257,11 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     .await;
     let list = get_json(&c, &s, &format!("/v1/jobs/{plain}/deliveries")).await;
     assert_eq!(list, json!({"items": []}));
-    let r = c.get(s.url("/v1/jobs/nope/deliveries")).send().await.unwrap();
+    let r = c
+        .get(s.url("/v1/jobs/nope/deliveries"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::NOT_FOUND);
 }
 
@@ -305,12 +327,12 @@ async fn a_slow_receiver_times_out_and_is_retried() {
     let a = d["attempts"].as_array().unwrap();
     assert_eq!(a.len(), 2, "{d}");
     assert!(a[0]["status_code"].is_null(), "{d}");
-    assert!(
-        a[0]["error"].as_str().unwrap().contains("timed out"),
-        "{d}"
-    );
+    assert!(a[0]["error"].as_str().unwrap().contains("timed out"), "{d}");
     let ms = a[0]["duration_ms"].as_i64().unwrap();
-    assert!((900..3500).contains(&ms), "the 1 s time-out cut it off: {ms} ms");
+    assert!(
+        (900..3500).contains(&ms),
+        "the 1 s time-out cut it off: {ms} ms"
+    );
     assert_eq!(a[1]["status_code"], 200);
     assert_eq!(recv.hits().len(), 2);
 }
@@ -331,7 +353,10 @@ async fn callbacks_to_internal_addresses_and_malformed_urls_are_refused() {
         ("http://[::1]:9/hook", "callback-url-forbidden"),
         ("http://[::ffff:127.0.0.1]/hook", "callback-url-forbidden"),
         ("https://10.1.2.3/hook", "callback-url-forbidden"),
-        ("http://169.254.169.254/latest/meta-data", "callback-url-forbidden"),
+        (
+            "http://169.254.169.254/latest/meta-data",
+            "callback-url-forbidden",
+        ),
         ("http://0.0.0.0:8080/", "callback-url-forbidden"),
         ("not a url", "callback-url"),
         ("/relative/path", "callback-url"),
@@ -355,8 +380,16 @@ async fn callbacks_to_internal_addresses_and_malformed_urls_are_refused() {
             "file",
             reqwest::multipart::Part::bytes(cloud_xyz(400, 32)).file_name("c.xyz"),
         )
-        .text("params", json!({"callback_url": "http://localhost/x"}).to_string());
-    let r = c.post(s.url("/v1/jobs")).multipart(form).send().await.unwrap();
+        .text(
+            "params",
+            json!({"callback_url": "http://localhost/x"}).to_string(),
+        );
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
     let body: Value = r.json().await.unwrap();
     assert_eq!(body["type"], "/problems/callback-url-forbidden");
@@ -417,10 +450,16 @@ async fn a_pending_delivery_survives_kill_9_and_the_address_is_checked_again_per
     assert_eq!(d["id"], first["id"]);
     let hits = recv.hits();
     assert_eq!(hits.len(), 1);
-    assert_eq!(header_of(&hits[0].0, "webhook-id"), first["id"].as_str().unwrap());
+    assert_eq!(
+        header_of(&hits[0].0, "webhook-id"),
+        first["id"].as_str().unwrap()
+    );
     assert!(signature_ok(KEY, &hits[0].0, &hits[0].1));
     let a = d["attempts"].as_array().unwrap();
-    assert!(a.len() >= 2 && a.last().unwrap()["status_code"] == 200, "{d}");
+    assert!(
+        a.len() >= 2 && a.last().unwrap()["status_code"] == 200,
+        "{d}"
+    );
     let j: Value = serde_json::from_slice(&hits[0].1).unwrap();
     assert_eq!(j["state"], "succeeded");
 
@@ -443,9 +482,13 @@ async fn a_pending_delivery_survives_kill_9_and_the_address_is_checked_again_per
         &[("CSSM_WEBHOOK_SECRET", secret.as_str())],
     );
     let d = wait_delivery(&c, &s, &job2, |d| {
-        d["attempts"]
-            .as_array()
-            .is_some_and(|a| a.iter().any(|a| a["error"].as_str().is_some_and(|e| e.starts_with("refused"))))
+        d["attempts"].as_array().is_some_and(|a| {
+            a.iter().any(|a| {
+                a["error"]
+                    .as_str()
+                    .is_some_and(|e| e.starts_with("refused"))
+            })
+        })
     })
     .await;
     let last = d["attempts"].as_array().unwrap().last().unwrap().clone();
@@ -500,7 +543,12 @@ async fn secrets_are_per_key_and_deliveries_are_the_owners_alone() {
             .await
             .unwrap();
         assert_eq!(r.status(), StatusCode::ACCEPTED);
-        jobs.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string());
+        jobs.push(
+            r.json::<Value>().await.unwrap()["id"]
+                .as_str()
+                .unwrap()
+                .to_string(),
+        );
     }
     let deadline = Instant::now() + Duration::from_secs(60);
     while recv.hits().len() < 2 {
@@ -509,8 +557,15 @@ async fn secrets_are_per_key_and_deliveries_are_the_owners_alone() {
     }
     for (h, body) in recv.hits() {
         let j: Value = serde_json::from_slice(&body).unwrap();
-        let key: &[u8] = if j["id"] == jobs[0].as_str() { KEY } else { KEY_B };
-        assert!(signature_ok(key, &h, &body), "each owner's own secret signs");
+        let key: &[u8] = if j["id"] == jobs[0].as_str() {
+            KEY
+        } else {
+            KEY_B
+        };
+        assert!(
+            signature_ok(key, &h, &body),
+            "each owner's own secret signs"
+        );
     }
     let deliveries = |key: &'static str, job: String| {
         c.get(s.url(&format!("/v1/jobs/{job}/deliveries")))

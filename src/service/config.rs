@@ -87,7 +87,12 @@ pub struct ServeArgs {
     #[arg(long, env = "CSSM_WEBHOOK_TIMEOUT_S", default_value_t = 10.0)]
     pub webhook_timeout_s: f64,
     /// Seconds before the first webhook retry; each retry doubles it (tests shorten it).
-    #[arg(long, env = "CSSM_WEBHOOK_RETRY_BASE_S", default_value_t = 30.0, hide = true)]
+    #[arg(
+        long,
+        env = "CSSM_WEBHOOK_RETRY_BASE_S",
+        default_value_t = 30.0,
+        hide = true
+    )]
     pub webhook_retry_base_s: f64,
 }
 

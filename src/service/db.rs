@@ -795,19 +795,19 @@ impl Db {
         &self,
         job_id: &str,
     ) -> Result<Vec<(DeliveryRow, Vec<AttemptRow>)>, sqlx::Error> {
-        let rows: Vec<DeliveryRow> =
-            sqlx::query_as("SELECT * FROM webhook_deliveries WHERE job_id = ? ORDER BY created_at, id")
-                .bind(job_id)
-                .fetch_all(&self.pool)
-                .await?;
+        let rows: Vec<DeliveryRow> = sqlx::query_as(
+            "SELECT * FROM webhook_deliveries WHERE job_id = ? ORDER BY created_at, id",
+        )
+        .bind(job_id)
+        .fetch_all(&self.pool)
+        .await?;
         let mut out = Vec::with_capacity(rows.len());
         for d in rows {
-            let attempts = sqlx::query_as(
-                "SELECT * FROM webhook_attempts WHERE delivery_id = ? ORDER BY n",
-            )
-            .bind(&d.id)
-            .fetch_all(&self.pool)
-            .await?;
+            let attempts =
+                sqlx::query_as("SELECT * FROM webhook_attempts WHERE delivery_id = ? ORDER BY n")
+                    .bind(&d.id)
+                    .fetch_all(&self.pool)
+                    .await?;
             out.push((d, attempts));
         }
         Ok(out)

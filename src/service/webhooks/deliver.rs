@@ -144,8 +144,12 @@ async fn post(hooks: &Webhooks, d: &DeliveryRow) -> Result<u16, String> {
     if let Some(host) = url.host_str() {
         if let Ok(ip) = host.trim_matches(['[', ']']).parse::<std::net::IpAddr>() {
             let port = url.port_or_known_default().unwrap_or(80);
-            ssrf::check(host, &[std::net::SocketAddr::new(ip, port)], hooks.settings.allow_private)
-                .map_err(|r| format!("refused: {r}"))?;
+            ssrf::check(
+                host,
+                &[std::net::SocketAddr::new(ip, port)],
+                hooks.settings.allow_private,
+            )
+            .map_err(|r| format!("refused: {r}"))?;
         }
     }
     let timestamp = time::OffsetDateTime::now_utc().unix_timestamp();
@@ -181,7 +185,11 @@ fn describe(e: &reqwest::Error, timeout: Duration) -> String {
         innermost = Some(s);
         source = s.source();
     }
-    let what = if e.is_connect() { "cannot connect" } else { "request failed" };
+    let what = if e.is_connect() {
+        "cannot connect"
+    } else {
+        "request failed"
+    };
     match innermost {
         Some(s) => format!("{what}: {s}"),
         None => format!("{what}: {e}"),
@@ -209,13 +217,31 @@ mod tests {
     fn two_hundreds_deliver_gone_fails_and_retries_stop_after_a_day() {
         let base = Duration::from_secs(30);
         let t0 = 1_000_000;
-        assert_eq!(next_step(Some(204), 1, t0, t0, base, 1.0), DeliveryNext::Delivered);
-        assert_eq!(next_step(Some(410), 1, t0, t0, base, 1.0), DeliveryNext::Failed);
-        assert_eq!(next_step(Some(500), 1, t0, t0, base, 1.0), DeliveryNext::RetryAt(t0 + 30_000));
-        assert_eq!(next_step(Some(302), 2, t0, t0, base, 1.0), DeliveryNext::RetryAt(t0 + 60_000));
-        assert_eq!(next_step(None, 3, t0, t0 + 5, base, 1.0), DeliveryNext::RetryAt(t0 + 5 + 120_000));
+        assert_eq!(
+            next_step(Some(204), 1, t0, t0, base, 1.0),
+            DeliveryNext::Delivered
+        );
+        assert_eq!(
+            next_step(Some(410), 1, t0, t0, base, 1.0),
+            DeliveryNext::Failed
+        );
+        assert_eq!(
+            next_step(Some(500), 1, t0, t0, base, 1.0),
+            DeliveryNext::RetryAt(t0 + 30_000)
+        );
+        assert_eq!(
+            next_step(Some(302), 2, t0, t0, base, 1.0),
+            DeliveryNext::RetryAt(t0 + 60_000)
+        );
+        assert_eq!(
+            next_step(None, 3, t0, t0 + 5, base, 1.0),
+            DeliveryNext::RetryAt(t0 + 5 + 120_000)
+        );
         let day = RETRY_WINDOW.as_millis() as i64;
-        assert_eq!(next_step(None, 30, t0, t0 + day - 1000, base, 1.0), DeliveryNext::Failed);
+        assert_eq!(
+            next_step(None, 30, t0, t0 + day - 1000, base, 1.0),
+            DeliveryNext::Failed
+        );
         // The whole schedule at 30 s: about 30 attempts within the day, then failed.
         let (mut now, mut n) = (t0, 1);
         while let DeliveryNext::RetryAt(t) = next_step(None, n, t0, now, base, 1.0) {

@@ -33,7 +33,9 @@ impl SigningKey {
     pub fn parse(text: &str) -> Result<SigningKey, String> {
         let hint = "a webhook secret is `whsec_` and the base64 of 24 to 64 random bytes, e.g. `echo whsec_$(openssl rand -base64 32)`";
         let Some(b64) = text.trim().strip_prefix(PREFIX) else {
-            return Err(format!("the webhook secret does not start with `{PREFIX}`; {hint}"));
+            return Err(format!(
+                "the webhook secret does not start with `{PREFIX}`; {hint}"
+            ));
         };
         let bytes = STANDARD
             .decode(b64)
@@ -78,7 +80,10 @@ mod tests {
         ] {
             let e = SigningKey::parse(&bad).unwrap_err();
             assert!(e.contains("whsec_"), "{e}");
-            assert!(!e.contains("BwcH"), "the error must not echo the secret: {e}");
+            assert!(
+                !e.contains("BwcH"),
+                "the error must not echo the secret: {e}"
+            );
         }
         assert_eq!(
             format!("{:?}", SigningKey::parse(&good).unwrap()),

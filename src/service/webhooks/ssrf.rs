@@ -50,7 +50,8 @@ fn forbidden_v6(ip: Ipv6Addr) -> Option<&'static str> {
         return Some("loopback");
     }
     let s = ip.segments();
-    let embedded = |hi: u16, lo: u16| Ipv4Addr::new((hi >> 8) as u8, hi as u8, (lo >> 8) as u8, lo as u8);
+    let embedded =
+        |hi: u16, lo: u16| Ipv4Addr::new((hi >> 8) as u8, hi as u8, (lo >> 8) as u8, lo as u8);
     // ::ffff:a.b.c.d (mapped) and ::a.b.c.d (compatible, deprecated)
     if s[..5] == [0; 5] && (s[5] == 0xffff || s[5] == 0) {
         return forbidden_v4(embedded(s[6], s[7]));
@@ -85,10 +86,16 @@ pub struct Refused {
 
 impl std::fmt::Display for Refused {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.host == self.ip.to_string() || self.host.trim_matches(['[', ']']) == self.ip.to_string() {
+        if self.host == self.ip.to_string()
+            || self.host.trim_matches(['[', ']']) == self.ip.to_string()
+        {
             write!(f, "{} is a {} address", self.ip, self.range)
         } else {
-            write!(f, "{} resolves to {}, a {} address", self.host, self.ip, self.range)
+            write!(
+                f,
+                "{} resolves to {}, a {} address",
+                self.host, self.ip, self.range
+            )
         }
     }
 }
@@ -121,7 +128,9 @@ pub async fn resolve(host: &str, port: u16) -> std::io::Result<Vec<SocketAddr>> 
     }
     let found = tokio::time::timeout(RESOLVE_TIMEOUT, tokio::net::lookup_host((bare, port)))
         .await
-        .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "name resolution timed out"))??;
+        .map_err(|_| {
+            std::io::Error::new(std::io::ErrorKind::TimedOut, "name resolution timed out")
+        })??;
     let addrs: Vec<SocketAddr> = found.collect();
     if addrs.is_empty() {
         return Err(std::io::Error::new(
@@ -206,9 +215,15 @@ mod tests {
 
     #[test]
     fn one_private_address_refuses_the_host_unless_allowed() {
-        let addrs: Vec<SocketAddr> = vec!["8.8.8.8:443".parse().unwrap(), "10.0.0.2:443".parse().unwrap()];
+        let addrs: Vec<SocketAddr> = vec![
+            "8.8.8.8:443".parse().unwrap(),
+            "10.0.0.2:443".parse().unwrap(),
+        ];
         let e = check("mixed.example", &addrs, false).unwrap_err();
-        assert_eq!(e.to_string(), "mixed.example resolves to 10.0.0.2, a private address");
+        assert_eq!(
+            e.to_string(),
+            "mixed.example resolves to 10.0.0.2, a private address"
+        );
         assert!(check("mixed.example", &addrs, true).is_ok());
         assert!(check("public.example", &addrs[..1], false).is_ok());
         let e = check("127.0.0.1", &["127.0.0.1:80".parse().unwrap()], false).unwrap_err();
@@ -219,6 +234,9 @@ mod tests {
     async fn localhost_resolves_to_loopback_and_is_refused() {
         let addrs = resolve("localhost", 80).await.unwrap();
         assert!(check("localhost", &addrs, false).is_err());
-        assert_eq!(resolve("[::1]", 8080).await.unwrap(), vec!["[::1]:8080".parse().unwrap()]);
+        assert_eq!(
+            resolve("[::1]", 8080).await.unwrap(),
+            vec!["[::1]:8080".parse().unwrap()]
+        );
     }
 }
