@@ -263,6 +263,60 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    // Deleting a delivered job takes its deliveries with it.
+    let r = c
+        .delete(s.url(&format!("/v1/jobs/{job}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::NO_CONTENT);
+    let r = c
+        .get(s.url(&format!("/v1/jobs/{job}/deliveries")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+}
+
+/// A queued job that is cancelled is posted too (`job.cancelled`), with its cancelled state.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_cancelled_job_is_posted_too() {
+    let (recv, url) = Receiver::start(&[]).await;
+    let dir = tempfile::tempdir().unwrap();
+    let s = server(dir.path(), &[]);
+    let c = client();
+    let (_, _, cloud) = upload_bytes(&c, &s, cloud_xyz(2000, 61)).await;
+    // The only worker is busy with a long job, so the next one stays queued.
+    let long = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 16, "epochs": 1000}),
+    )
+    .await;
+    wait_state(&c, &s, &long, &["running"]).await;
+    let queued = tiny_job(&c, &s, 62, &url).await;
+    let r = c
+        .post(s.url(&format!("/v1/jobs/{queued}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let d = wait_delivery(&c, &s, &queued, state_is("delivered")).await;
+    assert_eq!(d["event"], "job.cancelled");
+    let hits = recv.hits();
+    assert_eq!(hits.len(), 1);
+    assert!(signature_ok(KEY, &hits[0].0, &hits[0].1));
+    let j: Value = serde_json::from_slice(&hits[0].1).unwrap();
+    assert_eq!(
+        (j["id"].as_str(), j["state"].as_str()),
+        (Some(queued.as_str()), Some("cancelled"))
+    );
+    let r = c
+        .post(s.url(&format!("/v1/jobs/{long}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
 }
 
 #[tokio::test(flavor = "multi_thread")]
