@@ -6,7 +6,9 @@
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
 //! the database and on disk before the answer is sent; a request retried with the same
 //! `Idempotency-Key` gets the first answer, never a second job ([`idempotency`]); finished
-//! jobs older than `--job-retention` are pruned ([`retention`]); a job left running by a crash resumes
+//! jobs older than `--job-retention` are pruned ([`retention`]); a job with a `callback_url` is
+//! POSTed there, signed, once it ends, and retried until delivered ([`webhooks`]; the delivery
+//! is stored with the terminal state); a job left running by a crash resumes
 //! from its last epoch checkpoint at the next start; SIGTERM/SIGINT stop accepting requests,
 //! send running jobs back to the queue with their checkpoints, and exit 0.
 
@@ -228,6 +230,16 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     init_logging(args.log_json);
     check_settings(&args)?;
     let keys = auth::ApiKeys::load(&args)?;
+    let mut secrets = webhooks::Secrets {
+        default: None,
+        by_owner: keys.webhook_secrets.clone(),
+    };
+    if let Some(s) = &args.webhook_secret {
+        secrets.default = Some(
+            webhooks::sign::SigningKey::parse(&s.0)
+                .map_err(|e| anyhow::anyhow!("--webhook-secret / CSSM_WEBHOOK_SECRET: {e}"))?,
+        );
+    }
     if keys.is_empty() {
         if !args.addr.ip().is_loopback() {
             tracing::warn!(addr = %args.addr, "no API keys configured: anyone who can reach this address can use the API (set CSSM_API_KEYS)");
@@ -245,16 +257,6 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let idempotency = Arc::new(idempotency::Keys::new(db.clone(), stale));
     let jobs = jobs::Jobs::start(db.clone(), store, args.workers, interval).await?;
     idempotency.clone().spawn_pruner();
-    let mut secrets = webhooks::Secrets {
-        default: None,
-        by_owner: keys.webhook_secrets.clone(),
-    };
-    if let Some(s) = &args.webhook_secret {
-        secrets.default = Some(
-            webhooks::sign::SigningKey::parse(&s.0)
-                .map_err(|e| anyhow::anyhow!("--webhook-secret / CSSM_WEBHOOK_SECRET: {e}"))?,
-        );
-    }
     if args.allow_private_callbacks {
         tracing::warn!("--allow-private-callbacks: webhooks may call loopback, private and link-local addresses");
     }
