@@ -54,6 +54,17 @@ info:
       kept 24 hours. Only `2xx` answers are kept: after an error the key is free again.
       Finished jobs may be pruned after the server's `--job-retention`; a pruned job answers
       `404` like a deleted one.
+    * Webhooks: a job created with a `callback_url` is POSTed there (the `jobFinished`
+      callback of `createJob`) when it succeeds, fails or is cancelled: the body is the job
+      exactly as `GET /v1/jobs/{id}` answers it then, signed as the Standard Webhooks
+      specification says (`webhook-id`, `webhook-timestamp`, `webhook-signature: v1,<base64
+      HMAC-SHA256 of "{webhook-id}.{webhook-timestamp}.{body}">`) with the secret the server
+      holds for the caller's API key. The delivery is stored with the job's terminal state;
+      anything but a `2xx` is retried with exponential backoff and jitter for up to 24 hours
+      (`410 Gone` stops at once); `GET /v1/jobs/{id}/deliveries` lists every attempt.
+      Callback hosts that resolve to loopback, private, link-local or other internal
+      addresses are refused (`422`, `callback-url-forbidden`) unless the server runs with
+      `--allow-private-callbacks`.
     * Access: when the server has API keys (`CSSM_API_KEYS`, `CSSM_API_KEYS_FILE`), every
       `/v1` operation needs `Authorization: Bearer KEY` and answers `401` (`Unauthorized`,
       with `WWW-Authenticate: Bearer`) without a valid one. Clouds and jobs belong to the key
@@ -93,6 +104,14 @@ tags:
       `409` (job-not-finished) before.
   - name: operations
     description: Health, readiness and Prometheus metrics.
+  - name: web
+    description: |
+      The web page (`web/` in the repository, embedded in the binary): `GET /` and its files
+      under `/app/`. It is a client of the `/v1` operations above (upload, parameters, the job
+      list, live progress, cancel and delete, the 3D viewer, the report, downloads) and
+      needs no key itself; with API keys it asks for one and sends it as
+      `Authorization: Bearer`. Every file has a strong `ETag` (its SHA-256) and
+      `Cache-Control: no-cache`; `If-None-Match` answers `304`.
 
 x-cssm-fallback-responses:
   description: What the router answers outside the operations listed under `paths`, and to any request over the server's request limits.
@@ -315,6 +334,14 @@ paths:
         restarted server) with the same key and request gets the first `202` again and never
         a second job.
 
+        With a `callback_url` (in the JSON body, or in the one-shot form's `params`), the job
+        is POSTed there when it ends (the `jobFinished` callback below). The URL is checked
+        here: an absolute `http`/`https` URL of at most 2048 bytes without user name,
+        password or fragment (else `422` `callback-url`), whose host resolves only to public
+        addresses (else `422` `callback-url-forbidden`, unless the server runs with
+        `--allow-private-callbacks`), and the server must have a webhook secret for the
+        caller's key (else `422` `webhook-secret-missing`: webhooks are never sent unsigned).
+
         ```sh
         curl -sS -H 'Content-Type: application/json' -d '{"cloud_id": "0193b5c2-7a1e-7c3e-9a55-3f6f1d2a4b10", "frequency": 16, "epochs": 80}' http://127.0.0.1:8080/v1/jobs
         curl -sS -F file=@igea.ply -F 'params={"frequency": 8, "epochs": 20}' http://127.0.0.1:8080/v1/jobs
@@ -399,18 +426,73 @@ paths:
           $ref: '#/components/responses/InsufficientStorage'
         '503':
           $ref: '#/components/responses/ServiceUnavailable'
+      callbacks:
+        jobFinished:
+          '{$request.body#/callback_url}':
+            post:
+              summary: The job reached a terminal state
+              description: |
+                Sent once per job, when it succeeds, fails or is cancelled, and retried until
+                the receiver answers `2xx` (for up to 24 hours after the first attempt, with
+                exponential backoff and jitter: about 30 s, 1 min, 2 min, … up to 1 h between
+                attempts); `410 Gone` stops the retries. Redirects are not followed; each
+                attempt has `--webhook-timeout-s` (default 10 s) to get the receiver's status.
+
+                Verify it as the Standard Webhooks specification says: compute HMAC-SHA256
+                with the key (the base64 after `whsec_` in your secret, decoded) over
+                `{webhook-id}.{webhook-timestamp}.{raw body}`, base64 it, and compare it in
+                constant time with each space-separated `v1,<signature>` of
+                `webhook-signature`; refuse timestamps far from now (replays) and use
+                `webhook-id` to drop repeats (a retry after a lost answer has the same id).
+              parameters:
+                - name: webhook-id
+                  in: header
+                  required: true
+                  description: The delivery's id (`msg_` and 32 hex digits), the same on every retry.
+                  schema: {type: string, pattern: '^msg_[0-9a-f]{32}$'}
+                - name: webhook-timestamp
+                  in: header
+                  required: true
+                  description: Unix seconds of this attempt.
+                  schema: {type: string, pattern: '^[0-9]+$'}
+                - name: webhook-signature
+                  in: header
+                  required: true
+                  description: '`v1,` and the base64 HMAC-SHA256 of `{webhook-id}.{webhook-timestamp}.{body}`.'
+                  schema: {type: string, pattern: '^v1,[A-Za-z0-9+/]{43}=$'}
+                - name: User-Agent
+                  in: header
+                  required: true
+                  schema: {type: string, pattern: '^cssm-webhooks/'}
+              requestBody:
+                required: true
+                content:
+                  application/json:
+                    schema:
+                      $ref: '#/components/schemas/Job'
+              responses:
+                '2XX':
+                  description: Delivered; nothing more is sent for this job.
+                '410':
+                  description: The receiver does not want it; no more attempts.
+                default:
+                  description: Not delivered; retried later.
     get:
       tags: [jobs]
       operationId: listJobs
       summary: List jobs, newest first
       description: |
         Pages of at most `limit` jobs, newest first. Pass `next_cursor` back as `cursor` for
-        the next page; `next_cursor` is `null` on the last page.
+        the next page; `next_cursor` is `null` on the last page. The `ETag` is the SHA-256 of
+        the page: poll with `If-None-Match` and get `304` until anything on it changed (a
+        job's state, progress or artifacts, a job created or deleted).
 
         ```sh
         curl -sS 'http://127.0.0.1:8080/v1/jobs?state=running&limit=10'
+        curl -sS -i -H 'If-None-Match: "<etag>"' http://127.0.0.1:8080/v1/jobs
         ```
       parameters:
+        - $ref: '#/components/parameters/IfNoneMatch'
         - name: state
           in: query
           required: false
@@ -435,12 +517,23 @@ paths:
         '200':
           description: A page of jobs.
           headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            Cache-Control:
+              $ref: '#/components/headers/NoCache'
             X-Request-Id:
               $ref: '#/components/headers/RequestId'
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobList'
+        '304':
+          description: The page is unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '400':
@@ -633,6 +726,53 @@ paths:
           $ref: '#/components/responses/Unauthorized'
         '400':
           $ref: '#/components/responses/BadRequest'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/jobs/{id}/deliveries:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobDeliveries
+      summary: The job's webhook deliveries and their attempts
+      description: |
+        The webhook of a job created with a `callback_url` (one delivery, stored when the job
+        ended; none before, and none for a job without `callback_url`): its state (`pending`
+        until a `2xx`, then `delivered`; `failed` after `410 Gone` or 24 hours of retries),
+        when the next attempt is due, and every attempt with its time, duration and the
+        receiver's status code or why there was none (a time-out, a refused address, a
+        connection error). Another key's job answers `404`, as everywhere.
+
+        ```sh
+        curl -sS http://127.0.0.1:8080/v1/jobs/<id>/deliveries
+        ```
+      responses:
+        '200':
+          description: The deliveries, oldest first.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/DeliveryList'
+              example:
+                items:
+                  - id: msg_0193b5c301d27f008c1b2b9e3c4d5e6f
+                    event: job.succeeded
+                    url: https://hooks.example.com/cssm
+                    state: delivered
+                    created_at: '2026-12-21T15:04:05.123Z'
+                    next_attempt_at: null
+                    finished_at: '2026-12-21T15:04:36.900Z'
+                    attempts:
+                      - {n: 1, at: '2026-12-21T15:04:05.130Z', duration_ms: 412, status_code: 503, error: null}
+                      - {n: 2, at: '2026-12-21T15:04:36.450Z', duration_ms: 450, status_code: 200, error: null}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -1011,6 +1151,93 @@ paths:
         '404':
           $ref: '#/components/responses/NotFound'
 
+  /:
+    get:
+      tags: [web]
+      operationId: webPage
+      security: []
+      summary: The web page
+      description: |
+        The page (HTML); its scripts, styles and three.js come from `/app/{file}`, nothing from
+        elsewhere. When the server has API keys, its `<html>` element carries
+        `data-auth="required"` and the page asks for a key before calling `/v1`.
+      parameters:
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The page.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            Cache-Control:
+              $ref: '#/components/headers/NoCache'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/html:
+              schema:
+                type: string
+        '304':
+          description: Unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+
+  /app/{file}:
+    get:
+      tags: [web]
+      operationId: webFile
+      security: []
+      summary: A file of the web page
+      description: |
+        The page's scripts (`app.js`, `api.js`, `viewer.js`), its style sheet (`style.css`)
+        and the vendored three.js (`vendor/three/…`, with its `LICENSE`), all embedded in the
+        binary. Any other name is `404`.
+      parameters:
+        - name: file
+          in: path
+          required: true
+          description: The file's path under `web/` in the repository (it may hold `/`).
+          schema:
+            type: string
+            pattern: '^[A-Za-z0-9._-]+(/[A-Za-z0-9._-]+)*$'
+          example: app.js
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            Cache-Control:
+              $ref: '#/components/headers/NoCache'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            text/javascript:
+              schema:
+                type: string
+            text/css:
+              schema:
+                type: string
+            text/plain:
+              schema:
+                type: string
+            application/json:
+              schema:
+                type: object
+        '304':
+          description: Unchanged since the `ETag` given in `If-None-Match`.
+          headers:
+            ETag:
+              $ref: '#/components/headers/BodyETag'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+        '404':
+          $ref: '#/components/responses/NotFound'
+
   /healthz:
     get:
       tags: [operations]
@@ -1181,6 +1408,18 @@ components:
       schema:
         type: string
         pattern: '^"[^"]+-[0-9]+"$'
+    BodyETag:
+      description: The quoted SHA-256 of the body.
+      required: true
+      schema:
+        type: string
+        pattern: '^"[0-9a-f]{64}"$'
+    NoCache:
+      description: Always `no-cache` (revalidate with `If-None-Match`).
+      required: true
+      schema:
+        type: string
+        const: no-cache
     ArtifactETag:
       description: The quoted SHA-256 of the file.
       required: true
@@ -1364,7 +1603,10 @@ components:
         `unreadable-cloud/too_few_distinct_points`, `unreadable-cloud/empty`); a cloud with
         more than `max_points` points (type `too-many-points`, `limit: max_points`); an
         `Idempotency-Key` used before for another request or the other endpoint (type
-        `idempotency-key-mismatch`, `field: Idempotency-Key`).
+        `idempotency-key-mismatch`, `field: Idempotency-Key`); a `callback_url` that is not
+        an absolute http(s) URL or does not resolve (type `callback-url`), whose host is an
+        internal address (type `callback-url-forbidden`), or for which the server has no
+        webhook secret (type `webhook-secret-missing`), each with `field: callback_url`.
       headers:
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
@@ -1377,7 +1619,7 @@ components:
                   status: {const: 422}
                   type:
                     anyOf:
-                      - enum: ['/problems/invalid-parameter', '/problems/too-many-points', '/problems/idempotency-key-mismatch']
+                      - enum: ['/problems/invalid-parameter', '/problems/too-many-points', '/problems/idempotency-key-mismatch', '/problems/callback-url', '/problems/callback-url-forbidden', '/problems/webhook-secret-missing']
                       - pattern: '^/problems/unreadable-cloud/[a-z_]+$'
                   limit: {enum: [max_frequency, max_epochs, max_points]}
           example: {type: '/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}
@@ -1781,9 +2023,16 @@ components:
             and `qc_conformal`), `conformal_map` in `report.json` and in the job's `result`.
             `false` leaves all of those out.
           type: [boolean, 'null']
+        callback_url:
+          description: |
+            Where to POST the job when it ends (a webhook, see `createJob`'s `jobFinished`
+            callback): an absolute `http` or `https` URL, at most 2048 bytes, without user
+            name, password or fragment, whose host resolves only to public addresses.
+          type: [string, 'null']
+          maxLength: 2048
 
     JobRequestEcho:
-      description: The request as the server stored it, every field present (`null` where not given; `cloud_id` filled in for the one-shot form).
+      description: The request as the server stored it, every field present (`null` where not given; `cloud_id` filled in for the one-shot form; `callback_url` is absent on jobs stored before webhooks).
       allOf:
         - $ref: '#/components/schemas/JobRequest'
         - required: [cloud_id, method, frequency, target_vertices, epochs, alpha, sigma, mapping, seed, preset, init_job_id, snapshot_every, cutoff, refine_iterations, conformal_map]
@@ -2077,12 +2326,13 @@ components:
           additionalProperties: {$ref: '#/components/schemas/Artifact'}
         links:
           type: object
-          required: [self, events, cancel]
+          required: [self, events, cancel, deliveries]
           additionalProperties: false
           properties:
             self: {type: string, pattern: '^/v1/jobs/[^/]+$'}
             events: {type: string, pattern: '^/v1/jobs/[^/]+/events$'}
             cancel: {type: string, pattern: '^/v1/jobs/[^/]+/cancel$'}
+            deliveries: {type: string, pattern: '^/v1/jobs/[^/]+/deliveries$'}
       allOf:
         - if: {properties: {state: {const: succeeded}}}
           then: {properties: {result: {type: object}}}
@@ -2090,6 +2340,75 @@ components:
           then: {properties: {error: {type: object}}}
         - if: {properties: {state: {const: queued}}}
           then: {properties: {timings: {properties: {finished_at: {type: 'null'}}}}}
+
+    Delivery:
+      description: A job's webhook delivery (see `jobDeliveries`).
+      type: object
+      required: [id, event, url, state, created_at, next_attempt_at, finished_at, attempts]
+      additionalProperties: false
+      properties:
+        id:
+          description: The `webhook-id` header, the same on every attempt.
+          type: string
+          pattern: '^msg_[0-9a-f]{32}$'
+        event:
+          type: string
+          enum: [job.succeeded, job.failed, job.cancelled]
+        url:
+          description: The callback URL as it is called (normalized).
+          type: string
+        state:
+          description: '`pending` until a `2xx`; `failed` after `410 Gone` or 24 hours of retries.'
+          type: string
+          enum: [pending, delivered, failed]
+        created_at:
+          description: When the job ended and the delivery was stored.
+          $ref: '#/components/schemas/Timestamp'
+        next_attempt_at:
+          description: When the next attempt is due (`pending` only).
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Timestamp'
+        finished_at:
+          description: When it was delivered or given up.
+          oneOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Timestamp'
+        attempts:
+          type: array
+          items: {$ref: '#/components/schemas/DeliveryAttempt'}
+      allOf:
+        - if: {properties: {state: {const: pending}}}
+          then: {properties: {finished_at: {type: 'null'}}}
+          else: {properties: {next_attempt_at: {type: 'null'}, finished_at: {type: string}}}
+
+    DeliveryAttempt:
+      type: object
+      required: [n, at, duration_ms, status_code, error]
+      additionalProperties: false
+      properties:
+        n: {type: integer, minimum: 1}
+        at:
+          description: When the attempt started.
+          $ref: '#/components/schemas/Timestamp'
+        duration_ms: {type: integer, minimum: 0}
+        status_code:
+          description: The receiver's status; `null` when no answer came.
+          type: [integer, 'null']
+          minimum: 100
+          maximum: 599
+        error:
+          description: 'Why no status came (`timed out after 10 s`, `refused: 10.0.0.2 is a private address`, `cannot connect: …`); `null` with a status.'
+          type: [string, 'null']
+
+    DeliveryList:
+      type: object
+      required: [items]
+      additionalProperties: false
+      properties:
+        items:
+          type: array
+          items: {$ref: '#/components/schemas/Delivery'}
 
     JobList:
       type: object

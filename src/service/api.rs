@@ -312,6 +312,8 @@ pub struct JobRequest {
     pub refine_iterations: Option<u32>,
     /// The mesh's own conformal sphere map (default true).
     pub conformal_map: Option<bool>,
+    /// Where the job is POSTed when it ends ([`super::webhooks`]).
+    pub callback_url: Option<String>,
 }
 
 /// Parses the job body; a value of the wrong type names its field (via serde_path_to_error).
@@ -417,8 +419,9 @@ async fn job_view(state: &AppState, j: &JobRow) -> ApiResult<Value> {
     Ok(job_json(j, &artifacts))
 }
 
-/// The job resource of a row and its artifact rows.
-fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
+/// The job resource of a row and its artifact rows: what `GET /v1/jobs/{id}` answers, and
+/// the body of the job's webhook ([`super::db::Db::finish_job`]).
+pub fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
     let parse = |s: &Option<String>| {
         s.as_deref()
             .and_then(|t| serde_json::from_str::<Value>(t).ok())
@@ -447,6 +450,7 @@ fn job_json(j: &JobRow, artifact_rows: &[super::db::ArtifactRow]) -> Value {
             "self": format!("/v1/jobs/{}", j.id),
             "events": format!("/v1/jobs/{}/events", j.id),
             "cancel": format!("/v1/jobs/{}/cancel", j.id),
+            "deliveries": format!("/v1/jobs/{}/deliveries", j.id),
         },
     })
 }
@@ -497,6 +501,10 @@ async fn create_job_from(
             ));
         }
     }
+    let callback_url = match &req.callback_url {
+        Some(url) => Some(state.webhooks.check_callback(owner, url).await?),
+        None => None,
+    };
     let row = JobRow {
         id: uuid::Uuid::now_v7().to_string(),
         owner: owner.0.clone(),
@@ -516,6 +524,7 @@ async fn create_job_from(
         started_at: None,
         finished_at: None,
         version: 0,
+        callback_url,
     };
     // The answer is the job as it is inserted (queued, no artifacts), so that it can be
     // recorded in the same transaction.
@@ -708,7 +717,14 @@ fn job_etag(j: &JobRow) -> String {
     format!("\"{}-{}\"", j.id, j.version)
 }
 
-fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
+/// A strong `ETag` for content: the quoted SHA-256 of its bytes (the job list, the web page).
+pub(crate) fn content_etag(bytes: &[u8]) -> String {
+    use sha2::Digest as _;
+    format!("\"{}\"", hex::encode(sha2::Sha256::digest(bytes)))
+}
+
+/// Whether `If-None-Match` names `etag` (or `*`); weak tags compare by their opaque part.
+pub(crate) fn etag_matches(headers: &HeaderMap, etag: &str) -> bool {
     headers
         .get(header::IF_NONE_MATCH)
         .and_then(|v| v.to_str().ok())
@@ -749,11 +765,15 @@ pub struct ListQuery {
     cursor: Option<String>,
 }
 
+/// `GET /v1/jobs`: a page of the owner's jobs, newest first. The `ETag` is the SHA-256 of
+/// the page's bytes, so a poller's `If-None-Match` gets `304` until anything on the page
+/// changed (a job's progress, state, artifacts, or a job coming or going).
 pub async fn list_jobs(
     State(state): State<AppState>,
     owner: Owner,
     Query(q): Query<ListQuery>,
-) -> ApiResult<Json<Value>> {
+    headers: HeaderMap,
+) -> ApiResult<Response> {
     if let Some(s) = &q.state {
         if !matches!(
             s.as_str(),
@@ -794,7 +814,25 @@ pub async fn list_jobs(
     } else {
         None
     };
-    Ok(Json(json!({"items": items, "next_cursor": next})))
+    let body = serde_json::to_vec(&json!({"items": items, "next_cursor": next}))
+        .map_err(Problem::internal)?;
+    let etag = content_etag(&body);
+    let tag = HeaderValue::from_str(&etag).map_err(Problem::internal)?;
+    if etag_matches(&headers, &etag) {
+        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());
+    }
+    Ok((
+        [
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            ),
+            (header::ETAG, tag),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-cache")),
+        ],
+        body,
+    )
+        .into_response())
 }
 
 pub async fn cancel_job(
@@ -837,6 +875,26 @@ pub async fn delete_job(
         let _ = tokio::fs::remove_dir_all(state.jobs.store.job_dir(&id)).await;
     }
     Ok(StatusCode::NO_CONTENT)
+}
+
+// ---------------------------------------------------------------- webhooks
+
+/// `GET /v1/jobs/{id}/deliveries`: the job's webhook deliveries with every attempt.
+pub async fn job_deliveries(
+    State(state): State<AppState>,
+    owner: Owner,
+    Path(id): Path<String>,
+) -> ApiResult<Json<Value>> {
+    find_job(&state, &owner, &id).await?;
+    let items: Vec<Value> = state
+        .jobs
+        .db
+        .deliveries(&id)
+        .await?
+        .iter()
+        .map(|(d, attempts)| super::webhooks::delivery_json(d, attempts))
+        .collect();
+    Ok(Json(json!({"items": items})))
 }
 
 // ---------------------------------------------------------------- events
