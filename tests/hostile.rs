@@ -470,22 +470,27 @@ async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
         .unwrap();
     assert!(r.status().is_client_error());
     // A one-shot form whose `params` field is far larger than any job: 413 after 1 MiB,
-    // not buffered whole.
-    let form = reqwest::multipart::Form::new()
-        .part(
-            "params",
-            reqwest::multipart::Part::bytes(vec![b' '; 3 << 20]),
-        )
-        .part(
-            "file",
-            reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()),
-        );
-    let r = c
-        .post(s.url("/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
+    // not buffered whole. The server answers and closes while the client is still sending,
+    // so on a busy machine the client's write can hit the closed socket before it reads the
+    // answer (EPIPE): that is the race of any early rejection, and only then is the request
+    // sent again (a few times at most); an answer, when one comes, must be the 413.
+    let mut attempt = 0;
+    let r = loop {
+        let form = reqwest::multipart::Form::new()
+            .part(
+                "params",
+                reqwest::multipart::Part::bytes(vec![b' '; 3 << 20]),
+            )
+            .part(
+                "file",
+                reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()),
+            );
+        match c.post(s.url("/v1/jobs")).multipart(form).send().await {
+            Ok(r) => break r,
+            Err(e) if e.is_request() && attempt < 4 => attempt += 1,
+            Err(e) => panic!("no answer to the oversized form: {e:?}"),
+        }
+    };
     let (st, h) = (r.status(), r.headers().clone());
     let v: Value = r.json().await.unwrap();
     assert_problem(st, &h, &v, StatusCode::PAYLOAD_TOO_LARGE);

@@ -190,7 +190,11 @@ fn side_json(s: Side) -> Value {
 }
 
 /// The ground-truth fit of a mesh: pooled (two-sided) and each side.
-pub(crate) fn fit_json(positions: &[DVec3], triangles: &[[u32; 3]], gt: &MeshData) -> (Value, Side) {
+pub(crate) fn fit_json(
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+    gt: &MeshData,
+) -> (Value, Side) {
     let fit = GroundTruthFit::measure(positions, triangles, gt, 1);
     let pooled = fit.two_sided();
     (
