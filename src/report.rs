@@ -88,6 +88,7 @@ pub fn snapshot_mesh<'a>(
         qc: &[],
         sphere_conformal: &[],
         qc_conformal: &[],
+        distance: &[],
         extras,
     }
 }
@@ -106,6 +107,7 @@ pub fn export_mesh<'a>(rec: &'a Reconstruction, extras: Value) -> ExportMesh<'a>
             .conformal_map
             .as_ref()
             .map_or(&[], |c| &c.per_vertex_qc),
+        distance: &rec.measures.per_vertex_distance,
         extras,
     }
 }

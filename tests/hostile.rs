@@ -570,7 +570,7 @@ async fn a_cloud_that_is_not_genus_zero_still_gives_a_job_whose_report_says_what
         j["result"]
     );
     let attributes = assert_valid_glb(&c, &s, &id, dir.path(), "rocker.glb").await;
-    for a in ["_SPHERE", "_SPHERE_CONFORMAL", "_QC_CONFORMAL"] {
+    for a in ["_SPHERE", "_SPHERE_CONFORMAL", "_QC_CONFORMAL", "_DISTANCE"] {
         assert!(attributes.iter().any(|x| x == a), "{a}: {attributes:?}");
     }
     let report: Value = c

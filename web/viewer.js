@@ -2,9 +2,10 @@
 // wireframe, and colours by a per-vertex quantity:
 //   qc       `_QC` of the .glb: mean quasi-conformal distortion s1/s2 (1 = conformal)
 //   logm     `_LOG_M` of the .glb: the paper's log M_i
-//   distance each vertex's distance to the nearest input point, computed here from the cloud
-//            file this tab uploaded (the API does not serve clouds back, and the .glb has no
-//            such attribute); the same measure as the report's fit.mesh_to_cloud
+//   distance each vertex's distance to the nearest input point: `_DISTANCE` of the job's
+//            mesh.glb (the report's fit.mesh_to_cloud, per vertex); for a snapshot, whose
+//            positions differ and whose .glb has none, computed here from the cloud file
+//            this tab uploaded (the API does not serve clouds back)
 // Vertex i is neuron i in every mesh of a job (final and snapshots), so playback swaps the
 // positions of one geometry.
 
@@ -99,6 +100,7 @@ export class Viewer {
     this.mesh = new THREE.Mesh(geometry, this.material);
     this.scene.add(this.mesh);
     this.distances = null;
+    this.moved = false;
     if (!keepView) this.frame();
     this.applyColours();
     this.canvas.dataset.state = 'drawn';
@@ -115,6 +117,8 @@ export class Viewer {
     g.computeVertexNormals();
     g.computeBoundingSphere();
     this.distances = null;
+    // The geometry's own `_distance` belongs to the positions it came with.
+    this.moved = true;
     this.applyColours();
   }
 
@@ -155,7 +159,8 @@ export class Viewer {
     if (this.mode === 'qc') return g.attributes._qc ? { v: g.attributes._qc.array } : { why: 'this mesh has no _QC attribute' };
     if (this.mode === 'logm') return g.attributes._log_m ? { v: g.attributes._log_m.array } : { why: 'this mesh has no _LOG_M attribute' };
     if (this.mode === 'distance') {
-      if (!this.cloud) return { why: 'distance to the data needs the cloud file: upload it from this tab (the API does not send clouds back)' };
+      if (g.attributes._distance && !this.moved) return { v: g.attributes._distance.array };
+      if (!this.cloud) return { why: 'distance to the data of a snapshot needs the cloud file: upload it from this tab (the API does not send clouds back)' };
       if (!this.distances) this.distances = this.nearestDistances(g.attributes.position.array);
       return { v: this.distances };
     }

@@ -582,6 +582,16 @@ pub fn bbox_diagonal(points: &[DVec3]) -> f64 {
 
 /// Fit of a mesh to a cloud, all in the cloud's original units.
 pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit {
+    fit_with_vertex_distances(cloud, positions, triangles).0
+}
+
+/// [`fit`], and each vertex's distance to its nearest input point (the mesh → cloud side's
+/// distances, in the cloud's units).
+pub fn fit_with_vertex_distances(
+    cloud: &[DVec3],
+    positions: &[DVec3],
+    triangles: &[[u32; 3]],
+) -> (Fit, Vec<f64>) {
     let diag = bbox_diagonal(cloud).max(f64::MIN_POSITIVE);
     let c2m_d = point_to_mesh_distances(cloud, positions, triangles);
     let tree = cloud_tree(cloud);
@@ -589,7 +599,7 @@ pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit 
     let pooled = (c2m_d.iter().sum::<f64>() + m2c_d.iter().sum::<f64>())
         / (c2m_d.len() + m2c_d.len()).max(1) as f64;
     let mesh_to_cloud = FitSide::of(&m2c_d, diag);
-    Fit {
+    let fit = Fit {
         cloud_to_mesh: FitSide::of(&c2m_d, diag),
         mesh_to_cloud,
         two_sided_mean_rel: pooled / diag,
@@ -603,7 +613,8 @@ pub fn fit(cloud: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Fit 
         ),
         bbox_diagonal: diag,
         units: "the cloud's units; *_rel divided by the bounding-box diagonal",
-    }
+    };
+    (fit, m2c_d)
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]

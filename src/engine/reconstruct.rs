@@ -247,6 +247,10 @@ pub struct Measures {
     pub conformal_map: Option<ConformalReport>,
     /// What the result did not capture ([`warnings::detect`]); empty when nothing is amiss.
     pub warnings: Vec<Warning>,
+    /// Each vertex's distance to its nearest input point (the fit's mesh → cloud side), in
+    /// the cloud's units: the meshes' `_DISTANCE` attribute.
+    #[serde(skip)]
+    pub per_vertex_distance: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Default)]
@@ -411,7 +415,8 @@ pub fn reconstruct(
     on_event(Event::Stage(Stage::Measuring));
     let t_measure = Instant::now();
     let vertices = normalization.denormalize_all(&weights);
-    let fit = measures::fit(cloud, &vertices, &dome.triangles);
+    let (fit, per_vertex_distance) =
+        measures::fit_with_vertex_distances(cloud, &vertices, &dome.triangles);
     // The fit already found the sample spacing; the genus estimate reuses it.
     let cloud_topology =
         cloud_topology::estimate_with_spacing(cloud, fit.surface_to_cloud.sample_spacing);
@@ -430,6 +435,7 @@ pub fn reconstruct(
         cloud_topology,
         conformal_map: None,
         warnings: Vec::new(),
+        per_vertex_distance,
     };
     let mut conformal = None;
     if params.conformal_map {

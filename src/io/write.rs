@@ -16,12 +16,14 @@
 //! | `_LOG_M` | f32 SCALAR | `log M_i`, the paper's total non-conformality of neuron i (SPEC §5) |
 //! | `_SPHERE_CONFORMAL` | f32 VEC3 | the vertex on the unit sphere under the mesh's own conformal map ([`sphere_conformal`](crate::engine::sphere_conformal)) |
 //! | `_QC_CONFORMAL` | f32 SCALAR | that map's mean quasi-conformal distortion `s1/s2` around the vertex |
+//! | `_DISTANCE` | f32 SCALAR | the vertex's distance to the nearest input point, in the cloud's units (the fit's mesh → cloud side) |
 //! | `COLOR_0` | f32 VEC3, linear RGB in [0, 1] | heat map of `_QC`: [`qc_color`] |
 //!
 //! The triangles are `u32` indices (componentType 5125) in their own buffer view (target
 //! `ELEMENT_ARRAY_BUFFER`), wound counter-clockwise seen from outside, as glTF expects.
 //!
-//! `_SPHERE`, `_QC`, `_LOG_M`, `_SPHERE_CONFORMAL` and `_QC_CONFORMAL` are optional: an
+//! `_SPHERE`, `_QC`, `_LOG_M`, `_SPHERE_CONFORMAL`, `_QC_CONFORMAL` and `_DISTANCE` are
+//! optional: an
 //! [`ExportMesh`] may leave any of those slices empty, and the attribute is then left out
 //! (`COLOR_0` goes with `_QC`).
 //!
@@ -93,6 +95,8 @@ pub struct ExportMesh<'a> {
     /// quasi-conformal distortion.
     pub sphere_conformal: &'a [DVec3],
     pub qc_conformal: &'a [f64],
+    /// Each vertex's distance to the nearest input point (original units).
+    pub distance: &'a [f64],
     /// Parameters + summary; goes to the glTF mesh's `extras` (and an OBJ comment).
     pub extras: Value,
 }
@@ -121,6 +125,7 @@ impl<'a> ExportMesh<'a> {
             ("qc", self.qc.len()),
             ("sphere_conformal", self.sphere_conformal.len()),
             ("qc_conformal", self.qc_conformal.len()),
+            ("distance", self.distance.len()),
         ] {
             if len != 0 && len != v {
                 return Err(WriteError::InvalidMesh(format!(
@@ -152,6 +157,7 @@ impl<'a> ExportMesh<'a> {
             + self.qc.iter().filter(|&&x| bad(x)).count()
             + self.sphere_conformal.iter().map(bad3).sum::<usize>()
             + self.qc_conformal.iter().filter(|&&x| bad(x)).count()
+            + self.distance.iter().filter(|&&x| bad(x)).count()
     }
 }
 
@@ -196,6 +202,7 @@ struct Prepared {
     log_m: Option<Vec<f32>>,
     sphere_conformal: Option<Vec<[f32; 3]>>,
     qc_conformal: Option<Vec<f32>>,
+    distance: Option<Vec<f32>>,
     colors: Option<Vec<[f32; 3]>>,
     replaced: usize,
 }
@@ -226,6 +233,8 @@ fn prepare(mesh: &ExportMesh) -> Result<Prepared, WriteError> {
             .map(|&x| s.f32(x))
             .collect::<Vec<_>>()
     });
+    let distance = (!mesh.distance.is_empty())
+        .then(|| mesh.distance.iter().map(|&x| s.f32(x)).collect::<Vec<_>>());
     let colors = qc
         .as_ref()
         .map(|qc| qc.iter().map(|&q| qc_color(q as f64)).collect::<Vec<_>>());
@@ -238,6 +247,7 @@ fn prepare(mesh: &ExportMesh) -> Result<Prepared, WriteError> {
         log_m,
         sphere_conformal,
         qc_conformal,
+        distance,
         colors,
         replaced: s.replaced,
     })
@@ -363,6 +373,12 @@ fn export_info(replaced: usize, prep: &Prepared, morph_frames: Option<usize>) ->
             "_QC_CONFORMAL".into(),
             "mean quasi-conformal distortion s1/s2 of the vertex's triangles, mesh to _SPHERE_CONFORMAL (1 = conformal)"
                 .into(),
+        );
+    }
+    if prep.distance.is_some() {
+        attributes.insert(
+            "_DISTANCE".into(),
+            "the vertex's distance to the nearest input point, in the cloud's units".into(),
         );
     }
     let mut info = jsonv!({
@@ -677,6 +693,12 @@ fn build_glb(mesh: &ExportMesh, morph: Option<Morph>) -> Result<Vec<u8>, WriteEr
             b.scalar(qc, "_QC_CONFORMAL", false, array),
         );
     }
+    if let Some(d) = &prep.distance {
+        attributes.insert(
+            Valid(Semantic::Extras("DISTANCE".into())),
+            b.scalar(d, "_DISTANCE", false, array),
+        );
+    }
     let indices = b.indices(mesh.triangles);
 
     let mut mesh_extras = mesh.extras.clone();
@@ -919,6 +941,9 @@ pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
             "comment qc_conformal: that map's mean quasi-conformal distortion at the vertex\n",
         );
     }
+    if prep.distance.is_some() {
+        h.push_str("comment distance: the vertex's distance to the nearest input point\n");
+    }
     h.push_str(&format!(
         "comment non-finite values replaced by 0: {}\n",
         prep.replaced
@@ -939,6 +964,9 @@ pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
     }
     if prep.qc_conformal.is_some() {
         props.push("qc_conformal");
+    }
+    if prep.distance.is_some() {
+        props.push("distance");
     }
     for p in &props {
         h.push_str(&format!("property float {p}\n"));
@@ -968,6 +996,9 @@ pub fn write_ply(mesh: &ExportMesh, out: &mut impl Write) -> Result<(), WriteErr
         }
         if let Some(q) = &prep.qc_conformal {
             put(q[i]);
+        }
+        if let Some(d) = &prep.distance {
+            put(d[i]);
         }
         w.write_all(&row)?;
     }
@@ -1110,6 +1141,7 @@ mod tests {
         qc: Vec<f64>,
         sphere_conformal: Vec<DVec3>,
         qc_conformal: Vec<f64>,
+        distance: Vec<f64>,
         extras: Value,
     }
 
@@ -1132,6 +1164,7 @@ mod tests {
             let log_m = sphere.iter().map(|n| -0.25 + n.x * n.y).collect();
             let sphere_conformal = sphere.iter().map(|n| DVec3::new(n.y, n.z, n.x)).collect();
             let qc_conformal = sphere.iter().map(|n| 1.0 + 0.05 * n.x.abs()).collect();
+            let distance = sphere.iter().map(|n| 0.01 + 0.002 * n.y.abs()).collect();
             let extras = jsonv!({
                 "parameters": {"method": "cssm", "frequency": 4, "epochs": 80,
                                "alpha": [0.01, 0.001], "sigma": [0.3, 0.1], "seed": 7},
@@ -1146,6 +1179,7 @@ mod tests {
                 qc,
                 sphere_conformal,
                 qc_conformal,
+                distance,
                 extras,
             }
         }
@@ -1158,6 +1192,7 @@ mod tests {
                 qc: &self.qc,
                 sphere_conformal: &self.sphere_conformal,
                 qc_conformal: &self.qc_conformal,
+                distance: &self.distance,
                 extras: self.extras.clone(),
             }
         }
@@ -1282,12 +1317,13 @@ mod tests {
             "_LOG_M",
             "_SPHERE_CONFORMAL",
             "_QC_CONFORMAL",
+            "_DISTANCE",
         ] {
             let a = &root["accessors"][prim["attributes"][name].as_u64().unwrap() as usize];
             assert_eq!(a["componentType"], 5126, "{name}");
             let view = &root["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
             assert_eq!(view["target"], 34962, "{name}");
-            let ty = if name.starts_with("_Q") || name == "_LOG_M" {
+            let ty = if name.starts_with("_Q") || name == "_LOG_M" || name == "_DISTANCE" {
                 "SCALAR"
             } else {
                 "VEC3"
@@ -1367,6 +1403,7 @@ mod tests {
             qc: &[],
             sphere_conformal: &[],
             qc_conformal: &[],
+            distance: &[],
             extras: Value::Null,
             ..fx.mesh()
         };
@@ -1573,7 +1610,8 @@ mod tests {
                 "cx",
                 "cy",
                 "cz",
-                "qc_conformal"
+                "qc_conformal",
+                "distance"
             ]
         );
         assert!(ply.comments.iter().any(|c| c.contains(GENERATOR)));
@@ -1587,6 +1625,7 @@ mod tests {
             assert_eq!(row[10], fx.log_m[i] as f32);
             assert_eq!(&row[11..14], fx.sphere_conformal[i].as_vec3().to_array());
             assert_eq!(row[14], fx.qc_conformal[i] as f32);
+            assert_eq!(row[15], fx.distance[i] as f32);
         }
         let want: Vec<Vec<i32>> = fx
             .triangles
