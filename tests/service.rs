@@ -186,26 +186,14 @@ async fn one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_i
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
     let c = client();
-    let form = reqwest::multipart::Form::new()
-        .part(
-            "file",
-            reqwest::multipart::Part::bytes(std::fs::read(IGEA).unwrap()).file_name("igea-50k.ply"),
-        )
-        .text(
-            "params",
-            json!({"frequency": 4, "epochs": 4, "refine_iterations": 2}).to_string(),
-        );
-    let r = c
-        .post(s.url("/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let id = queue_one_shot(
+        &c,
+        &s,
+        std::fs::read(IGEA).unwrap(),
+        "igea-50k.ply",
+        json!({"frequency": 4, "epochs": 4, "refine_iterations": 2}),
+    )
+    .await;
 
     // Read a few events, drop the connection, resume after the last one seen.
     let first = read_events(&c, &s, &id, None, 3).await;

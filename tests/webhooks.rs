@@ -196,14 +196,7 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     assert_eq!(header_of(h, "content-type"), "application/json");
     assert!(header_of(h, "user-agent").starts_with("cssm-webhooks/"));
     // The body is the job exactly as GET /v1/jobs/{id} answers it now.
-    let got = c
-        .get(s.url(&format!("/v1/jobs/{job}")))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
+    let got = get_bytes(&c, &s, &format!("/v1/jobs/{job}")).await;
     assert_eq!(&body[..], &got[..], "webhook body and GET body differ");
     let j: Value = serde_json::from_slice(body).unwrap();
     assert_eq!(j["state"], "succeeded");
@@ -214,27 +207,14 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     );
 
     // The one-shot form takes callback_url in its params, like every job parameter.
-    let form = reqwest::multipart::Form::new()
-        .part(
-            "file",
-            reqwest::multipart::Part::bytes(cloud_xyz(400, 2)).file_name("c.xyz"),
-        )
-        .text(
-            "params",
-            json!({"frequency": 2, "epochs": 1, "refine_iterations": 0, "callback_url": url})
-                .to_string(),
-        );
-    let r = c
-        .post(s.url("/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let form_job = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let form_job = queue_one_shot(
+        &c,
+        &s,
+        cloud_xyz(400, 2),
+        "c.xyz",
+        json!({"frequency": 2, "epochs": 1, "refine_iterations": 0, "callback_url": url}),
+    )
+    .await;
     wait_delivery(&c, &s, &form_job, state_is("delivered")).await;
     let hits = recv.hits();
     assert_eq!(hits.len(), 2);
@@ -429,21 +409,14 @@ async fn callbacks_to_internal_addresses_and_malformed_urls_are_refused() {
     let r = create_job(&c, &s, job_with(&long)).await;
     assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
     // The one-shot form is checked the same way (and keeps no cloud).
-    let form = reqwest::multipart::Form::new()
-        .part(
-            "file",
-            reqwest::multipart::Part::bytes(cloud_xyz(400, 32)).file_name("c.xyz"),
-        )
-        .text(
-            "params",
-            json!({"callback_url": "http://localhost/x"}).to_string(),
-        );
-    let r = c
-        .post(s.url("/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
+    let r = create_one_shot(
+        &c,
+        &s,
+        cloud_xyz(400, 32),
+        "c.xyz",
+        json!({"callback_url": "http://localhost/x"}),
+    )
+    .await;
     assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
     let body: Value = r.json().await.unwrap();
     assert_eq!(body["type"], "/problems/callback-url-forbidden");

@@ -184,6 +184,55 @@ pub async fn create_job(c: &Client, s: &Server, body: Value) -> reqwest::Respons
     c.post(s.url("/v1/jobs")).json(&body).send().await.unwrap()
 }
 
+/// `POST /v1/jobs` as a one-shot form: the cloud file (named `file_name`) and `params`.
+pub async fn create_one_shot(
+    c: &Client,
+    s: &Server,
+    file: Vec<u8>,
+    file_name: &str,
+    params: Value,
+) -> reqwest::Response {
+    let form = reqwest::multipart::Form::new()
+        .part(
+            "file",
+            reqwest::multipart::Part::bytes(file).file_name(file_name.to_string()),
+        )
+        .text("params", params.to_string());
+    c.post(s.url("/v1/jobs"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap()
+}
+
+/// [`create_one_shot`], which must answer `202`; the job's id.
+pub async fn queue_one_shot(
+    c: &Client,
+    s: &Server,
+    file: Vec<u8>,
+    file_name: &str,
+    params: Value,
+) -> String {
+    let r = create_one_shot(c, s, file, file_name, params).await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+/// The body of `GET path`, whatever its status.
+pub async fn get_bytes(c: &Client, s: &Server, path: &str) -> Vec<u8> {
+    c.get(s.url(path))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap()
+        .to_vec()
+}
+
 /// Reads the job's event stream from `last_id` to its end (or `max` events).
 pub async fn read_events(
     c: &Client,
@@ -239,14 +288,7 @@ pub async fn assert_valid_glb(
     dir: &Path,
     name: &str,
 ) -> Vec<String> {
-    let bytes = c
-        .get(s.url(&format!("/v1/jobs/{job}/mesh.glb")))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
+    let bytes = get_bytes(c, s, &format!("/v1/jobs/{job}/mesh.glb")).await;
     let path = dir.join(name);
     std::fs::write(&path, &bytes).unwrap();
     cssm::gltf_validator::assert_valid(&path);
