@@ -62,6 +62,8 @@ fn main() {
         knob("LAB_ERODE", &mut w.erode_margin);
         knob("LAB_RCELLS", &mut w.radius_cells);
         knob("LAB_CELLS", &mut w.max_cells);
+        knob("LAB_FLOWK", &mut w.equalize_flow_step);
+        knob("LAB_FLOWT", &mut w.equalize_flow_tau);
     }
     let t = Instant::now();
     let rec = engine::reconstruct(
@@ -119,6 +121,29 @@ fn main() {
         let rel: Vec<f64> = fit.gt_to_mesh.iter().map(|d| d / fit.diagonal).collect();
         let hi: f64 = std::env::var("LAB_RANGE").map_or(0.005, |s| s.parse().unwrap());
         write_views(&path, &gt.points, &gt.triangles, &rel, hi, false);
+    }
+    if let Ok(path) = std::env::var("LAB_QPNG") {
+        // The mesh coloured by the smallest angle at each vertex's triangles: 60° blue, 30° red.
+        let mut worst = vec![60.0f64; rec.vertices.len()];
+        for t in &rec.dome.triangles {
+            let p = t.map(|i| rec.vertices[i as usize]);
+            for k in 0..3 {
+                let (a, b, c) = (p[k], p[(k + 1) % 3], p[(k + 2) % 3]);
+                let ang = (b - a).angle_between(c - a).to_degrees();
+                for &i in t {
+                    worst[i as usize] = worst[i as usize].min(ang);
+                }
+            }
+        }
+        let rel: Vec<f64> = worst.iter().map(|w| (60.0 - w).max(0.0) / 60.0).collect();
+        write_views(
+            &path,
+            &rec.vertices,
+            &rec.dome.triangles,
+            &rel,
+            0.5,
+            f <= 24,
+        );
     }
     if let Some(png) = png {
         // The mesh coloured by each vertex's distance to the ground truth.

@@ -202,28 +202,45 @@ pub fn flipped(u: &[DVec3], triangles: &[[u32; 3]]) -> usize {
 /// the flow with step `tau` (stops early once no triangle is flipped and the surface is
 /// round to `roundness`: every vertex within that relative distance of the unit sphere).
 pub fn sphere_map(mesh: &SurfaceMesh, steps: usize, tau: f64, roundness: f64) -> Vec<DVec3> {
+    sphere_map_keeping(mesh, steps, tau, roundness, 0).0
+}
+
+/// [`sphere_map`], and the flowed surface's positions after `keep` steps (centred, scaled to
+/// area 4π; the last state reached if the flow stopped before): the flow pulls protrusions
+/// into the body first, so an early state is the shape with its limbs shortened.
+pub fn sphere_map_keeping(
+    mesh: &SurfaceMesh,
+    steps: usize,
+    tau: f64,
+    roundness: f64,
+    keep: usize,
+) -> (Vec<DVec3>, Vec<DVec3>) {
     let l = stiffness(mesh);
     let mut x = mesh.positions.clone();
     let mut m = normalize(&mut x, &mesh.triangles);
+    let mut kept = x.clone();
     let Some(mut system) = System::new(&l) else {
-        return x.iter().map(|p| p.normalize_or_zero()).collect();
+        return (x.iter().map(|p| p.normalize_or_zero()).collect(), kept);
     };
-    for _ in 0..steps {
+    for step in 0..steps {
         let before = x.clone();
         if !system.step(&l, &m, tau, &mut x) {
             x = before;
             break;
         }
         m = normalize(&mut x, &mesh.triangles);
+        if step < keep {
+            kept.clone_from(&x);
+        }
         let round = x.iter().all(|p| (p.length() - 1.0).abs() < roundness);
         if round {
             let u: Vec<DVec3> = x.iter().map(|p| p.normalize_or_zero()).collect();
             if flipped(&u, &mesh.triangles) == 0 {
-                return u;
+                return (u, kept);
             }
         }
     }
-    x.iter().map(|p| p.normalize_or_zero()).collect()
+    (x.iter().map(|p| p.normalize_or_zero()).collect(), kept)
 }
 
 #[cfg(test)]

@@ -53,6 +53,13 @@ pub struct WrapParams {
     /// uniform dome back as it is) and the coarsest level's frequency.
     pub equalize_iterations: u32,
     pub equalize_coarsest: u32,
+    /// Place the dome with equal areas on the flow's state after this many steps (0 = on
+    /// `M0` itself): limbs shortened, so they get fewer, longer triangles.
+    #[serde(default)]
+    pub equalize_flow_step: u32,
+    /// With `equalize_flow_step` > 0: that many steps of this size instead (0 = `tau`).
+    #[serde(default)]
+    pub equalize_flow_tau: f64,
 }
 
 impl WrapParams {
@@ -66,6 +73,8 @@ impl WrapParams {
         roundness: 0.5,
         equalize_iterations: 30,
         equalize_coarsest: 2,
+        equalize_flow_step: 0,
+        equalize_flow_tau: 0.0,
     };
 }
 
@@ -89,17 +98,33 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
     if mesh.triangles.len() < 8 || info.surface_genus != 0 {
         return (None, info);
     }
-    let u = sphere_flow::sphere_map(
+    let (u, flowed) = sphere_flow::sphere_map_keeping(
         &mesh,
         params.flow_steps as usize,
         params.tau,
         params.roundness,
+        params.equalize_flow_step as usize,
     );
     info.flipped = sphere_flow::flipped(&u, &mesh.triangles);
     if info.flipped > 0 {
         return (None, info);
     }
-    let map = SurfaceMap::new(&mesh, &u);
+    let flowed = if params.equalize_flow_step > 0 && params.equalize_flow_tau > 0.0 {
+        let k = params.equalize_flow_step as usize;
+        sphere_flow::sphere_map_keeping(&mesh, k, params.equalize_flow_tau, 0.0, k).1
+    } else {
+        flowed
+    };
+    let shortened = SurfaceMesh {
+        positions: flowed,
+        triangles: mesh.triangles.clone(),
+    };
+    let placed_on = if params.equalize_flow_step > 0 {
+        &shortened
+    } else {
+        &mesh
+    };
+    let map = SurfaceMap::new(placed_on, &u);
     let omega = equal_area_images(
         dome,
         &map,
@@ -109,7 +134,10 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
         },
     );
     info.dome_flipped = sphere_flow::flipped(&omega, &dome.triangles);
-    let weights: Vec<DVec3> = omega.iter().map(|&q| map.pull_back(q)).collect();
+    let weights: Vec<DVec3> = omega
+        .iter()
+        .map(|&q| map.locator.pull_back(q, &mesh.positions))
+        .collect();
     (Some(weights), info)
 }
 
