@@ -163,7 +163,9 @@ fn check(dir: &Path) -> std::process::Output {
 fn the_dockerfile_build_stage_reads_the_commands_this_test_runs() {
     let text = std::fs::read_to_string(Path::new(ROOT).join("Dockerfile")).unwrap();
     let (copies, runs) = build_stage(&text);
-    assert!(copies.iter().any(|c| c.sources.contains(&"src".to_string())));
+    assert!(copies
+        .iter()
+        .any(|c| c.sources.contains(&"src".to_string())));
     // The stage builds the binary with the lockfile; the test checks the same target.
     assert!(
         runs.iter().any(|r| r.starts_with("cargo build")
