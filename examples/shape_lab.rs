@@ -66,54 +66,20 @@ fn main() {
         knob("LAB_FLOWT", &mut w.equalize_flow_tau);
     }
     let t = Instant::now();
-    // LAB_C2F=fc:frac: coarse to fine. The first `frac` of the schedule (α, σ and epochs)
-    // runs on the dome of frequency fc, without the fitting stage; its mesh, carried onto
-    // the dome of frequency f through the coarse dome's triangles, starts the rest.
-    let mut start = Start::Sphere;
+    // LAB_C2F=fc:frac: coarse to fine (Params::coarse), the first `frac` of the epochs on the
+    // dome of frequency fc.
     if let Ok(spec) = std::env::var("LAB_C2F") {
         let (fc, frac) = spec.split_once(':').expect("LAB_C2F=fc:frac");
         let (fc, frac): (u32, f64) = (fc.parse().unwrap(), frac.parse().unwrap());
-        let full = params.train.clone();
-        let e1 = ((full.epochs as f64 * frac).round() as u32).max(1);
-        let split = e1 as f64 / full.epochs as f64;
-        let (a_mid, s_mid) = full.schedule(split);
-        let mut coarse = params.clone();
-        coarse.frequency = fc;
-        coarse.train.epochs = e1;
-        coarse.train.alpha = (full.alpha.0, a_mid);
-        coarse.train.sigma = (full.sigma.0, s_mid);
-        coarse.refine.iterations = 0;
-        coarse.conformal_map = false;
-        let c = engine::reconstruct(
-            &points,
-            &coarse,
-            Start::Sphere,
-            &AtomicBool::new(false),
-            Duration::from_secs(3600),
-            &mut |_| {},
-        )
-        .expect("coarse");
-        eprintln!(
-            "  {:.2} s: coarse f = {fc}, {e1} epochs",
-            t.elapsed().as_secs_f64()
-        );
-        let fine_dome = cssm::engine::dome::Dome::new(f);
-        let locator =
-            cssm::engine::sphere_locate::SphereLocator::new(&c.dome.positions, &c.dome.triangles);
-        let w: Vec<DVec3> = fine_dome
-            .positions
-            .iter()
-            .map(|&q| locator.pull_back(q, &c.vertices))
-            .collect();
-        start = Start::Weights(w);
-        params.train.epochs = full.epochs - e1;
-        params.train.alpha = (a_mid, full.alpha.1);
-        params.train.sigma = (s_mid, full.sigma.1);
+        params.coarse = Some(cssm::engine::coarse::CoarseStage {
+            frequency: fc,
+            epochs: ((params.train.epochs as f64 * frac).round() as u32).max(1),
+        });
     }
     let rec = engine::reconstruct(
         &points,
         &params,
-        start,
+        Start::Sphere,
         &AtomicBool::new(false),
         Duration::from_secs(3600),
         &mut |ev| {

@@ -3,6 +3,7 @@
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use cssm::engine::coarse::CoarseStage;
 use cssm::engine::dome::Dome;
 use cssm::engine::train::{self, Checkpoint, Mapping, Method, TrainParams};
 use cssm::engine::{reconstruct, Params, Preset, Start};
@@ -179,6 +180,24 @@ fn invalid_parameters_are_rejected_before_any_work() {
         (Box::new(|p| p.train.sigma = (0.3, -1.0)), "sigma"),
         (Box::new(|p| p.train.cutoff = 1.5), "cutoff"),
         (Box::new(|p| p.refine.step = 2.0), "refine"),
+        (
+            Box::new(|p| {
+                p.coarse = Some(CoarseStage {
+                    frequency: 16,
+                    epochs: 4,
+                })
+            }),
+            "coarse",
+        ),
+        (
+            Box::new(|p| {
+                p.coarse = Some(CoarseStage {
+                    frequency: 8,
+                    epochs: 80,
+                })
+            }),
+            "coarse",
+        ),
     ];
     for (mutate, field) in cases {
         let mut p = Params::preset(Preset::Default);
@@ -255,4 +274,117 @@ fn the_cloud_genus_estimate_on_the_shared_clouds() {
         assert_eq!(e.genus, Some(genus), "{name}: {e:?}");
         assert_eq!(e.components, 1, "{name}: {e:?}");
     }
+}
+
+/// Points on the ellipsoid with semi-axes (3, 2, 1), from a fine dome stretched onto it.
+fn ellipsoid_cloud() -> Vec<DVec3> {
+    Dome::new(30)
+        .positions
+        .iter()
+        .map(|p| DVec3::new(3.0 * p.x, 2.0 * p.y, p.z))
+        .collect()
+}
+
+/// Distance of `v` from the ellipsoid x²/9 + y²/4 + z² = 1, to first order.
+fn off_ellipsoid(v: DVec3) -> f64 {
+    let f = (v.x / 3.0).powi(2) + (v.y / 2.0).powi(2) + v.z * v.z - 1.0;
+    let g = DVec3::new(2.0 * v.x / 9.0, 2.0 * v.y / 4.0, 2.0 * v.z);
+    f.abs() / g.length()
+}
+
+#[test]
+fn coarse_to_fine_snapshots_progress_and_resume_hold_across_the_two_domes() {
+    let cloud = ellipsoid_cloud();
+    let mut params = Params::preset(Preset::Default);
+    params.frequency = 6;
+    params.train.epochs = 8;
+    params.train.snapshot_every = 1;
+    params.coarse = Some(CoarseStage {
+        frequency: 3,
+        epochs: 4,
+    });
+    let v = Dome::new(6).vertex_count();
+    let mut snapshots = Vec::new();
+    let mut fractions = Vec::new();
+    let mut checkpoints = Vec::new();
+    let full = reconstruct(
+        &cloud,
+        &params,
+        Start::Sphere,
+        &AtomicBool::new(false),
+        Duration::ZERO,
+        &mut |ev| match ev {
+            cssm::engine::Event::Snapshot { epoch, weights } => {
+                snapshots.push((epoch, weights.len()))
+            }
+            cssm::engine::Event::Progress(p) => {
+                assert_eq!(p.epochs, 8);
+                fractions.push(p.fraction)
+            }
+            cssm::engine::Event::Checkpoint(ck) => checkpoints.push(ck.clone()),
+            _ => {}
+        },
+    )
+    .unwrap();
+    // One snapshot per epoch, coarse epochs included, all on the job's dome.
+    assert_eq!(snapshots, (1..=8).map(|e| (e, v)).collect::<Vec<_>>());
+    // Progress runs once from 0 to 1 over both stages.
+    assert!(fractions.windows(2).all(|w| w[0] <= w[1]), "{fractions:?}");
+    assert!(fractions.iter().any(|&f| f > 0.0 && f <= 0.5));
+    assert!((fractions.last().unwrap() - 1.0).abs() < 1e-9);
+    // Checkpoints only from the full dome: epochs 5..=8, each resumable bit for bit.
+    assert_eq!(
+        checkpoints.iter().map(|c| c.epoch).collect::<Vec<_>>(),
+        vec![5, 6, 7, 8]
+    );
+    assert!(checkpoints.iter().all(|c| c.weights.len() == v));
+    let resumed = reconstruct(
+        &cloud,
+        &params,
+        Start::Resume(checkpoints[1].clone()),
+        &AtomicBool::new(false),
+        Duration::from_secs(60),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(resumed.vertices, full.vertices);
+    // And the mesh is on the ellipsoid.
+    let worst = full
+        .vertices
+        .iter()
+        .map(|&x| off_ellipsoid(x))
+        .fold(0.0, f64::max);
+    assert!(worst < 0.05, "a vertex {worst} off the ellipsoid");
+    assert!(full.measures.topology.closed);
+    assert_eq!(full.measures.topology.self_intersecting_pairs, 0);
+}
+
+#[test]
+fn coarse_to_fine_fits_as_closely_as_the_full_dome_alone() {
+    let cloud = ellipsoid_cloud();
+    let mut params = Params::preset(Preset::Default);
+    params.frequency = 8;
+    params.train.epochs = 10;
+    let run = |p: &Params| {
+        reconstruct(
+            &cloud,
+            p,
+            Start::Sphere,
+            &AtomicBool::new(false),
+            Duration::from_secs(60),
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    // The saving is in the cost of each coarse step (a quarter of the neurons), which the
+    // benchmark measures; here: the same number of steps, and as close a fit.
+    let plain = run(&params);
+    params.coarse = CoarseStage::for_job(8, 10);
+    let c2f = run(&params);
+    let mean = |r: &cssm::engine::Reconstruction| {
+        r.vertices.iter().map(|&x| off_ellipsoid(x)).sum::<f64>() / r.vertices.len() as f64
+    };
+    let (a, b) = (mean(&plain), mean(&c2f));
+    assert!(b < 1.5 * a + 1e-4, "coarse to fine {b} vs plain {a}");
+    assert_eq!(c2f.timing.steps, plain.timing.steps);
 }

@@ -8,12 +8,13 @@
 //! - [`fan`]: the winner's fan triangle for an input (§3.4);
 //! - [`fastmath`]: vectorizable `acos` and `exp` for the training update;
 //! - [`scmap`]: the Schwarz–Christoffel triangle map (§4);
-//! - [`train`]: the online CSSM / SSOM (§3);
+//! - [`train`]: the online CSSM / SSOM (§3); [`coarse`]: its first epochs on a coarser dome;
 //! - [`refine`]: the final fitting stage of the default schedule ([`normals`]: vertex normals);
 //! - [`conformality`], [`measures`]: the paper's and the geometric measures (§5);
 //! - [`cloud_topology`]: the cloud's own genus, estimated without the mesh;
 //! - [`warnings`]: stable codes for what a result did not capture (a web, a genus > 0, …).
 pub mod cloud_topology;
+pub mod coarse;
 pub mod conformality;
 pub mod dome;
 pub mod fan;

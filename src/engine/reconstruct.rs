@@ -12,6 +12,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::cloud_topology::{self, CloudTopology};
+use super::coarse::{self, CoarseStage};
 use super::dome::{self, Dome};
 use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
 use super::normalize::Normalization;
@@ -37,6 +38,10 @@ pub struct Params {
     /// so jobs' stored `params` keep their shape.
     #[serde(default = "yes", skip_serializing_if = "is_yes")]
     pub conformal_map: bool,
+    /// Coarse to fine ([`coarse`](super::coarse)): the schedule's first epochs on a coarser
+    /// dome, when training starts from the sphere. Not serialized when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coarse: Option<CoarseStage>,
 }
 
 fn yes() -> bool {
@@ -82,6 +87,7 @@ impl Params {
                 refine: RefineParams::OFF,
                 wrap: None,
                 conformal_map: true,
+                coarse: None,
             },
             // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
             // as in the paper's hole, noise and mixed-cloud runs), then the fitting stage.
@@ -95,6 +101,7 @@ impl Params {
                 refine: RefineParams::DEFAULT,
                 wrap: None,
                 conformal_map: true,
+                coarse: None,
             },
         }
     }
@@ -321,6 +328,23 @@ pub fn validate(params: &Params) -> Result<(), ReconstructError> {
     if !(t.cutoff.is_finite() && (0.0..1.0).contains(&t.cutoff)) {
         return bad("cutoff", "must be in [0, 1)");
     }
+    if let Some(c) = &params.coarse {
+        if !(c.frequency >= 1 && c.frequency < params.frequency) {
+            return bad(
+                "coarse",
+                "the coarse dome's frequency must be below the job's",
+            );
+        }
+        if !(c.epochs >= 1 && c.epochs < t.epochs) {
+            return bad(
+                "coarse",
+                "the coarse stage must run at least 1 epoch and fewer than all",
+            );
+        }
+        if params.wrap.is_some() {
+            return bad("coarse", "the wrapping stage places the full dome itself");
+        }
+    }
     let r = &params.refine;
     let unit = |x: f64| x.is_finite() && (0.0..=1.0).contains(&x);
     if !(unit(r.step) && unit(r.smoothing.0) && unit(r.smoothing.1) && unit(r.attract)) {
@@ -348,6 +372,7 @@ pub fn reconstruct(
     let dome = Dome::new(params.frequency);
     let v = dome.vertex_count();
     let mut wrap_info = None;
+    let from_sphere = matches!(start, Start::Sphere);
     let start = match start {
         Start::Sphere => {
             let mut weights = dome.positions.clone();
@@ -374,6 +399,32 @@ pub fn reconstruct(
 
     on_event(Event::Stage(Stage::Training));
     let scale = normalization.scale;
+    let mut coarse_steps = 0;
+    let start = match (&params.coarse, start) {
+        (Some(stage), ck) if ck.epoch == 0 && wrap_info.is_none() && from_sphere => {
+            let (ck, steps) = coarse::run(
+                stage,
+                &dome,
+                &points,
+                &params.train,
+                cancel,
+                progress_interval,
+                &mut |ev| match ev {
+                    coarse::Event::Progress(mut p) => {
+                        p.mean_winner_distance *= scale;
+                        on_event(Event::Progress(p));
+                    }
+                    coarse::Event::Snapshot { epoch, weights } => on_event(Event::Snapshot {
+                        epoch,
+                        weights: normalization.denormalize_all(weights),
+                    }),
+                },
+            )?;
+            coarse_steps = steps;
+            ck
+        }
+        (_, ck) => ck,
+    };
     let trained = train::train(
         &dome,
         &points,
@@ -467,7 +518,7 @@ pub fn reconstruct(
             refine_s,
             measures_s,
             total_s: began.elapsed().as_secs_f64(),
-            steps: trained.steps,
+            steps: coarse_steps + trained.steps,
         },
         wrap: wrap_info,
         conformal,

@@ -8,7 +8,10 @@
 //! the candidate with the least negative coordinate wins (then the nearest vertex).
 
 use glam::DVec3;
+use rayon::prelude::*;
 use rstar::{RTree, RTreeObject, AABB};
+
+use super::dome::Dome;
 
 struct Cap {
     tri: u32,
@@ -119,6 +122,17 @@ impl<'a> SphereLocator<'a> {
         let tri = self.triangles[t as usize];
         (0..3).map(|k| positions[tri[k] as usize] * l[k]).sum()
     }
+}
+
+/// A finer dome's points carried through values at a coarser dome's vertices: each fine point
+/// takes the coarse triangle it lies in and the values at its corners, weighted by its gnomonic
+/// barycentric coordinates there. Coarse vertices that the fine dome shares keep their values.
+pub fn carry(coarse: &Dome, values: &[DVec3], fine: &Dome) -> Vec<DVec3> {
+    let loc = SphereLocator::new(&coarse.positions, &coarse.triangles);
+    fine.positions
+        .par_iter()
+        .map(|&q| loc.pull_back(q, values))
+        .collect()
 }
 
 #[cfg(test)]

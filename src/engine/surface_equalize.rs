@@ -312,17 +312,9 @@ const DAMPING: f64 = 0.3;
 
 /// The finer dome's points carried through the coarser dome's map (piecewise gnomonic).
 fn carry(coarse: &Dome, images: &[DVec3], fine: &Dome) -> Vec<DVec3> {
-    let loc = SphereLocator::new(&coarse.positions, &coarse.triangles);
-    fine.positions
-        .par_iter()
-        .map(|&q| {
-            let (t, l) = loc.locate(q);
-            let tri = coarse.triangles[t as usize];
-            (0..3)
-                .map(|k| images[tri[k] as usize] * l[k])
-                .sum::<DVec3>()
-                .normalize()
-        })
+    super::sphere_locate::carry(coarse, images, fine)
+        .into_iter()
+        .map(DVec3::normalize)
         .collect()
 }
 

@@ -1,0 +1,175 @@
+//! Coarse to fine: the first epochs of the schedule on a coarser dome (issue 9, speed).
+//!
+//! While σ is wide, every step of the online SOM moves most neurons. In the default schedule
+//! (σ 0.3 → 0.03) nine tenths of the training's work falls in its first half, where the dome's
+//! fine spacing is not yet resolved: the neighbourhood spans many of its triangles. This
+//! stage runs those epochs on a dome of lower frequency, with the same α and σ at every
+//! fraction of the run, and carries its weights onto the full dome through the coarse
+//! triangles ([`sphere_locate::carry`]). The full dome then trains on from that epoch with
+//! the rest of the schedule.
+//!
+//! The coarse stage emits progress (as fractions of the whole run) and snapshots (carried onto
+//! the full dome, so that every snapshot has the job's vertex count), but no checkpoints: it
+//! takes seconds, and a job cut off during it starts again. The first checkpoint is the full
+//! dome's at the end of the stage's last epoch, so a resumed job never needs the coarse dome.
+//! `log M` starts again from 0 on the full dome: it is a property of each dome's own cells.
+
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+use super::dome::Dome;
+use super::sphere_locate;
+use super::train::{self, Checkpoint, Progress, TrainError, TrainParams};
+
+/// The coarse stage: its dome's frequency and how many of the schedule's first epochs it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CoarseStage {
+    pub frequency: u32,
+    pub epochs: u32,
+}
+
+impl CoarseStage {
+    /// The default schedule's stage for a job of frequency `f` and `epochs` epochs: half the
+    /// frequency for the first half of the epochs; none where either would be below 2.
+    pub fn for_job(f: u32, epochs: u32) -> Option<CoarseStage> {
+        let stage = CoarseStage {
+            frequency: f / 2,
+            epochs: epochs / 2,
+        };
+        (stage.frequency >= 2 && stage.epochs >= 1).then_some(stage)
+    }
+}
+
+/// What the stage tells its caller: progress over the whole run, and snapshots on the full
+/// dome (normalized coordinates).
+pub enum Event<'a> {
+    Progress(Progress),
+    Snapshot { epoch: u32, weights: &'a [DVec3] },
+}
+
+/// Runs the coarse stage on normalized points; returns the full dome's starting checkpoint
+/// (epoch `stage.epochs`) and the steps taken.
+pub fn run(
+    stage: &CoarseStage,
+    fine: &Dome,
+    points: &[DVec3],
+    params: &TrainParams,
+    cancel: &AtomicBool,
+    progress_interval: Duration,
+    on_event: &mut dyn FnMut(Event),
+) -> Result<(Checkpoint, u64), TrainError> {
+    let coarse = Dome::new(stage.frequency);
+    let split = stage.epochs as f64 / params.epochs as f64;
+    let (alpha_mid, sigma_mid) = params.schedule(split);
+    // α(t) = α0 (α1/α0)^t on [0, split] is α0 (α_mid/α0)^(t/split): the same curve. Each
+    // coarse epoch takes as many steps as a full one would (the budget per neuron scaled by
+    // the ratio of the domes' sizes): with fewer, the network moves less in all (Σα) and is
+    // dragged less far into protrusions; the saving is in what each step costs.
+    let ratio = fine.vertex_count().div_ceil(coarse.vertex_count()) as u32;
+    let cparams = TrainParams {
+        epochs: stage.epochs,
+        alpha: (params.alpha.0, alpha_mid),
+        sigma: (params.sigma.0, sigma_mid),
+        steps_per_neuron: params.steps_per_neuron.saturating_mul(ratio),
+        ..params.clone()
+    };
+    let start = Checkpoint {
+        epoch: 0,
+        weights: coarse.positions.clone(),
+        log_m: vec![0.0; coarse.vertex_count()],
+    };
+    let trained = train::train(
+        &coarse,
+        points,
+        &cparams,
+        start,
+        cancel,
+        progress_interval,
+        &mut |ev| match ev {
+            train::Event::Progress(mut p) => {
+                p.epochs = params.epochs;
+                p.fraction *= split;
+                on_event(Event::Progress(p));
+            }
+            train::Event::Snapshot { epoch, weights } => {
+                let carried = sphere_locate::carry(&coarse, weights, fine);
+                on_event(Event::Snapshot {
+                    epoch,
+                    weights: &carried,
+                });
+            }
+            train::Event::EpochEnd(_) => {}
+        },
+    )?;
+    let weights = sphere_locate::carry(&coarse, &trained.weights, fine);
+    Ok((
+        Checkpoint {
+            epoch: stage.epochs,
+            weights,
+            log_m: vec![0.0; fine.vertex_count()],
+        },
+        trained.steps,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_stage_halves_frequency_and_epochs_and_skips_small_jobs() {
+        assert_eq!(
+            CoarseStage::for_job(16, 80),
+            Some(CoarseStage {
+                frequency: 8,
+                epochs: 40
+            })
+        );
+        assert_eq!(
+            CoarseStage::for_job(5, 3),
+            Some(CoarseStage {
+                frequency: 2,
+                epochs: 1
+            })
+        );
+        assert_eq!(CoarseStage::for_job(3, 80), None);
+        assert_eq!(CoarseStage::for_job(16, 1), None);
+    }
+
+    #[test]
+    fn carrying_a_coarse_dome_onto_a_finer_one_keeps_shared_vertices_and_stays_inside() {
+        // Weights: the coarse dome on an ellipsoid. Fine vertices that are coarse vertices
+        // keep their weights exactly; every other lies in the convex hull of its coarse
+        // triangle's corners (non-negative coordinates summing to about 1).
+        let coarse = Dome::new(4);
+        let fine = Dome::new(8);
+        let w: Vec<DVec3> = coarse
+            .positions
+            .iter()
+            .map(|p| DVec3::new(2.0 * p.x, p.y, 0.5 * p.z))
+            .collect();
+        let carried = sphere_locate::carry(&coarse, &w, &fine);
+        assert_eq!(carried.len(), fine.vertex_count());
+        let mut shared = 0;
+        for (q, c) in fine.positions.iter().zip(&carried) {
+            if let Some(i) = coarse
+                .positions
+                .iter()
+                .position(|p| (*p - *q).length() < 1e-12)
+            {
+                assert!((*c - w[i]).length() < 1e-9, "shared vertex moved");
+                shared += 1;
+            }
+            // On the ellipsoid x²/4 + y² + 4z² = 1 the chords lie inside: the value is ≤ 1.
+            let e = c.x * c.x / 4.0 + c.y * c.y + 4.0 * c.z * c.z;
+            assert!(
+                e <= 1.0 + 1e-9 && e > 0.5,
+                "carried point off the hull: {e}"
+            );
+        }
+        assert_eq!(shared, coarse.vertex_count());
+    }
+}
