@@ -73,6 +73,21 @@ info:
       everything belongs to one anonymous owner. `/healthz`, `/readyz` and `/metrics` are
       always open. CORS preflights (`OPTIONS` with `Origin`) are answered without a key when
       `CSSM_CORS_ORIGINS` allows the origin.
+    * Limits per key (per owner: one API key, or the one anonymous owner without keys),
+      `GET /v1/usage` shows them and where the caller stands: at most
+      `max_queued_per_owner` queued and running jobs (`429`, type `too-many-jobs`, with
+      `Retry-After`), at most `max_stored_bytes_per_owner` bytes of clouds and job artifacts
+      (`403`, type `storage-quota-exceeded`: an upload that would exceed it, or a job while
+      the key is at or over it; waiting does not help, deleting clouds or jobs does), and,
+      when the server sets `rate_limit_per_s`, a request rate: a token bucket per key of
+      `burst` requests refilled at `rate_limit_per_s`. Over it, any `/v1` operation answers
+      `429` (type `rate-limited`, `RateLimited`) with `Retry-After`, before anything else is
+      looked at. With a rate limit, every `/v1` answer carries the IETF httpapi
+      ratelimit-headers draft's fields, `RateLimit-Policy: "per-key";q=<burst>;w=<seconds to
+      refill>` and `RateLimit: "per-key";r=<requests left>;t=<seconds until full>` (on a
+      `429`, `t` is the `Retry-After`). Requests without a valid key take no token. Queued
+      jobs of several keys run in turn: each free worker takes the oldest queued job of the
+      key whose last turn is longest ago, so one key's burst of jobs does not starve others.
     * Slow and oversized requests, before any operation runs (`x-cssm-fallback-responses`):
       a request target over `max_uri_bytes` answers `414`, header fields over
       `max_header_bytes` or `max_headers` answer `431`, a request body that stalls for
@@ -102,6 +117,8 @@ tags:
       job's `artifacts` give each file's size.
       A name that is not one of these files answers `404` once the job has finished and
       `409` (job-not-finished) before.
+  - name: usage
+    description: What the caller's key holds and may hold (limits per key).
   - name: operations
     description: Health, readiness and Prometheus metrics.
   - name: web
@@ -245,6 +262,10 @@ paths:
                 $ref: '#/components/schemas/Cloud'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
+        '403':
+          $ref: '#/components/responses/StorageQuotaExceeded'
         '400':
           $ref: '#/components/responses/BadRequest'
         '413':
@@ -281,6 +302,8 @@ paths:
                 $ref: '#/components/schemas/Cloud'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -298,6 +321,8 @@ paths:
               $ref: '#/components/headers/RequestId'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -326,8 +351,11 @@ paths:
 
         Parameters not given come from the `preset` (default `default`). Unknown fields are
         an error (`422`). The job is in the database, `queued`, when the `202` is sent (its
-        body is the job as queued); more than `queue_capacity` queued jobs answer `429` with
-        `Retry-After`.
+        body is the job as queued). A key with `max_queued_per_owner` jobs queued or running
+        gets `429` (`too-many-jobs`), and so does everyone when `queue_capacity` jobs are
+        queued (`queue-full`), both with `Retry-After`; a key at or over
+        `max_stored_bytes_per_owner` gets `403` (`storage-quota-exceeded`). Queued jobs run
+        in turn across keys (oldest first within a key).
 
         With an `Idempotency-Key`, the job and its answer are stored in one transaction: a
         client that retries a job creation (after a time-out, a dropped connection, a
@@ -408,6 +436,8 @@ paths:
                 $ref: '#/components/schemas/Job'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/StorageQuotaExceeded'
         '400':
           $ref: '#/components/responses/BadRequest'
         '409':
@@ -536,6 +566,8 @@ paths:
               $ref: '#/components/headers/RequestId'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '400':
           $ref: '#/components/responses/BadRequest'
         '422':
@@ -585,6 +617,8 @@ paths:
               $ref: '#/components/headers/RequestId'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -602,6 +636,8 @@ paths:
               $ref: '#/components/headers/RequestId'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -636,6 +672,8 @@ paths:
                 $ref: '#/components/schemas/Job'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -724,6 +762,8 @@ paths:
               $ref: '#/components/schemas/ResumedEvent'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '400':
           $ref: '#/components/responses/BadRequest'
         '404':
@@ -773,6 +813,8 @@ paths:
                       - {n: 2, at: '2026-12-21T15:04:36.450Z', duration_ms: 450, status_code: 200, error: null}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '500':
@@ -818,6 +860,8 @@ paths:
           $ref: '#/components/responses/ArtifactNotModified'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -874,6 +918,8 @@ paths:
           $ref: '#/components/responses/ArtifactNotModified'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -929,6 +975,8 @@ paths:
           $ref: '#/components/responses/ArtifactNotModified'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -984,6 +1032,8 @@ paths:
           $ref: '#/components/responses/ArtifactNotModified'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -1039,6 +1089,8 @@ paths:
           $ref: '#/components/responses/ArtifactNotModified'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '409':
@@ -1091,6 +1143,8 @@ paths:
           $ref: '#/components/responses/ArtifactNotModified'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
         '404':
           $ref: '#/components/responses/NotFound'
         '416':
@@ -1099,6 +1153,54 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StorageUnavailable'
+
+  /v1/usage:
+    get:
+      tags: [usage]
+      operationId: getUsage
+      summary: What the caller's key holds, and its limits
+      description: |
+        For the calling key (the anonymous owner without keys): its jobs by state, its
+        clouds, the bytes it stores (its clouds' upload sizes, and its jobs' artifacts:
+        meshes, reports, snapshots), the server's limits per key, and, when the server has a
+        rate limit, the key's token bucket after this request (the same numbers as this
+        answer's `RateLimit`). Counting this request: it takes a token like any other.
+
+        ```sh
+        curl -sS -H 'Authorization: Bearer KEY' http://127.0.0.1:8080/v1/usage
+        ```
+      responses:
+        '200':
+          description: The caller's usage.
+          headers:
+            RateLimit:
+              $ref: '#/components/headers/RateLimit'
+            RateLimit-Policy:
+              $ref: '#/components/headers/RateLimitPolicy'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Usage'
+              example:
+                owner: 3f0c1b8a9d2e4f6a7b8c9d0e1f2a3b4c
+                jobs: {queued: 2, running: 1, succeeded: 14, failed: 0, cancelled: 3}
+                active_jobs: 3
+                clouds: 2
+                stored_bytes: {clouds: 2458112, artifacts: 5210934, total: 7669046}
+                limits:
+                  max_queued_per_owner: 16
+                  max_stored_bytes_per_owner: 1073741824
+                  queue_capacity: 64
+                  rate_limit: {per_second: 10, burst: 60, policy: '"per-key";q=60;w=6'}
+                rate_limit: {remaining: 59, reset_s: 1}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
+        '500':
+          $ref: '#/components/responses/InternalError'
 
   /problems/:
     get:
@@ -1437,6 +1539,27 @@ components:
       schema:
         type: integer
         minimum: 1
+    RateLimit:
+      description: |
+        With a rate limit (`rate_limit_per_s`): the caller's key's bucket after this request,
+        in the IETF httpapi ratelimit-headers draft's structured form: `r` requests left now,
+        `t` seconds until the bucket is full again (on a `429`, until the next request is
+        allowed: the `Retry-After`). Absent without a rate limit, and outside `/v1`.
+      required: false
+      schema:
+        type: string
+        pattern: '^"per-key";r=[0-9]+;t=[0-9]+$'
+      example: '"per-key";r=42;t=2'
+    RateLimitPolicy:
+      description: |
+        With a rate limit: the policy, `q` requests at once (the bucket's size, `burst`) and
+        `w` the seconds an empty bucket takes to fill again (`burst / rate_limit_per_s`,
+        rounded up), so on average `q` per `w` seconds.
+      required: false
+      schema:
+        type: string
+        pattern: '^"per-key";q=[0-9]+;w=[0-9]+$'
+      example: '"per-key";q=60;w=6'
     ContentRange:
       description: The range sent and the file's length.
       required: true
@@ -1624,10 +1747,19 @@ components:
                   limit: {enum: [max_frequency, max_epochs, max_points]}
           example: {type: '/problems/invalid-parameter', title: Unprocessable Entity, status: 422, detail: 'alpha: both end points must be in (0, 1)', field: alpha}
     TooManyRequests:
-      description: 'The queue holds `queue_capacity` jobs (type `queue-full`, `limit` is `queue_capacity`).'
+      description: |
+        The caller's key has `max_queued_per_owner` jobs queued or running (type
+        `too-many-jobs`, `limit: max_queued_per_owner`; `Retry-After` is the soonest ETA of
+        its running jobs, or 5 s), the queue holds `queue_capacity` jobs of all keys (type
+        `queue-full`, `limit: queue_capacity`), or the key is over its request rate (type
+        `rate-limited`, as `RateLimited`).
       headers:
         Retry-After:
           $ref: '#/components/headers/RetryAfter'
+        RateLimit:
+          $ref: '#/components/headers/RateLimit'
+        RateLimit-Policy:
+          $ref: '#/components/headers/RateLimitPolicy'
         X-Request-Id:
           $ref: '#/components/headers/RequestId'
       content:
@@ -1638,8 +1770,65 @@ components:
               - required: [limit]
                 properties:
                   status: {const: 429}
-                  type: {const: '/problems/queue-full'}
-                  limit: {const: queue_capacity}
+                  type: {enum: ['/problems/queue-full', '/problems/too-many-jobs', '/problems/rate-limited']}
+                  limit: {enum: [queue_capacity, max_queued_per_owner, rate_limit_per_s]}
+          example: {type: '/problems/too-many-jobs', title: Too Many Requests, status: 429, detail: 'this key has 16 jobs queued or running, the most one key may have; retry when one has finished, or cancel one', limit: max_queued_per_owner}
+    RateLimited:
+      description: |
+        The caller's key has used up its request rate (type `rate-limited`, `limit:
+        rate_limit_per_s`): retry after `Retry-After` seconds. Only with a rate limit
+        (`rate_limit_per_s`); answered before the operation looks at anything (a refused
+        upload's body is read, up to 4 MiB, so the client gets the answer).
+      headers:
+        Retry-After:
+          $ref: '#/components/headers/RetryAfter'
+        RateLimit:
+          description: '`"per-key";r=0;t=<the Retry-After>`.'
+          required: true
+          schema:
+            type: string
+            pattern: '^"per-key";r=0;t=[1-9][0-9]*$'
+        RateLimit-Policy:
+          description: The policy, as on every answer with a rate limit.
+          required: true
+          schema:
+            type: string
+            pattern: '^"per-key";q=[0-9]+;w=[0-9]+$'
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 429}
+                  type: {const: '/problems/rate-limited'}
+                  limit: {const: rate_limit_per_s}
+          example: {type: '/problems/rate-limited', title: Too Many Requests, status: 429, detail: 'this key may make 60 requests at once and 10 per second on average; retry after 1 s', limit: rate_limit_per_s}
+    StorageQuotaExceeded:
+      description: |
+        The caller's key stores `max_stored_bytes_per_owner` bytes or more (its clouds and its
+        jobs' artifacts), or the upload would take it over (type `storage-quota-exceeded`,
+        `limit: max_stored_bytes_per_owner`); nothing was stored. `403`, not `507`: the
+        server has room, this key's allowance is used up, and waiting does not change that;
+        delete clouds or finished jobs (`GET /v1/usage` shows what the key stores), then send
+        the request again.
+      headers:
+        X-Request-Id:
+          $ref: '#/components/headers/RequestId'
+      content:
+        application/problem+json:
+          schema:
+            allOf:
+              - $ref: '#/components/schemas/Problem'
+              - required: [limit]
+                properties:
+                  status: {const: 403}
+                  type: {const: '/problems/storage-quota-exceeded'}
+                  limit: {const: max_stored_bytes_per_owner}
+          example: {type: '/problems/storage-quota-exceeded', title: Forbidden, status: 403, detail: "this key stores 1073500000 bytes; the upload's 2458112 bytes would exceed its limit of 1073741824 bytes: delete clouds or jobs (GET /v1/usage shows what it stores)", limit: max_stored_bytes_per_owner}
     ServiceUnavailable:
       description: |
         The server is shutting down and takes no new jobs (type `unavailable`),
@@ -1810,7 +1999,7 @@ components:
           description: The request parameter or form field at fault (a JSON path such as `alpha[0]` for a value of the wrong type).
           type: string
         limit:
-          description: The server limit that was exceeded (its flag is `--max-…` / `--queue-capacity`).
+          description: The server limit that was exceeded (its flag is `--max-…`, `--queue-capacity` or `--rate-limit-per-s`).
           type: string
 
     Uuid:
@@ -2409,6 +2598,87 @@ components:
         items:
           type: array
           items: {$ref: '#/components/schemas/Delivery'}
+
+    Usage:
+      description: What one key (owner) holds, its limits, and its request rate's state.
+      type: object
+      required: [owner, jobs, active_jobs, clouds, stored_bytes, limits, rate_limit]
+      additionalProperties: false
+      properties:
+        owner:
+          description: The caller's owner id (`anonymous` without keys, else 32 hex digits of the SHA-256 of its key), as the server's log names it.
+          type: string
+          pattern: '^(anonymous|[0-9a-f]{32})$'
+        jobs:
+          description: The key's jobs in each state.
+          type: object
+          required: [queued, running, succeeded, failed, cancelled]
+          additionalProperties: false
+          properties:
+            queued: {type: integer, minimum: 0}
+            running: {type: integer, minimum: 0}
+            succeeded: {type: integer, minimum: 0}
+            failed: {type: integer, minimum: 0}
+            cancelled: {type: integer, minimum: 0}
+        active_jobs:
+          description: Queued and running, what `max_queued_per_owner` counts.
+          type: integer
+          minimum: 0
+        clouds:
+          description: The key's clouds.
+          type: integer
+          minimum: 0
+        stored_bytes:
+          description: What `max_stored_bytes_per_owner` counts, in bytes.
+          type: object
+          required: [clouds, artifacts, total]
+          additionalProperties: false
+          properties:
+            clouds:
+              description: The clouds' upload sizes (a blob shared with another key's identical upload counts for each key).
+              type: integer
+              minimum: 0
+            artifacts:
+              description: The jobs' listed artifacts (meshes, reports, snapshots).
+              type: integer
+              minimum: 0
+            total:
+              type: integer
+              minimum: 0
+        limits:
+          description: The server's limits for each key; `null`, no such limit.
+          type: object
+          required: [max_queued_per_owner, max_stored_bytes_per_owner, queue_capacity, rate_limit]
+          additionalProperties: false
+          properties:
+            max_queued_per_owner: {type: [integer, 'null'], minimum: 1}
+            max_stored_bytes_per_owner: {type: [integer, 'null'], minimum: 1}
+            queue_capacity:
+              description: Queued jobs of all keys together before `queue-full`.
+              type: integer
+              minimum: 0
+            rate_limit:
+              oneOf:
+                - type: 'null'
+                - type: object
+                  required: [per_second, burst, policy]
+                  additionalProperties: false
+                  properties:
+                    per_second: {type: number, exclusiveMinimum: 0}
+                    burst: {type: integer, minimum: 1}
+                    policy:
+                      description: The `RateLimit-Policy` field.
+                      type: string
+        rate_limit:
+          description: The key's token bucket after this request (the `RateLimit` field's `r` and `t`); `null` without a rate limit.
+          oneOf:
+            - type: 'null'
+            - type: object
+              required: [remaining, reset_s]
+              additionalProperties: false
+              properties:
+                remaining: {type: integer, minimum: 0}
+                reset_s: {type: integer, minimum: 0}
 
     JobList:
       type: object

@@ -621,6 +621,11 @@ async fn the_running_server_matches_openapi_yaml() {
         .expect("/metrics", "get", 200, c.get(s.url("/metrics")))
         .await;
     assert!(String::from_utf8_lossy(&got.body).contains("cssm_queue_depth 0"));
+    let got = k
+        .expect("/v1/usage", "get", 200, c.get(s.url("/v1/usage")))
+        .await;
+    assert_eq!(got.json()["owner"], "anonymous");
+    assert!(got.headers.get("ratelimit").is_none(), "no rate limit set");
 
     // ---- clouds
     let post_clouds = || c.post(s.url("/v1/clouds"));
@@ -1606,6 +1611,70 @@ async fn the_running_server_matches_openapi_yaml() {
         .lock()
         .unwrap()
         .insert(("*".into(), "request-timeout".into(), "408".into()));
+    // ---- limits per key: a storage allowance of exactly one cloud, then a request rate
+    let dir4 = tempfile::tempdir().unwrap();
+    let small = xyz_cloud();
+    let allowance = small.len().to_string();
+    let s = Server::start(dir4.path(), &["--max-stored-bytes-per-owner", &allowance]);
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            201,
+            c.post(s.url("/v1/clouds")).body(small.clone()),
+        )
+        .await;
+    let full_cloud = id_of(&got);
+    let got = k
+        .expect(
+            "/v1/clouds",
+            "post",
+            403,
+            c.post(s.url("/v1/clouds"))
+                .body(format!("{small}0 0 0.25\n")),
+        )
+        .await;
+    assert_eq!(got.json()["limit"], "max_stored_bytes_per_owner");
+    let got = k
+        .expect(
+            "/v1/jobs",
+            "post",
+            403,
+            c.post(s.url("/v1/jobs"))
+                .json(&json!({"cloud_id": full_cloud, "frequency": 2, "epochs": 1})),
+        )
+        .await;
+    assert_eq!(got.json()["type"], "/problems/storage-quota-exceeded");
+    drop(s);
+    // One token, and the next in 1000 s: every /v1 operation answers 429 after the first.
+    let dir5 = tempfile::tempdir().unwrap();
+    let s = Server::start(
+        dir5.path(),
+        &["--rate-limit-per-s", "0.001", "--rate-limit-burst", "1"],
+    );
+    let got = k
+        .expect("/v1/usage", "get", 200, c.get(s.url("/v1/usage")))
+        .await;
+    assert_eq!(got.header("ratelimit"), "\"per-key\";r=0;t=1000");
+    assert_eq!(got.header("ratelimit-policy"), "\"per-key\";q=1;w=1000");
+    assert_eq!(
+        got.json()["rate_limit"],
+        json!({"remaining": 0, "reset_s": 1000})
+    );
+    for (path, item) in k.doc["paths"].as_object().unwrap() {
+        if !path.starts_with("/v1/") {
+            continue;
+        }
+        for m in METHODS.iter().filter(|m| item.get(**m).is_some()) {
+            let method = Method::from_bytes(m.to_uppercase().as_bytes()).unwrap();
+            let url = s.url(&fill(path, "nope", "nope"));
+            let got = k.expect(path, m, 429, c.request(method, &url)).await;
+            assert_eq!(got.json()["type"], "/problems/rate-limited", "{m} {path}");
+            assert_eq!(got.header("retry-after"), "1000", "{m} {path}");
+        }
+    }
+    drop(s);
+
     // ---- problem types: every `type` this test was answered with resolves to its page
     let types = k.problem_types.lock().unwrap().clone();
     assert!(types.len() > 10, "{types:?}");

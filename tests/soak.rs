@@ -380,7 +380,16 @@ async fn main() {
     let began = Instant::now();
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let server_args = ["--workers", "2", "--queue-capacity", "256"];
+    // One anonymous owner: its own job limit off, so that the 256 places of the queue are
+    // what the clients contend for, as before there were limits per key.
+    let server_args = [
+        "--workers",
+        "2",
+        "--queue-capacity",
+        "256",
+        "--max-queued-per-owner",
+        "0",
+    ];
     let server = Arc::new(Mutex::new(Server::start(&data, &server_args)));
     let sh = Arc::new(Shared {
         base: RwLock::new(server.lock().unwrap().base.clone()),

@@ -505,6 +505,7 @@ async fn create_job_from(
         Some(url) => Some(state.webhooks.check_callback(owner, url).await?),
         None => None,
     };
+    super::tenancy::check_job(state, owner).await?;
     let row = JobRow {
         id: uuid::Uuid::now_v7().to_string(),
         owner: owner.0.clone(),
@@ -543,6 +544,7 @@ async fn create_job_from(
         .insert_job(
             &row,
             state.config.queue_capacity,
+            super::tenancy::max_jobs(state),
             &json!({"state": "queued"}).to_string(),
             key_answer.as_ref(),
         )
@@ -550,6 +552,10 @@ async fn create_job_from(
     {
         JobInsert::Inserted => {}
         JobInsert::QueueFull => return Err(Problem::queue_full(5)),
+        JobInsert::OwnerFull => {
+            let limit = super::tenancy::max_jobs(state).unwrap_or_default();
+            return Err(super::tenancy::too_many_jobs(state, owner, limit).await);
+        }
         JobInsert::KeyLost => {
             return Err(Problem::conflict(
                 "idempotency-key-in-use",

@@ -21,6 +21,22 @@ pub struct ServeArgs {
     /// Jobs that may wait in the queue; beyond it, POST /v1/jobs answers 429.
     #[arg(long, env = "CSSM_QUEUE_CAPACITY", default_value_t = 64)]
     pub queue_capacity: usize,
+    /// Jobs one owner (API key) may have queued or running at once; beyond, POST /v1/jobs
+    /// answers 429 (limit `max_queued_per_owner`). 0: no limit of its own.
+    #[arg(long, env = "CSSM_MAX_QUEUED_PER_OWNER", default_value_t = 16)]
+    pub max_queued_per_owner: u64,
+    /// Bytes one owner may store: its clouds (upload sizes) and its jobs' artifacts. An upload
+    /// that would exceed it, and a job while the owner is at or over it, answer 403 (limit
+    /// `max_stored_bytes_per_owner`). 0: no limit.
+    #[arg(long, env = "CSSM_MAX_STORED_BYTES_PER_OWNER", default_value_t = 0)]
+    pub max_stored_bytes_per_owner: u64,
+    /// Requests per second one owner may make on /v1, on average (a token bucket refilled at
+    /// this rate); beyond, 429 with `Retry-After` (limit `rate_limit_per_s`). 0: no rate limit.
+    #[arg(long, env = "CSSM_RATE_LIMIT_PER_S", default_value_t = 0.0)]
+    pub rate_limit_per_s: f64,
+    /// The token bucket's size: requests one owner may make at once after a pause.
+    #[arg(long, env = "CSSM_RATE_LIMIT_BURST", default_value_t = 60)]
+    pub rate_limit_burst: u32,
     /// Largest upload in bytes (413 beyond).
     #[arg(long, env = "CSSM_MAX_UPLOAD_BYTES", default_value_t = 256 * 1024 * 1024)]
     pub max_upload_bytes: u64,
@@ -129,6 +145,10 @@ impl Default for ServeArgs {
             data_dir: PathBuf::from("./data"),
             workers: default_workers(),
             queue_capacity: 64,
+            max_queued_per_owner: 16,
+            max_stored_bytes_per_owner: 0,
+            rate_limit_per_s: 0.0,
+            rate_limit_burst: 60,
             max_upload_bytes: 256 * 1024 * 1024,
             max_points: 5_000_000,
             max_frequency: 64,

@@ -1,6 +1,6 @@
 //! The SQLite database (through sqlx; schema in `migrations/`): clouds, jobs, their events
-//! and artifacts, idempotency keys, webhook deliveries and their attempts. All SQL of the
-//! service lives here.
+//! and artifacts, idempotency keys, webhook deliveries and their attempts, and each owner's
+//! last turn at the workers (`owner_turns`). All SQL of the service lives here.
 //!
 //! Durability: WAL journal with `synchronous = FULL`, so a transaction that returned is on
 //! disk; the HTTP layer answers only after its transaction returned.
@@ -135,8 +135,27 @@ pub enum JobInsert {
     Inserted,
     /// `capacity` jobs are queued already: nothing inserted.
     QueueFull,
+    /// The owner has its `max_queued_per_owner` jobs queued or running: nothing inserted.
+    OwnerFull,
     /// The request no longer holds its idempotency key: nothing inserted.
     KeyLost,
+}
+
+/// What one owner stores ([`Db::owner_storage`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct OwnerStorage {
+    pub clouds: i64,
+    /// The sum of its clouds' `bytes` (each upload's size; a blob shared with another owner
+    /// counts for each).
+    pub cloud_bytes: i64,
+    /// The sum of its jobs' artifact rows' `bytes` (meshes, reports, snapshots).
+    pub artifact_bytes: i64,
+}
+
+impl OwnerStorage {
+    pub fn total(&self) -> i64 {
+        self.cloud_bytes + self.artifact_bytes
+    }
 }
 
 /// A row of `idempotency_keys` (see `migrations/0003_idempotency_keys.sql`).
@@ -318,8 +337,10 @@ impl Db {
             .await
     }
 
-    /// Inserts a queued job with its first `state` event, unless `capacity` jobs are already
-    /// queued. One transaction, so the check and the insert cannot race. With `key`, the
+    /// Inserts a queued job with its first `state` event, unless its owner has `owner_limit`
+    /// jobs queued or running, or `capacity` jobs are already queued (the owner's limit is
+    /// checked first: it is the one the caller can do something about). One transaction, so
+    /// the checks and the insert cannot race. With `key`, the
     /// answer is recorded under its idempotency key in the same transaction, so that a job
     /// exists exactly when its key's answer does; if the request no longer holds the key
     /// (another request took it over), nothing is inserted.
@@ -327,10 +348,22 @@ impl Db {
         &self,
         row: &JobRow,
         capacity: usize,
+        owner_limit: Option<u64>,
         first_event: &str,
         key: Option<&KeyAnswer<'_>>,
     ) -> Result<JobInsert, sqlx::Error> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        if let Some(limit) = owner_limit {
+            let (active,): (i64,) = sqlx::query_as(
+                "SELECT COUNT(*) FROM jobs WHERE owner = ? AND state IN ('queued', 'running')",
+            )
+            .bind(&row.owner)
+            .fetch_one(&mut *tx)
+            .await?;
+            if active as u64 >= limit {
+                return Ok(JobInsert::OwnerFull);
+            }
+        }
         let (queued,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs WHERE state = 'queued'")
             .fetch_one(&mut *tx)
             .await?;
@@ -382,15 +415,40 @@ impl Db {
             .await
     }
 
-    /// Takes the oldest queued job and marks it running.
+    /// Takes the next queued job and marks it running. Fair across owners: the turn goes to
+    /// the owner with queued jobs whose last claim is oldest (one never served first; ties to
+    /// the owner whose oldest queued job is oldest), and within that owner to its oldest
+    /// queued job. The turn is read from and written to `owner_turns` in the claim's own
+    /// transaction, so it is durable: a restart continues the rotation where it stood.
     pub async fn claim_next(&self) -> Result<Option<JobRow>, sqlx::Error> {
-        sqlx::query_as(
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let owner: Option<(String,)> = sqlx::query_as(
+            "SELECT j.owner FROM jobs AS j LEFT JOIN owner_turns AS t ON t.owner = j.owner \
+             WHERE j.state = 'queued' GROUP BY j.owner \
+             ORDER BY MAX(t.last_claim) IS NOT NULL, MAX(t.last_claim), MIN(j.seq) LIMIT 1",
+        )
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some((owner,)) = owner else {
+            return Ok(None);
+        };
+        let job: Option<JobRow> = sqlx::query_as(
             "UPDATE jobs SET state = 'running', started_at = COALESCE(started_at, ?), attempts = attempts + 1, version = version + 1 \
-             WHERE id = (SELECT id FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1) RETURNING *",
+             WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND owner = ? ORDER BY seq LIMIT 1) RETURNING *",
         )
         .bind(now())
-        .fetch_optional(&self.pool)
-        .await
+        .bind(&owner)
+        .fetch_optional(&mut *tx)
+        .await?;
+        sqlx::query(
+            "INSERT INTO owner_turns (owner, last_claim) VALUES (?1, (SELECT COALESCE(MAX(last_claim), 0) + 1 FROM owner_turns)) \
+             ON CONFLICT (owner) DO UPDATE SET last_claim = excluded.last_claim",
+        )
+        .bind(&owner)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(job)
     }
 
     /// At start-up: every job left running by a crash goes back to the queue.
@@ -485,6 +543,51 @@ impl Db {
         )
         .bind(before)
         .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|r| r.0).collect())
+    }
+
+    // ---- per-owner usage (see super::tenancy) ----
+
+    /// The owner's jobs by state (only states it has jobs in).
+    pub async fn owner_jobs_by_state(
+        &self,
+        owner: &str,
+    ) -> Result<Vec<(String, i64)>, sqlx::Error> {
+        sqlx::query_as("SELECT state, COUNT(*) FROM jobs WHERE owner = ? GROUP BY state")
+            .bind(owner)
+            .fetch_all(&self.pool)
+            .await
+    }
+
+    /// What the owner stores: its clouds (how many, and their upload bytes) and the bytes of
+    /// its jobs' listed artifacts.
+    pub async fn owner_storage(&self, owner: &str) -> Result<OwnerStorage, sqlx::Error> {
+        let (clouds, cloud_bytes): (i64, i64) =
+            sqlx::query_as("SELECT COUNT(*), COALESCE(SUM(bytes), 0) FROM clouds WHERE owner = ?")
+                .bind(owner)
+                .fetch_one(&self.pool)
+                .await?;
+        let (artifact_bytes,): (i64,) = sqlx::query_as(
+            "SELECT COALESCE(SUM(a.bytes), 0) FROM artifacts AS a JOIN jobs AS j ON j.id = a.job_id WHERE j.owner = ?",
+        )
+        .bind(owner)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(OwnerStorage {
+            clouds,
+            cloud_bytes,
+            artifact_bytes,
+        })
+    }
+
+    /// The progress of the owner's running jobs (JSON), for a `Retry-After` from their ETA.
+    pub async fn owner_running_progress(&self, owner: &str) -> Result<Vec<String>, sqlx::Error> {
+        let rows: Vec<(String,)> = sqlx::query_as(
+            "SELECT progress FROM jobs WHERE owner = ? AND state = 'running' AND progress IS NOT NULL",
+        )
+        .bind(owner)
         .fetch_all(&self.pool)
         .await?;
         Ok(rows.into_iter().map(|r| r.0).collect())

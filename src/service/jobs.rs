@@ -9,6 +9,10 @@
 //!                          database + Hub ◀── sink (tokio) ◀── Msg channel
 //! ```
 //!
+//! Fairness: the dispatcher's claim ([`Db::claim_next`]) takes owners in turn (the owner whose
+//! last claim is oldest, then its oldest queued job), from the database's `owner_turns`, so
+//! one owner's burst of jobs does not starve the others and a restart keeps the rotation.
+//!
 //! Durability: every epoch the worker writes `checkpoint.bin` atomically. A job found
 //! `running` at start-up (a crash) or interrupted by a shutdown goes back to `queued` and
 //! resumes from its checkpoint, which the training makes bit-identical to an uninterrupted run.

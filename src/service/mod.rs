@@ -6,7 +6,9 @@
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
 //! the database and on disk before the answer is sent; a request retried with the same
 //! `Idempotency-Key` gets the first answer, never a second job ([`idempotency`]); finished
-//! jobs older than `--job-retention` are pruned ([`retention`]); a job with a `callback_url` is
+//! jobs older than `--job-retention` are pruned ([`retention`]); each owner (API key) has
+//! its own limits on jobs, stored bytes and request rate, and workers take owners' jobs in
+//! turn ([`tenancy`], [`ratelimit`]); a job with a `callback_url` is
 //! POSTed there, signed, once it ends, and retried until delivered ([`webhooks`]; the delivery
 //! is stored with the terminal state); a job left running by a crash resumes
 //! from its last epoch checkpoint at the next start; SIGTERM/SIGINT stop accepting requests,
@@ -27,8 +29,10 @@ pub mod jobs;
 pub mod limits;
 pub mod problem;
 pub mod problem_types;
+pub mod ratelimit;
 pub mod retention;
 pub mod store;
+pub mod tenancy;
 pub mod upload;
 pub mod web;
 pub mod webhooks;
@@ -67,6 +71,8 @@ pub struct AppState {
     pub idempotency: Arc<idempotency::Keys>,
     /// `callback_url` checks, secrets and the delivery loop.
     pub webhooks: Arc<webhooks::Webhooks>,
+    /// Each owner's token bucket (`--rate-limit-per-s`); `None`: no rate limit.
+    pub rate: Option<Arc<ratelimit::RateLimiter>>,
 }
 
 impl AppState {
@@ -97,6 +103,9 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}/deliveries", get(api::job_deliveries))
         .route("/v1/jobs/{id}/snapshots/{file}", get(api::snapshot))
         .route("/v1/jobs/{id}/{name}", get(api::artifact))
+        .route("/v1/usage", get(tenancy::usage))
+        // Inside the key check: the rate limit is the caller's owner's.
+        .route_layer(from_fn_with_state(state.clone(), ratelimit::limit))
         .route_layer(from_fn_with_state(state.clone(), auth::require_key));
     let cors = cors_layer(state.config.cors_origins.as_deref());
     Router::new()
@@ -168,6 +177,8 @@ fn cors_layer(origins: Option<&str>) -> Option<CorsLayer> {
                 header::CONTENT_DISPOSITION,
                 REQUEST_ID,
                 idempotency::REPLAYED_HEADER,
+                ratelimit::RATELIMIT,
+                ratelimit::RATELIMIT_POLICY,
             ])
             .max_age(Duration::from_secs(600)),
     )
@@ -186,6 +197,15 @@ fn check_settings(args: &ServeArgs) -> anyhow::Result<()> {
         if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
             anyhow::bail!("{name} must be a number of seconds in (0, 86400], not {v}");
         }
+    }
+    if !(args.rate_limit_per_s.is_finite() && (0.0..=1e6).contains(&args.rate_limit_per_s)) {
+        anyhow::bail!(
+            "--rate-limit-per-s must be a number of requests per second in [0, 1000000] (0: no rate limit), not {}",
+            args.rate_limit_per_s
+        );
+    }
+    if args.rate_limit_per_s > 0.0 && args.rate_limit_burst == 0 {
+        anyhow::bail!("--rate-limit-burst must be at least 1 when --rate-limit-per-s is set");
     }
     if args.max_concurrent_uploads == 0 {
         anyhow::bail!("--max-concurrent-uploads must be at least 1");
@@ -250,6 +270,13 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     } else {
         tracing::info!(keys = keys.len(), "API keys required on /v1");
     }
+    tracing::info!(
+        max_queued_per_owner = args.max_queued_per_owner,
+        max_stored_bytes_per_owner = args.max_stored_bytes_per_owner,
+        rate_limit_per_s = args.rate_limit_per_s,
+        rate_limit_burst = args.rate_limit_burst,
+        "limits per owner (0: none)"
+    );
     store::ignore_file_size_signal();
     let store = store::Store::open(&args.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
@@ -292,6 +319,8 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         uploads: Arc::new(Semaphore::new(args.max_concurrent_uploads)),
         idempotency,
         webhooks: hooks,
+        rate: ratelimit::RateLimiter::new(args.rate_limit_per_s, args.rate_limit_burst)
+            .map(Arc::new),
     };
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await

@@ -214,7 +214,7 @@ mod tests {
             let db = db.clone();
             async move {
                 assert_eq!(
-                    db.insert_job(&row, 10_000, "{}", None).await.unwrap(),
+                    db.insert_job(&row, 10_000, None, "{}", None).await.unwrap(),
                     JobInsert::Inserted
                 );
             }

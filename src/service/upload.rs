@@ -187,6 +187,9 @@ where
     if let Some(existing) = state.jobs.db.cloud_by_sha(&owner.0, &sha).await? {
         return Ok((existing, false));
     }
+    // Over the owner's storage allowance: no need to parse it either (checked again, exactly,
+    // under the lock).
+    super::tenancy::check_upload(state, owner, size).await?;
     let max_points = state.config.max_points;
     let file_sha = sha.clone();
     let parsed = tokio::task::spawn_blocking(move || -> ApiResult<Parsed> {
@@ -239,6 +242,8 @@ where
     if let Some(existing) = state.jobs.db.cloud_by_sha(&owner.0, &sha).await? {
         return Ok((existing, false));
     }
+    // Only new bytes count against the owner's storage limit (a repeat upload is free).
+    super::tenancy::check_upload(state, owner, size).await?;
     let tmp = parsed.tmp;
     let dest = store.cloud_path(&sha);
     let persisting = store.clone();
