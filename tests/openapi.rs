@@ -1615,13 +1615,13 @@ async fn the_running_server_matches_openapi_yaml() {
     let dir4 = tempfile::tempdir().unwrap();
     let small = xyz_cloud();
     let allowance = small.len().to_string();
-    let s = Server::start(dir4.path(), &["--max-stored-bytes-per-owner", &allowance]);
+    let s4 = Server::start(dir4.path(), &["--max-stored-bytes-per-owner", &allowance]);
     let got = k
         .expect(
             "/v1/clouds",
             "post",
             201,
-            c.post(s.url("/v1/clouds")).body(small.clone()),
+            c.post(s4.url("/v1/clouds")).body(small.clone()),
         )
         .await;
     let full_cloud = id_of(&got);
@@ -1630,7 +1630,7 @@ async fn the_running_server_matches_openapi_yaml() {
             "/v1/clouds",
             "post",
             403,
-            c.post(s.url("/v1/clouds"))
+            c.post(s4.url("/v1/clouds"))
                 .body(format!("{small}0 0 0.25\n")),
         )
         .await;
@@ -1640,20 +1640,20 @@ async fn the_running_server_matches_openapi_yaml() {
             "/v1/jobs",
             "post",
             403,
-            c.post(s.url("/v1/jobs"))
+            c.post(s4.url("/v1/jobs"))
                 .json(&json!({"cloud_id": full_cloud, "frequency": 2, "epochs": 1})),
         )
         .await;
     assert_eq!(got.json()["type"], "/problems/storage-quota-exceeded");
-    drop(s);
+    drop(s4);
     // One token, and the next in 1000 s: every /v1 operation answers 429 after the first.
     let dir5 = tempfile::tempdir().unwrap();
-    let s = Server::start(
+    let s5 = Server::start(
         dir5.path(),
         &["--rate-limit-per-s", "0.001", "--rate-limit-burst", "1"],
     );
     let got = k
-        .expect("/v1/usage", "get", 200, c.get(s.url("/v1/usage")))
+        .expect("/v1/usage", "get", 200, c.get(s5.url("/v1/usage")))
         .await;
     assert_eq!(got.header("ratelimit"), "\"per-key\";r=0;t=1000");
     assert_eq!(got.header("ratelimit-policy"), "\"per-key\";q=1;w=1000");
@@ -1667,13 +1667,13 @@ async fn the_running_server_matches_openapi_yaml() {
         }
         for m in METHODS.iter().filter(|m| item.get(**m).is_some()) {
             let method = Method::from_bytes(m.to_uppercase().as_bytes()).unwrap();
-            let url = s.url(&fill(path, "nope", "nope"));
+            let url = s5.url(&fill(path, "nope", "nope"));
             let got = k.expect(path, m, 429, c.request(method, &url)).await;
             assert_eq!(got.json()["type"], "/problems/rate-limited", "{m} {path}");
             assert_eq!(got.header("retry-after"), "1000", "{m} {path}");
         }
     }
-    drop(s);
+    drop(s5);
 
     // ---- problem types: every `type` this test was answered with resolves to its page
     let types = k.problem_types.lock().unwrap().clone();
