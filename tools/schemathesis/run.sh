@@ -22,8 +22,10 @@ if [ ! -x "$venv/bin/schemathesis" ] || ! cmp -s "$here/requirements.txt" "$venv
 fi
 
 # The binary exactly as `cargo test --release` builds it (a plain `cargo build` resolves
-# other dependency features and would rebuild, and make the next test run rebuild again).
+# other dependency features and would rebuild, and make the next test run rebuild again),
+# in $CARGO_TARGET_DIR when that is set.
 cargo test --release --no-run --quiet 2>/dev/null
+bin=${CARGO_TARGET_DIR:-target}/release/cssm
 data=$(mktemp -d)
 log="$data/server.log"
 server=
@@ -34,7 +36,7 @@ cleanup() {
 trap cleanup EXIT
 
 # Small limits keep the jobs that fuzzing starts short; the document does not depend on them.
-CSSM_LOG=info target/release/cssm serve --addr 127.0.0.1:0 --data-dir "$data/data" \
+CSSM_LOG=info "$bin" serve --addr 127.0.0.1:0 --data-dir "$data/data" \
   --max-frequency 8 --max-epochs 5 --max-upload-bytes 1048576 --workers 1 2>"$log" &
 server=$!
 addr=
