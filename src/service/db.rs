@@ -158,7 +158,7 @@ impl OwnerStorage {
     }
 }
 
-/// A row of `idempotency_keys` (see `migrations/0003_idempotency_keys.sql`).
+/// A row of `idempotency_keys` (see `migrations/0004_idempotency_keys.sql`).
 #[derive(Debug, Clone, FromRow)]
 pub struct KeyRow {
     pub owner: String,
