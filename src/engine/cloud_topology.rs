@@ -36,8 +36,9 @@
 
 use glam::DVec3;
 use rayon::prelude::*;
-use rstar::RTree;
 use serde::Serialize;
+
+use super::point_tree::PointTree;
 
 /// Voxel side in units of the sample spacing.
 pub const VOXEL_SPACINGS: f64 = 2.0;
@@ -257,11 +258,11 @@ impl Grid {
 /// The sample spacing `s` of a cloud: twice the median nearest-neighbour distance (over an
 /// evenly strided subsample of at most 5,000 query points). Zero for fewer than two points.
 pub fn sample_spacing(points: &[DVec3]) -> f64 {
-    sample_spacing_in(&super::measures::cloud_tree(points), points)
+    sample_spacing_in(&PointTree::new(points), points)
 }
 
-/// [`sample_spacing`] with the points' R*-tree already built.
-pub(crate) fn sample_spacing_in(tree: &RTree<[f64; 3]>, points: &[DVec3]) -> f64 {
+/// [`sample_spacing`] with the points' index already built.
+pub(crate) fn sample_spacing_in(tree: &PointTree, points: &[DVec3]) -> f64 {
     if points.len() < 2 {
         return 0.0;
     }
@@ -271,10 +272,12 @@ pub(crate) fn sample_spacing_in(tree: &RTree<[f64; 3]>, points: &[DVec3]) -> f64
         .par_iter()
         .map(|q| {
             // The nearest other point: skip exact duplicates of the query (distance zero).
-            tree.nearest_neighbor_iter(&q.to_array())
-                .map(|n| DVec3::from_array(*n).distance(*q))
-                .find(|&d| d > 0.0)
-                .unwrap_or(0.0)
+            let d = tree.nearest_other_distance(*q);
+            if d.is_finite() {
+                d
+            } else {
+                0.0
+            }
         })
         .collect();
     d.sort_by(f64::total_cmp);

@@ -21,6 +21,8 @@ use serde::Serialize;
 use super::conformality::step_measures;
 use super::dome::Dome;
 use super::fan::{self, closest_point_on_triangle};
+use super::normalize::Points;
+use super::point_tree::PointTree;
 use super::winner::WinnerIndex;
 
 /// Mean, median, 95th percentile and maximum of a sample.
@@ -65,32 +67,44 @@ pub struct PaperMeasures {
     pub units: &'static str,
 }
 
-/// `Q_total`, `K_total`, `E_total` for normalized points and weights.
-pub fn paper_measures(
+/// Points per block of [`paper_measures`]: its per-point terms are held one block at a time.
+const MEASURE_BLOCK: usize = 1 << 16;
+
+/// `Q_total`, `K_total`, `E_total` for normalized points (a slice, or a cloud normalized as it
+/// is read, [`super::normalize::NormalizedCloud`]) and weights.
+pub fn paper_measures<P: Points + ?Sized>(
     dome: &Dome,
     weights: &[DVec3],
-    points: &[DVec3],
+    points: &P,
     alpha: f64,
     sigma: f64,
 ) -> PaperMeasures {
     let index = WinnerIndex::new(weights);
-    // Per-point terms in parallel, summed in point order: a parallel float reduction would
-    // add in an order that depends on scheduling, and the totals must be bit-reproducible.
-    let terms: Vec<(f64, f64, f64, u64)> = points
-        .par_iter()
-        .map(|&x| {
-            let c = index.winner(weights, x);
-            let ch = fan::choose(dome, weights, c, x);
-            let wc = weights[c];
-            let xr = x - wc;
-            let m1 = step_measures(xr, weights[ch.tri[1] as usize] - wc, alpha, sigma);
-            let m2 = step_measures(xr, weights[ch.tri[2] as usize] - wc, alpha, sigma);
-            (m1.q + m2.q, m1.k + m2.k, m1.e + m2.e, (!ch.inside) as u64)
-        })
-        .collect();
-    let (q, k, e, outside) = terms.iter().fold((0.0, 0.0, 0.0, 0), |a, b| {
-        (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
-    });
+    // Per-point terms in parallel, block by block, summed in point order: a parallel float
+    // reduction would add in an order that depends on scheduling, and the totals must be
+    // bit-reproducible (and are the same for every block size).
+    let mut sums = (0.0, 0.0, 0.0, 0u64);
+    let mut terms: Vec<(f64, f64, f64, u64)> = Vec::new();
+    for start in (0..points.len()).step_by(MEASURE_BLOCK) {
+        let end = (start + MEASURE_BLOCK).min(points.len());
+        (start..end)
+            .into_par_iter()
+            .map(|i| {
+                let x = points.point(i);
+                let c = index.winner(weights, x);
+                let ch = fan::choose(dome, weights, c, x);
+                let wc = weights[c];
+                let xr = x - wc;
+                let m1 = step_measures(xr, weights[ch.tri[1] as usize] - wc, alpha, sigma);
+                let m2 = step_measures(xr, weights[ch.tri[2] as usize] - wc, alpha, sigma);
+                (m1.q + m2.q, m1.k + m2.k, m1.e + m2.e, (!ch.inside) as u64)
+            })
+            .collect_into_vec(&mut terms);
+        sums = terms.iter().fold(sums, |a, b| {
+            (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+        });
+    }
+    let (q, k, e, outside) = sums;
     let n = (2 * points.len()).max(1) as f64;
     PaperMeasures {
         Q_total: q / n,
@@ -307,21 +321,20 @@ pub fn closest_on_mesh(
         .collect()
 }
 
-/// Distances from every point to a mesh surface (point-to-triangle).
+/// Distances from every point to a mesh surface (point-to-triangle); infinite for an empty
+/// mesh. The distances of [`closest_on_mesh`]'s points, without holding those (8 bytes a
+/// point instead of 40).
 pub fn point_to_mesh_distances(
     points: &[DVec3],
     positions: &[DVec3],
     triangles: &[[u32; 3]],
 ) -> Vec<f64> {
-    closest_on_mesh(points, positions, triangles)
-        .iter()
-        .zip(points)
-        .map(|((t, q), p)| {
-            if *t == u32::MAX {
-                f64::INFINITY
-            } else {
-                (*q - *p).length()
-            }
+    let tree = triangle_tree(positions, triangles);
+    points
+        .par_iter()
+        .map(|p| match tree.nearest_neighbor(&p.to_array()) {
+            Some(t) => (closest_point_on_triangle(t.v[0], t.v[1], t.v[2], *p) - *p).length(),
+            None => f64::INFINITY,
         })
         .collect()
 }
@@ -382,23 +395,20 @@ pub fn surface_fit(
 
 /// Distances from every query to its nearest point of `cloud`.
 pub fn nearest_point_distances(queries: &[DVec3], cloud: &[DVec3]) -> Vec<f64> {
-    nearest_in(&cloud_tree(cloud), queries)
+    nearest_in(&PointTree::new(cloud), queries)
 }
 
-/// An R*-tree over a cloud's points, for nearest-point queries.
+/// An R*-tree over a cloud's points, for the fitting stage's nearest-point queries on its
+/// (bounded) sample; the measures use the leaner [`PointTree`].
 pub(crate) fn cloud_tree(cloud: &[DVec3]) -> RTree<[f64; 3]> {
     RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect())
 }
 
 /// Distances from every query to its nearest point in `tree` (infinite for an empty tree).
-fn nearest_in(tree: &RTree<[f64; 3]>, queries: &[DVec3]) -> Vec<f64> {
+fn nearest_in(tree: &PointTree, queries: &[DVec3]) -> Vec<f64> {
     queries
         .par_iter()
-        .map(|q| {
-            tree.nearest_neighbor(&q.to_array())
-                .map(|n| (DVec3::from_array(*n) - *q).length())
-                .unwrap_or(f64::INFINITY)
-        })
+        .map(|q| tree.nearest_distance(*q))
         .collect()
 }
 
@@ -482,7 +492,7 @@ pub struct SurfaceToCloud {
 /// [`SurfaceToCloud`] of a mesh against a cloud's R*-tree; `vertex_max` is the largest
 /// vertex-to-cloud distance (the samples do not include the vertices).
 fn surface_to_cloud(
-    tree: &RTree<[f64; 3]>,
+    tree: &PointTree,
     cloud: &[DVec3],
     positions: &[DVec3],
     triangles: &[[u32; 3]],
@@ -594,7 +604,7 @@ pub fn fit_with_vertex_distances(
 ) -> (Fit, Vec<f64>) {
     let diag = bbox_diagonal(cloud).max(f64::MIN_POSITIVE);
     let c2m_d = point_to_mesh_distances(cloud, positions, triangles);
-    let tree = cloud_tree(cloud);
+    let tree = PointTree::new(cloud);
     let m2c_d = nearest_in(&tree, positions);
     let pooled = (c2m_d.iter().sum::<f64>() + m2c_d.iter().sum::<f64>())
         / (c2m_d.len() + m2c_d.len()).max(1) as f64;

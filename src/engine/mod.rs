@@ -5,6 +5,7 @@
 //! - [`dome`]: the geodesic network space (SPEC §1);
 //! - [`normalize`]: centroid/scale normalization (§2);
 //! - [`winner`], [`sphere_index`]: exact nearest-weight search and neighbourhood range queries;
+//! - [`point_tree`]: exact nearest-point search over a cloud, 4 bytes a point;
 //! - [`fan`]: the winner's fan triangle for an input (§3.4);
 //! - [`fastmath`]: vectorizable `acos` and `exp` for the training update;
 //! - [`scmap`]: the Schwarz–Christoffel triangle map (§4);
@@ -22,6 +23,7 @@ pub mod isosurface;
 pub mod measures;
 pub mod normalize;
 pub mod normals;
+pub mod point_tree;
 pub mod reconstruct;
 pub mod refine;
 pub mod scmap;

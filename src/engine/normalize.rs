@@ -56,9 +56,92 @@ impl Normalization {
     }
 }
 
+/// Points by index: a slice of (already normalized) points, or a cloud normalized as it is
+/// read ([`NormalizedCloud`]). Training, the fitting stage's sample and the paper's measures
+/// take either, so a job keeps one copy of a large cloud, not two.
+pub trait Points: Sync {
+    fn len(&self) -> usize;
+    /// Point `i` (`i < len()`).
+    fn point(&self, i: usize) -> DVec3;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Points for [DVec3] {
+    fn len(&self) -> usize {
+        <[DVec3]>::len(self)
+    }
+    #[inline]
+    fn point(&self, i: usize) -> DVec3 {
+        self[i]
+    }
+}
+
+impl Points for Vec<DVec3> {
+    fn len(&self) -> usize {
+        Vec::len(self)
+    }
+    #[inline]
+    fn point(&self, i: usize) -> DVec3 {
+        self[i]
+    }
+}
+
+/// A cloud in its original coordinates seen through a [`Normalization`]: point `i` is
+/// `normalize(raw[i])`, computed on each access by the same expression as
+/// [`Normalization::normalize_all`], so it is bit for bit the point that copy would hold
+/// (24 bytes a point not spent: 240 MB at ten million points).
+#[derive(Clone, Copy)]
+pub struct NormalizedCloud<'a> {
+    pub raw: &'a [DVec3],
+    pub normalization: Normalization,
+}
+
+impl<'a> NormalizedCloud<'a> {
+    pub fn new(raw: &'a [DVec3], normalization: Normalization) -> NormalizedCloud<'a> {
+        NormalizedCloud { raw, normalization }
+    }
+
+    /// The normalized points as a vector (for the stages that want a slice).
+    pub fn to_vec(&self) -> Vec<DVec3> {
+        self.normalization.normalize_all(self.raw)
+    }
+}
+
+impl Points for NormalizedCloud<'_> {
+    fn len(&self) -> usize {
+        self.raw.len()
+    }
+    #[inline]
+    fn point(&self, i: usize) -> DVec3 {
+        self.normalization.normalize(self.raw[i])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_normalized_cloud_reads_the_points_normalize_all_writes_bit_for_bit() {
+        let pts: Vec<DVec3> = (0..500)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                DVec3::new(t.sin() * 3.1 + 7.0, (t * 1.7).cos() * 0.2 - 1e3, t.fract() * 1e-3)
+            })
+            .collect();
+        let t = Normalization::of(&pts);
+        let copy = t.normalize_all(&pts);
+        let lazy = NormalizedCloud::new(&pts, t);
+        assert_eq!(Points::len(&lazy), copy.len());
+        for (i, p) in copy.iter().enumerate() {
+            assert_eq!(lazy.point(i).to_array().map(f64::to_bits), p.to_array().map(f64::to_bits));
+            assert_eq!(Points::point(&copy, i), *p);
+            assert_eq!(Points::point(&copy[..], i), *p);
+        }
+        assert_eq!(lazy.to_vec(), copy);
+    }
 
     #[test]
     fn normalized_cloud_has_zero_centroid_and_unit_radius() {

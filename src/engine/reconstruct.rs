@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::cloud_topology::{self, CloudTopology};
 use super::dome::{self, Dome};
 use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
-use super::normalize::Normalization;
+use super::normalize::{NormalizedCloud, Normalization};
 use super::refine::{self, RefineParams};
 use super::sphere_conformal::{self, ConformalMap, ConformalReport};
 use super::train::{self, Checkpoint, Mapping, Method, Progress, TrainError, TrainParams};
@@ -344,7 +344,9 @@ pub fn reconstruct(
     validate(params)?;
     let began = Instant::now();
     let normalization = Normalization::of(cloud);
-    let points = normalization.normalize_all(cloud);
+    // The normalized cloud is read through the transform, not copied: a job holds the
+    // caller's cloud once (240 MB at ten million points), bit for bit the same points.
+    let points = NormalizedCloud::new(cloud, normalization);
     let dome = Dome::new(params.frequency);
     let v = dome.vertex_count();
     let mut wrap_info = None;
@@ -352,7 +354,7 @@ pub fn reconstruct(
         Start::Sphere => {
             let mut weights = dome.positions.clone();
             if let Some(wp) = &params.wrap {
-                let (w, info) = wrap::wrap(&dome, &points, wp);
+                let (w, info) = wrap::wrap(&dome, &points.to_vec(), wp);
                 if let Some(w) = w {
                     weights = w;
                 }

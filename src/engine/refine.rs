@@ -32,6 +32,7 @@ use rayon::prelude::*;
 
 use super::fan::{closest_point_on_triangle, project_barycentric};
 use super::measures::{closest_on_mesh, cloud_tree, self_intersecting_pairs, self_intersections};
+use super::normalize::Points;
 use super::normals::vertex_normals;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -79,16 +80,16 @@ impl RefineParams {
 }
 
 /// Runs the stage on normalized weights in place. Returns `false` if cancelled.
-pub fn refine(
+pub fn refine<P: Points + ?Sized>(
     dome: &Dome,
-    points: &[DVec3],
+    points: &P,
     weights: &mut [DVec3],
     params: &RefineParams,
     cancel: &AtomicBool,
     mut on_iteration: impl FnMut(u32),
 ) -> bool {
     let tris = &dome.triangles;
-    let sample = fitted_points(points, dome.vertex_count(), params.points_per_neuron);
+    let sample = fitted_sample(points, dome.vertex_count(), params.points_per_neuron);
     let points: &[DVec3] = &sample;
     let mut last: Vec<u32> = Vec::new();
     // The stage must never make the mesh intersect itself (on thin parts, such as a cow's
@@ -207,6 +208,23 @@ pub fn fitted_points(
     let mut pick = super::train::epoch_visits(points.len(), REFINE_SAMPLE_SEED, 0, m);
     pick.sort_unstable();
     std::borrow::Cow::Owned(pick.iter().map(|&i| points[i as usize]).collect())
+}
+
+/// [`fitted_points`] of any [`Points`] (a cloud normalized as it is read, say), always as a
+/// vector of its own: the same points in the same order.
+pub fn fitted_sample<P: Points + ?Sized>(
+    points: &P,
+    neurons: usize,
+    points_per_neuron: u32,
+) -> Vec<DVec3> {
+    let n = points.len();
+    let m = super::train::epoch_steps(n, neurons, points_per_neuron);
+    if m >= n {
+        return (0..n).map(|i| points.point(i)).collect();
+    }
+    let mut pick = super::train::epoch_visits(n, REFINE_SAMPLE_SEED, 0, m);
+    pick.sort_unstable();
+    pick.iter().map(|&i| points.point(i as usize)).collect()
 }
 
 /// The seed of [`fitted_points`]' sample ("refine").
@@ -378,6 +396,15 @@ mod tests {
         let a = fitted_points(&points, 42, 10);
         assert_eq!(a.len(), 420);
         assert_eq!(a, fitted_points(&points, 42, 10));
+        // The same points through the generic form, of the slice and of a normalized view.
+        assert_eq!(fitted_sample(&points, 42, 10), a.to_vec());
+        assert_eq!(fitted_sample(&points, 42, 200), points);
+        let t = crate::engine::normalize::Normalization::of(&points);
+        let lazy = crate::engine::normalize::NormalizedCloud::new(&points, t);
+        assert_eq!(
+            fitted_sample(&lazy, 42, 10),
+            fitted_points(&t.normalize_all(&points), 42, 10).to_vec()
+        );
         // Distinct points of the cloud, in increasing order, spread over all of it.
         assert!(a.windows(2).all(|w| w[0].x < w[1].x));
         assert!(a.iter().all(|p| p.x.fract() == 0.0 && p.x < 5000.0));

@@ -24,6 +24,7 @@ use super::conformality::step_measures;
 use super::dome::Dome;
 use super::fan;
 use super::fastmath;
+use super::normalize::Points;
 use super::scmap::conformal_barycentric;
 use super::sphere_index::{SphereBands, LANES};
 use super::winner::{Weights, WinnerIndex};
@@ -472,14 +473,14 @@ fn pick(table: &UpdateTable, cos_max: f64, cutoff: f64) -> UpdateFn {
     table[d as usize][usize::from(cutoff < 1e-300)]
 }
 
-/// Runs the online stage on a normalized cloud.
+/// Runs the online stage on a normalized cloud (a slice, or a [`super::normalize::NormalizedCloud`]).
 ///
 /// `start` is either the initial weights (normalized; the sphere `n_i` when training from
 /// scratch, another job's weights when morphing) with epoch 0, or a checkpoint to resume.
 /// The cancel flag is polled every 1024 steps.
-pub fn train(
+pub fn train<P: Points + ?Sized>(
     dome: &Dome,
-    points: &[DVec3],
+    points: &P,
     params: &TrainParams,
     start: Checkpoint,
     cancel: &AtomicBool,
@@ -499,7 +500,7 @@ pub fn train(
 
 fn train_with<K: Kernels>(
     dome: &Dome,
-    points: &[DVec3],
+    points: &(impl Points + ?Sized),
     params: &TrainParams,
     start: Checkpoint,
     cancel: &AtomicBool,
@@ -552,7 +553,7 @@ fn train_with<K: Kernels>(
         for (s, &pi) in order.iter().enumerate() {
             let t = epoch as u64 * p + s as u64;
             (alpha, sigma) = params.schedule(t as f64 / total);
-            let x = points[pi as usize];
+            let x = points.point(pi as usize);
             let c = index.winner_in(&net, x);
             let wc = net.get(c);
             dist_sum += (x - wc).length();
