@@ -50,6 +50,7 @@ fn experiments_quick_mode_writes_every_section() {
         "## 6. Mixed patterns",
         "## 7. Noise",
         "## 8. Beyond the paper",
+        "## 9. Large clouds",
         "## Differences from the paper",
     ] {
         assert!(doc.contains(heading), "RESULTS.md lacks {heading}");

@@ -5,8 +5,11 @@
 //! screened Poisson runs on the same sample (written to a temporary binary PLY) in the same
 //! run, and the ratios to it are reported.
 //!
-//! Peak memory is the process's high-water mark (`VmHWM`) after each size; sizes run in
-//! increasing order, so each figure is the peak of the largest job so far.
+//! Memory, per size: `job_peak_rss_mib` is the process's high-water mark (`VmHWM`) from just
+//! before the job to its end (the mark is reset first, [`reset_peak_rss`]), so it counts the
+//! job's cloud, which was resident when it began, and everything the job allocated;
+//! `peak_rss_mib` is the process's mark over everything so far (sampling the cloud and
+//! measuring it against the ground truth included). Sizes run in increasing order.
 
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -16,7 +19,7 @@ use glam::DVec3;
 use serde_json::{json, Value};
 
 use super::shapes::{anchor_script, fit_json, machine_detail, ratio, read_mesh_path, run_anchor};
-use super::{peak_rss_mib, timed_reconstruct, BenchArgs};
+use super::{peak_rss_mib, reset_peak_rss, timed_reconstruct, BenchArgs};
 use crate::io::sample::sample_surface;
 
 /// Writes `points` as a binary little-endian PLY of float `x y z` (what a scanner hands over).
@@ -58,8 +61,10 @@ pub fn run_large(args: &BenchArgs) -> Result<()> {
     for &n in &sizes {
         let points = sample_surface(&gt.points, &gt.triangles, n, 1);
         eprintln!("{n} points: the default job at f = {}", params.frequency);
+        let before = peak_rss_mib();
+        let reset = reset_peak_rss();
         let (rec, wall_s) = timed_reconstruct(&points, &params)?;
-        let peak = peak_rss_mib();
+        let job_peak = peak_rss_mib().filter(|_| reset);
         let (fit, side) = fit_json(&rec.vertices, &rec.dome.triangles, &gt);
         let anchor = if args.anchor {
             let cloud = tmp.path().join(format!("cloud-{n}.ply"));
@@ -88,10 +93,15 @@ pub fn run_large(args: &BenchArgs) -> Result<()> {
             None
         };
         drop(points);
+        let peak = [before, job_peak, peak_rss_mib()]
+            .into_iter()
+            .flatten()
+            .reduce(f64::max);
         rows.push(json!({
             "points": n,
             "wall_s": wall_s,
             "timing": rec.timing,
+            "job_peak_rss_mib": job_peak,
             "peak_rss_mib": peak,
             "fit": fit,
             "poisson": anchor,
@@ -114,14 +124,17 @@ pub fn run_large(args: &BenchArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("points      wall s   ×smallest  peak MiB  mean % diag  max % diag  Poisson s");
+        println!(
+            "points      wall s   ×smallest  job MiB  peak MiB  mean % diag  max % diag  Poisson s"
+        );
         for r in out["sizes"].as_array().into_iter().flatten() {
             let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
             println!(
-                "{:<10} {:>8.2} {:>10.2} {:>9.0} {:>12.4} {:>11.3} {:>10.2}",
+                "{:<10} {:>8.2} {:>10.2} {:>8.0} {:>9.0} {:>12.4} {:>11.3} {:>10.2}",
                 r["points"],
                 f(&r["wall_s"]),
                 f(&r["wall_over_smallest"]),
+                f(&r["job_peak_rss_mib"]),
                 f(&r["peak_rss_mib"]),
                 100.0 * f(&r["fit"]["two_sided"]["mean_rel"]),
                 100.0 * f(&r["fit"]["two_sided"]["max_rel"]),

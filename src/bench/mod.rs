@@ -65,6 +65,14 @@ pub struct BenchArgs {
     pub anchor_out: Option<PathBuf>,
 }
 
+/// Resets this process's peak resident memory (`VmHWM`) to its current resident memory
+/// (Linux ≥ 4.0: `5` written to `/proc/self/clear_refs`), so that [`peak_rss_mib`] after a
+/// job is that job's peak (with what was resident when it began: its cloud, the binary).
+/// `false` where the kernel does not allow it.
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
 /// Peak resident memory of this process (Linux `VmHWM`), in MiB.
 pub fn peak_rss_mib() -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;

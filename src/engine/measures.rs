@@ -100,9 +100,9 @@ pub fn paper_measures<P: Points + ?Sized>(
                 (m1.q + m2.q, m1.k + m2.k, m1.e + m2.e, (!ch.inside) as u64)
             })
             .collect_into_vec(&mut terms);
-        sums = terms.iter().fold(sums, |a, b| {
-            (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
-        });
+        sums = terms
+            .iter()
+            .fold(sums, |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
     }
     let (q, k, e, outside) = sums;
     let n = (2 * points.len()).max(1) as f64;

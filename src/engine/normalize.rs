@@ -128,7 +128,11 @@ mod tests {
         let pts: Vec<DVec3> = (0..500)
             .map(|i| {
                 let t = i as f64 * 0.37;
-                DVec3::new(t.sin() * 3.1 + 7.0, (t * 1.7).cos() * 0.2 - 1e3, t.fract() * 1e-3)
+                DVec3::new(
+                    t.sin() * 3.1 + 7.0,
+                    (t * 1.7).cos() * 0.2 - 1e3,
+                    t.fract() * 1e-3,
+                )
             })
             .collect();
         let t = Normalization::of(&pts);
@@ -136,7 +140,10 @@ mod tests {
         let lazy = NormalizedCloud::new(&pts, t);
         assert_eq!(Points::len(&lazy), copy.len());
         for (i, p) in copy.iter().enumerate() {
-            assert_eq!(lazy.point(i).to_array().map(f64::to_bits), p.to_array().map(f64::to_bits));
+            assert_eq!(
+                lazy.point(i).to_array().map(f64::to_bits),
+                p.to_array().map(f64::to_bits)
+            );
             assert_eq!(Points::point(&copy, i), *p);
             assert_eq!(Points::point(&copy[..], i), *p);
         }

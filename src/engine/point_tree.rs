@@ -38,7 +38,10 @@ pub struct PointTree<'a> {
 impl<'a> PointTree<'a> {
     /// Builds the index (`O(P log P)`, 4 bytes a point). At most `u32::MAX` points.
     pub fn new(points: &'a [DVec3]) -> PointTree<'a> {
-        assert!(points.len() <= u32::MAX as usize, "too many points for a u32 index");
+        assert!(
+            points.len() <= u32::MAX as usize,
+            "too many points for a u32 index"
+        );
         let mut order: Vec<u32> = (0..points.len() as u32).collect();
         build(points, &mut order, 0);
         PointTree { points, order }
@@ -100,25 +103,61 @@ impl<'a> PointTree<'a> {
     }
 }
 
+/// A point during the build: its coordinates rounded to `f32` beside its index, 16 bytes
+/// read in place instead of a random read into the cloud (ten times faster at ten million
+/// points; 16 bytes a point while the index is built, 4 after).
+#[derive(Clone, Copy)]
+struct Rec {
+    key: [f32; 3],
+    index: u32,
+}
+
 fn build(points: &[DVec3], order: &mut [u32], depth: usize) {
     if order.len() <= LEAF {
         return;
     }
+    let mut recs: Vec<Rec> = order
+        .iter()
+        .map(|&i| {
+            let p = points[i as usize];
+            Rec {
+                key: [p.x as f32, p.y as f32, p.z as f32],
+                index: i,
+            }
+        })
+        .collect();
+    build_recs(points, &mut recs, depth);
+    for (o, r) in order.iter_mut().zip(&recs) {
+        *o = r.index;
+    }
+}
+
+/// Orders records along `axis` as the points' `f64` coordinates are ordered: rounding to the
+/// nearest `f32` never reverses an order, so the `f32` keys decide unless they are equal, and
+/// the `f64` coordinates break those ties.
+fn cmp_axis(points: &[DVec3], axis: usize, a: &Rec, b: &Rec) -> std::cmp::Ordering {
+    a.key[axis]
+        .total_cmp(&b.key[axis])
+        .then_with(|| points[a.index as usize][axis].total_cmp(&points[b.index as usize][axis]))
+}
+
+fn build_recs(points: &[DVec3], recs: &mut [Rec], depth: usize) {
+    if recs.len() <= LEAF {
+        return;
+    }
     let axis = depth % 3;
-    let mid = order.len() / 2;
-    order.select_nth_unstable_by(mid, |&a, &b| {
-        points[a as usize][axis].total_cmp(&points[b as usize][axis])
-    });
-    let (left, right) = order.split_at_mut(mid);
+    let mid = recs.len() / 2;
+    recs.select_nth_unstable_by(mid, |a, b| cmp_axis(points, axis, a, b));
+    let (left, right) = recs.split_at_mut(mid);
     let right = &mut right[1..];
     if left.len() >= PARALLEL_BUILD {
         rayon::join(
-            || build(points, left, depth + 1),
-            || build(points, right, depth + 1),
+            || build_recs(points, left, depth + 1),
+            || build_recs(points, right, depth + 1),
         );
     } else {
-        build(points, left, depth + 1);
-        build(points, right, depth + 1);
+        build_recs(points, left, depth + 1);
+        build_recs(points, right, depth + 1);
     }
 }
 
@@ -181,7 +220,10 @@ mod tests {
     fn an_empty_tree_and_a_cloud_of_duplicates_answer_infinity_where_nothing_qualifies() {
         let none: Vec<DVec3> = Vec::new();
         assert!(PointTree::new(&none).is_empty());
-        assert_eq!(PointTree::new(&none).nearest_distance(DVec3::ZERO), f64::INFINITY);
+        assert_eq!(
+            PointTree::new(&none).nearest_distance(DVec3::ZERO),
+            f64::INFINITY
+        );
         let same = vec![DVec3::ONE; 50];
         let tree = PointTree::new(&same);
         assert_eq!(tree.nearest_distance(DVec3::ONE), 0.0);
@@ -211,8 +253,12 @@ mod tests {
             let mid = lo + (hi - lo) / 2;
             let axis = depth % 3;
             let s = t.points[t.order[mid] as usize][axis];
-            assert!(t.order[lo..mid].iter().all(|&i| t.points[i as usize][axis] <= s));
-            assert!(t.order[mid + 1..hi].iter().all(|&i| t.points[i as usize][axis] >= s));
+            assert!(t.order[lo..mid]
+                .iter()
+                .all(|&i| t.points[i as usize][axis] <= s));
+            assert!(t.order[mid + 1..hi]
+                .iter()
+                .all(|&i| t.points[i as usize][axis] >= s));
             check(t, lo, mid, depth + 1);
             check(t, mid + 1, hi, depth + 1);
         }

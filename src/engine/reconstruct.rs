@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::cloud_topology::{self, CloudTopology};
 use super::dome::{self, Dome};
 use super::measures::{self, Angles, Distortion, Fit, PaperMeasures, Topology};
-use super::normalize::{NormalizedCloud, Normalization};
+use super::normalize::{Normalization, NormalizedCloud};
 use super::refine::{self, RefineParams};
 use super::sphere_conformal::{self, ConformalMap, ConformalReport};
 use super::train::{self, Checkpoint, Mapping, Method, Progress, TrainError, TrainParams};

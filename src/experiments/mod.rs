@@ -9,6 +9,7 @@
 //! domes, few epochs) so that CI can check the whole pipeline in well under two minutes; its
 //! figures say nothing about the method.
 
+pub mod large;
 pub mod surface;
 
 use std::collections::BTreeMap;
@@ -43,6 +44,15 @@ pub struct ExperimentsArgs {
     /// Every experiment at a reduced size (for CI): subsampled clouds, small domes, few epochs.
     #[arg(long)]
     pub quick: bool,
+    /// Run only section 9, large clouds, at these sizes (points, comma-separated), and put
+    /// it into the existing `RESULTS.md` in `--out` in place of the old one (the other
+    /// sections are left as they are). Without it, the whole run writes section 9 at
+    /// 50k, 200k, 1M, 5M and 10M points (20k and 50k with `--quick`).
+    #[arg(long, value_delimiter = ',')]
+    pub large: Vec<usize>,
+    /// The ground-truth mesh in `--data` that section 9 samples its clouds from.
+    #[arg(long, default_value = "igea.ply")]
+    pub large_mesh: String,
 }
 
 /// The paper's published conformality measures (Tables 1–3), quoted for comparison.
@@ -593,6 +603,9 @@ const OTHER_SIDE: View = View {
 };
 
 pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
+    if !args.large.is_empty() {
+        return run_large_only(args);
+    }
     let began = Instant::now();
     let figures = args.out.join("figures");
     std::fs::create_dir_all(&figures)
@@ -720,6 +733,19 @@ pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
     eprintln!("8. Rocker arm and bunny");
     section_beyond(&mut lab, &mut doc)?;
 
+    // 9. Large clouds (issue 13), each size in its own process.
+    let sizes: &[usize] = if args.quick {
+        &large::QUICK_SIZES
+    } else {
+        &large::FULL_SIZES
+    };
+    doc.push_str(&large::section(
+        &args.data,
+        &args.large_mesh,
+        sizes,
+        args.quick,
+    )?);
+
     let total = began.elapsed().as_secs_f64();
     lab.load.1 = load_average();
     let head = header(&lab, args, total);
@@ -731,6 +757,21 @@ pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
     if lab.validator.iter().any(|(_, r)| !matches!(r, Ok((0, _)))) {
         anyhow::bail!("the glTF validator rejected a file: see {}", path.display());
     }
+    Ok(())
+}
+
+/// `--large SIZES`: section 9 alone, spliced into the existing document.
+fn run_large_only(args: &ExperimentsArgs) -> Result<()> {
+    let path = args.out.join("RESULTS.md");
+    let doc = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "--large replaces section 9 of an existing {}; run cssm experiments first",
+            path.display()
+        )
+    })?;
+    let section = large::section(&args.data, &args.large_mesh, &args.large, args.quick)?;
+    crate::cli::write_atomically(&path, large::splice(&doc, &section).as_bytes())?;
+    eprintln!("wrote section 9 of {}", path.display());
     Ok(())
 }
 
@@ -1507,8 +1548,8 @@ fn header(lab: &Lab, args: &ExperimentsArgs, total_s: f64) -> String {
     s.push_str(
         "Contents: 1. Igea (Tables 1, 2) · 2. Spot (Table 3, Fig. 11) · 3. Mesh angles \
          (Fig. 12) · 4. Morphing (Figs. 13, 14) · 5. Hole recovery (Fig. 15) · 6. Mixed \
-         patterns (Fig. 16) · 7. Noise (Fig. 17) · 8. Genus 1 and an open scan · Differences \
-         from the paper\n\n",
+         patterns (Fig. 16) · 7. Noise (Fig. 17) · 8. Genus 1 and an open scan · 9. Large \
+         clouds · Differences from the paper\n\n",
     );
     s
 }

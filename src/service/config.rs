@@ -24,8 +24,10 @@ pub struct ServeArgs {
     /// Largest upload in bytes (413 beyond).
     #[arg(long, env = "CSSM_MAX_UPLOAD_BYTES", default_value_t = 256 * 1024 * 1024)]
     pub max_upload_bytes: u64,
-    /// Most points a cloud may have.
-    #[arg(long, env = "CSSM_MAX_POINTS", default_value_t = 5_000_000)]
+    /// Most points a cloud may have (scanners hand over 1–20M). Memory follows it: parsing
+    /// an upload holds the file and 24 bytes a point, a running job about 50 bytes a point
+    /// over a fixed ~100 MiB (README "Large clouds"), so 20M points is about 1 GiB per job.
+    #[arg(long, env = "CSSM_MAX_POINTS", default_value_t = 20_000_000)]
     pub max_points: usize,
     /// Highest dome frequency a job may ask for.
     #[arg(long, env = "CSSM_MAX_FREQUENCY", default_value_t = 64)]
@@ -130,7 +132,7 @@ impl Default for ServeArgs {
             workers: default_workers(),
             queue_capacity: 64,
             max_upload_bytes: 256 * 1024 * 1024,
-            max_points: 5_000_000,
+            max_points: 20_000_000,
             max_frequency: 64,
             max_epochs: 1000,
             progress_interval_s: 0.5,
