@@ -140,6 +140,7 @@ pub fn section(data: &Path, mesh_name: &str, sizes: &[usize], quick: bool) -> Re
     let total = began.elapsed().as_secs_f64();
     Ok(render(
         &rows,
+        &super::git_commit(),
         &machine,
         mesh_name,
         quick,
@@ -156,6 +157,7 @@ fn mib(x: Option<f64>) -> String {
 /// on its own).
 pub fn render(
     rows: &[Row],
+    commit: &str,
     machine: &Value,
     mesh_name: &str,
     quick: bool,
@@ -169,22 +171,33 @@ pub fn render(
              experiment's code path only.\n\n",
         );
     }
+    // `{"avx2": true, "avx512f": true, "fma": true}` (bench::shapes::vector_extensions).
     let ext = machine["vector_extensions"]
-        .as_array()
-        .map(|v| {
-            v.iter()
-                .filter_map(Value::as_str)
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter(|(_, on)| on.as_bool() == Some(true))
+                .map(|(name, _)| name.as_str())
                 .collect::<Vec<_>>()
                 .join(", ")
         })
         .unwrap_or_default();
+    let threads = machine["threads"].as_f64().unwrap_or(1.0);
     let loads = match load {
-        (Some(a), Some(b)) => format!("; 1-minute load average {a:.1} before, {b:.1} after"),
+        (Some(a), Some(b)) => format!(
+            "; 1-minute load average {a:.1} before, {b:.1} after{}",
+            if a.max(b) > 1.5 * threads {
+                ": busy with other work, so the times are longer and noisier than on a quiet \
+                 machine; the memory figures are not affected"
+            } else {
+                ""
+            }
+        ),
         _ => String::new(),
     };
     let _ = writeln!(
         s,
-        "Issue 13: the default job (f = 16, 2,562 vertices; an epoch visits at most \
+        "Issue 13, at commit `{}`: the default job (f = 16, 2,562 vertices; an epoch visits at most \
          `train.steps_per_neuron` = 20 points per neuron, the fitting stage fits a sample of \
          at most `refine.points_per_neuron` = 40 points per neuron) on clouds sampled \
          uniformly by area from `{mesh_name}` (seed 1) by this experiment, so nothing large \
@@ -193,6 +206,7 @@ pub fn render(
          resident memory from just before the job to its end (the mark reset then), which \
          counts the cloud itself (24 bytes a point); the fit is to the ground-truth mesh \
          (mean over both directions pooled / the larger maximum, % of its diagonal).\n",
+        commit,
         machine["cpu"].as_str().unwrap_or("an unknown CPU"),
         machine["threads"],
         if ext.is_empty() {
@@ -252,9 +266,10 @@ pub fn render(
             s,
             "- **Time**: {a:.1} s + {:.2} s per million points. The online stage and the \
              fitting stage cost a fixed number of steps once the cloud is above their \
-             budgets; what grows with the cloud is reading it through the normalization, each \
-             epoch's shuffle of all point indices, and the measures, which visit every point \
-             (the paper's Q, K, E; every point's distance to the mesh).",
+             budgets; what grows with the cloud is each epoch's shuffle of all point indices \
+             and, above all, the measures, which visit every point (every point's distance \
+             to the mesh surface, the paper's Q, K, E, the genus estimate's voxels): at the \
+             largest size they are most of the job.",
             b * 1e6
         );
     }
@@ -355,8 +370,17 @@ mod tests {
     #[test]
     fn the_section_has_a_row_per_size_and_the_growth_lines() {
         let rows = [row(50_000, 18.0, 60.0), row(1_000_000, 21.0, 110.0)];
-        let m = json!({"cpu": "Test CPU", "threads": 2, "vector_extensions": ["avx2"]});
-        let s = render(&rows, &m, "igea.ply", false, (Some(0.5), Some(1.0)), 40.0);
+        let m = json!({"cpu": "Test CPU", "threads": 2,
+                       "vector_extensions": {"avx2": true, "avx512f": false, "fma": true}});
+        let s = render(
+            &rows,
+            "abc",
+            &m,
+            "igea.ply",
+            false,
+            (Some(0.5), Some(1.0)),
+            40.0,
+        );
         assert!(s.starts_with(HEADING));
         assert!(s.contains("| 50000 | 18.0 | 1.00× |"), "{s}");
         assert!(s.contains("| 1000000 | 21.0 | 1.17× |"), "{s}");
@@ -366,8 +390,19 @@ mod tests {
             "+ {:.1} bytes per point",
             50.0 * 1_048_576.0 / 950_000.0
         )));
-        assert!(s.contains("Test CPU (2 hardware threads; avx2"));
+        assert!(s.contains("Test CPU (2 hardware threads; avx2, fma; 1-minute load average 0.5"));
+        assert!(!s.contains("busy"));
         assert!(!s.contains("NaN"));
+        let busy = render(
+            &rows,
+            "abc",
+            &m,
+            "igea.ply",
+            false,
+            (Some(3.5), Some(1.0)),
+            40.0,
+        );
+        assert!(busy.contains("3.5 before, 1.0 after: busy with other work"));
     }
 
     #[test]
