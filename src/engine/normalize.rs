@@ -88,6 +88,16 @@ impl Points for Vec<DVec3> {
     }
 }
 
+impl<const N: usize> Points for [DVec3; N] {
+    fn len(&self) -> usize {
+        N
+    }
+    #[inline]
+    fn point(&self, i: usize) -> DVec3 {
+        self[i]
+    }
+}
+
 /// A cloud in its original coordinates seen through a [`Normalization`]: point `i` is
 /// `normalize(raw[i])`, computed on each access by the same expression as
 /// [`Normalization::normalize_all`], so it is bit for bit the point that copy would hold
@@ -146,6 +156,7 @@ mod tests {
             );
             assert_eq!(Points::point(&copy, i), *p);
             assert_eq!(Points::point(&copy[..], i), *p);
+            assert_eq!(Points::point(&[*p], 0), *p);
         }
         assert_eq!(lazy.to_vec(), copy);
     }
