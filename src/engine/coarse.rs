@@ -21,6 +21,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::dome::Dome;
+use super::normalize::Points;
 use super::sphere_locate;
 use super::train::{self, Checkpoint, Progress, TrainError, TrainParams};
 
@@ -52,10 +53,10 @@ pub enum Event<'a> {
 
 /// Runs the coarse stage on normalized points; returns the full dome's starting checkpoint
 /// (epoch `stage.epochs`) and the steps taken.
-pub fn run(
+pub fn run<P: Points + ?Sized>(
     stage: &CoarseStage,
     fine: &Dome,
-    points: &[DVec3],
+    points: &P,
     params: &TrainParams,
     cancel: &AtomicBool,
     progress_interval: Duration,
