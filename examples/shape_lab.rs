@@ -136,13 +136,13 @@ fn main() {
         // The mesh coloured by the smallest angle at each vertex's triangles: 60° blue, 30° red.
         let mut worst = vec![60.0f64; rec.vertices.len()];
         for t in &rec.dome.triangles {
-            let p = t.map(|i| rec.vertices[i as usize]);
-            for k in 0..3 {
-                let (a, b, c) = (p[k], p[(k + 1) % 3], p[(k + 2) % 3]);
-                let ang = (b - a).angle_between(c - a).to_degrees();
-                for &i in t {
-                    worst[i as usize] = worst[i as usize].min(ang);
-                }
+            let [a, b, c] = t.map(|i| rec.vertices[i as usize]);
+            let least = cssm::engine::measures::triangle_angles(a, b, c)
+                .into_iter()
+                .fold(f64::INFINITY, f64::min)
+                .to_degrees();
+            for &i in t {
+                worst[i as usize] = worst[i as usize].min(least);
             }
         }
         let rel: Vec<f64> = worst.iter().map(|w| (60.0 - w).max(0.0) / 60.0).collect();

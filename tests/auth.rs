@@ -7,30 +7,11 @@ mod common;
 use std::process::Command;
 
 use common::*;
-use reqwest::{header, Client, Method, StatusCode};
-use serde_json::{json, Value};
+use reqwest::{header, Method, StatusCode};
+use serde_json::json;
 
 const ALICE: &str = "alice-key-7f3a9c2e41d8b6";
 const BOB: &str = "bob-key-05e1c7aa93f24d";
-
-async fn send(req: reqwest::RequestBuilder) -> (StatusCode, header::HeaderMap, Value) {
-    let r = req.send().await.unwrap();
-    let (status, headers) = (r.status(), r.headers().clone());
-    let bytes = r.bytes().await.unwrap();
-    let body = serde_json::from_slice(&bytes).unwrap_or(Value::Null);
-    (status, headers, body)
-}
-
-async fn upload_as(c: &Client, s: &Server, key: &str, bytes: Vec<u8>) -> (StatusCode, Value) {
-    let (st, _, body) = send(
-        c.post(s.url("/v1/clouds"))
-            .bearer_auth(key)
-            .header(header::CONTENT_TYPE, "application/octet-stream")
-            .body(bytes),
-    )
-    .await;
-    (st, body)
-}
 
 #[tokio::test(flavor = "multi_thread")]
 async fn two_keys_see_only_their_own_clouds_and_jobs() {
@@ -84,7 +65,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         ),
         (c.get(s.url("/v1/jobs/nope/events")), "events"),
     ] {
-        let (st, h, body) = send(req).await;
+        let (st, h, body) = send_json(req).await;
         assert_problem(st, &h, &body, StatusCode::UNAUTHORIZED);
         assert!(
             h[header::WWW_AUTHENTICATE]
@@ -96,7 +77,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         assert_eq!(body["type"], "/problems/unauthorized", "{why}");
     }
     // The scheme is case-insensitive.
-    let (st, _, _) = send(
+    let (st, _, _) = send_json(
         c.get(s.url("/v1/jobs"))
             .header(header::AUTHORIZATION, format!("bearer {BOB}")),
     )
@@ -105,12 +86,12 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
 
     // The same bytes: one cloud each, different ids, one blob.
     let igea = std::fs::read(IGEA).unwrap();
-    let (st, a_cloud) = upload_as(&c, &s, ALICE, igea.clone()).await;
+    let (st, _, a_cloud) = upload_as(&c, &s, ALICE, igea.clone()).await;
     assert_eq!(st, StatusCode::CREATED, "{a_cloud}");
-    let (st, again) = upload_as(&c, &s, ALICE, igea.clone()).await;
+    let (st, _, again) = upload_as(&c, &s, ALICE, igea.clone()).await;
     assert_eq!(st, StatusCode::OK);
     assert_eq!(again["id"], a_cloud["id"]);
-    let (st, b_cloud) = upload_as(&c, &s, BOB, igea.clone()).await;
+    let (st, _, b_cloud) = upload_as(&c, &s, BOB, igea.clone()).await;
     assert_eq!(
         st,
         StatusCode::CREATED,
@@ -128,7 +109,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     assert!(blob.exists());
 
     // Alice's job.
-    let (st, _, job) = send(
+    let (st, _, job) = send_json(
         c.post(s.url("/v1/jobs"))
             .bearer_auth(ALICE)
             .json(&json!({"cloud_id": a_id, "frequency": 3, "epochs": 1, "refine_iterations": 0, "snapshot_every": 1})),
@@ -137,7 +118,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     assert_eq!(st, StatusCode::ACCEPTED, "{job}");
     let job = job["id"].as_str().unwrap().to_string();
     // Bob cannot name Alice's cloud in a job, nor her job as a start.
-    let (st, h, body) = send(
+    let (st, h, body) = send_json(
         c.post(s.url("/v1/jobs"))
             .bearer_auth(BOB)
             .json(&json!({"cloud_id": a_id, "frequency": 3, "epochs": 1})),
@@ -145,7 +126,7 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     .await;
     assert_problem(st, &h, &body, StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(body["field"], "cloud_id");
-    let (st, h, body) = send(
+    let (st, h, body) = send_json(
         c.post(s.url("/v1/jobs"))
             .bearer_auth(BOB)
             .json(&json!({"cloud_id": b_id, "frequency": 3, "epochs": 1, "init_job_id": job})),
@@ -157,7 +138,8 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     // Wait for Alice's job to finish (as Alice).
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
     loop {
-        let (_, _, j) = send(c.get(s.url(&format!("/v1/jobs/{job}"))).bearer_auth(ALICE)).await;
+        let (_, _, j) =
+            send_json(c.get(s.url(&format!("/v1/jobs/{job}"))).bearer_auth(ALICE)).await;
         if j["state"] == "succeeded" {
             break;
         }
@@ -178,12 +160,12 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         (Method::GET, format!("/v1/jobs/{job}/snapshots/1.glb")),
     ];
     for (m, path) in &theirs {
-        let (st, h, body) = send(c.request(m.clone(), s.url(path)).bearer_auth(BOB)).await;
+        let (st, h, body) = send_json(c.request(m.clone(), s.url(path)).bearer_auth(BOB)).await;
         assert_problem(st, &h, &body, StatusCode::NOT_FOUND);
         let fake = path
             .replace(&job, "01a00000-0000-7000-8000-000000000000")
             .replace(a_id, "01a00000-0000-7000-8000-000000000000");
-        let (st2, _, body2) = send(c.request(m.clone(), s.url(&fake)).bearer_auth(BOB)).await;
+        let (st2, _, body2) = send_json(c.request(m.clone(), s.url(&fake)).bearer_auth(BOB)).await;
         assert_eq!(st2, st, "{m} {path}");
         assert_eq!(
             body["type"], body2["type"],
@@ -191,13 +173,13 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
         );
     }
     // Bob's listing is empty; Alice's has her job.
-    let (_, _, list) = send(c.get(s.url("/v1/jobs")).bearer_auth(BOB)).await;
+    let (_, _, list) = send_json(c.get(s.url("/v1/jobs")).bearer_auth(BOB)).await;
     assert_eq!(list["items"], json!([]));
-    let (_, _, list) = send(c.get(s.url("/v1/jobs?state=succeeded")).bearer_auth(ALICE)).await;
+    let (_, _, list) = send_json(c.get(s.url("/v1/jobs?state=succeeded")).bearer_auth(ALICE)).await;
     assert_eq!(list["items"][0]["id"], job.as_str());
     // Alice still reaches all of it.
     for (m, path) in &theirs[..1] {
-        let (st, _, _) = send(c.request(m.clone(), s.url(path)).bearer_auth(ALICE)).await;
+        let (st, _, _) = send_json(c.request(m.clone(), s.url(path)).bearer_auth(ALICE)).await;
         assert_eq!(st, StatusCode::OK);
     }
     let r = c
@@ -212,27 +194,27 @@ async fn two_keys_see_only_their_own_clouds_and_jobs() {
     assert!(!metrics.contains(&job) && !metrics.contains(a_id));
 
     // Bob deletes his cloud: Alice's cloud and the shared blob stay.
-    let (st, _, _) = send(
+    let (st, _, _) = send_json(
         c.delete(s.url(&format!("/v1/clouds/{b_id}")))
             .bearer_auth(BOB),
     )
     .await;
     assert_eq!(st, StatusCode::NO_CONTENT);
     assert!(blob.exists(), "the blob is still Alice's");
-    let (st, _, _) = send(
+    let (st, _, _) = send_json(
         c.get(s.url(&format!("/v1/clouds/{a_id}")))
             .bearer_auth(ALICE),
     )
     .await;
     assert_eq!(st, StatusCode::OK);
     // Alice deletes her job and her cloud: the last owner, so the blob goes.
-    let (st, _, _) = send(
+    let (st, _, _) = send_json(
         c.delete(s.url(&format!("/v1/jobs/{job}")))
             .bearer_auth(ALICE),
     )
     .await;
     assert_eq!(st, StatusCode::NO_CONTENT);
-    let (st, _, _) = send(
+    let (st, _, _) = send_json(
         c.delete(s.url(&format!("/v1/clouds/{a_id}")))
             .bearer_auth(ALICE),
     )

@@ -18,33 +18,12 @@ const BOB: &str = "bob-key-05e1c7aa93f24d";
 
 type Got = (StatusCode, header::HeaderMap, Value);
 
-async fn send(req: reqwest::RequestBuilder) -> Got {
-    let r = req.send().await.unwrap();
-    let (status, headers) = (r.status(), r.headers().clone());
-    let bytes = r.bytes().await.unwrap();
-    (
-        status,
-        headers,
-        serde_json::from_slice(&bytes).unwrap_or(Value::Null),
-    )
-}
-
 /// The server with the two keys and `extra` settings, its data in `dir`.
 fn keyed(dir: &std::path::Path, extra: &[&str]) -> Server {
     let keys = format!("{ALICE},{BOB}");
     let mut args = vec!["--api-keys", keys.as_str()];
     args.extend_from_slice(extra);
     Server::start(dir, &args)
-}
-
-async fn upload_as(c: &Client, s: &Server, key: &str, bytes: Vec<u8>) -> Got {
-    send(
-        c.post(s.url("/v1/clouds"))
-            .bearer_auth(key)
-            .header(header::CONTENT_TYPE, "application/octet-stream")
-            .body(bytes),
-    )
-    .await
 }
 
 async fn cloud_as(c: &Client, s: &Server, key: &str, bytes: Vec<u8>) -> String {
@@ -57,7 +36,7 @@ async fn cloud_as(c: &Client, s: &Server, key: &str, bytes: Vec<u8>) -> String {
 }
 
 async fn job_as(c: &Client, s: &Server, key: &str, body: Value) -> Got {
-    send(c.post(s.url("/v1/jobs")).bearer_auth(key).json(&body)).await
+    send_json(c.post(s.url("/v1/jobs")).bearer_auth(key).json(&body)).await
 }
 
 async fn queue_as(c: &Client, s: &Server, key: &str, body: Value) -> String {
@@ -67,7 +46,7 @@ async fn queue_as(c: &Client, s: &Server, key: &str, body: Value) -> String {
 }
 
 async fn get_as(c: &Client, s: &Server, key: &str, path: &str) -> Value {
-    let (st, _, body) = send(c.get(s.url(path)).bearer_auth(key)).await;
+    let (st, _, body) = send_json(c.get(s.url(path)).bearer_auth(key)).await;
     assert_eq!(st, StatusCode::OK, "{path}: {body}");
     body
 }
@@ -90,7 +69,7 @@ async fn wait_as(c: &Client, s: &Server, key: &str, job: &str, want: &[&str]) ->
 }
 
 async fn cancel_as(c: &Client, s: &Server, key: &str, job: &str) {
-    let (st, _, body) = send(
+    let (st, _, body) = send_json(
         c.post(s.url(&format!("/v1/jobs/{job}/cancel")))
             .bearer_auth(key),
     )
@@ -307,11 +286,12 @@ async fn each_key_has_its_own_storage_allowance() {
             reqwest::multipart::Part::bytes(cloud_xyz(300, 9)).file_name("c.xyz"),
         )
         .text("params", json!({"frequency": 2, "epochs": 1}).to_string());
-    let (st, h, body) = send(c.post(s.url("/v1/jobs")).bearer_auth(ALICE).multipart(form)).await;
+    let (st, h, body) =
+        send_json(c.post(s.url("/v1/jobs")).bearer_auth(ALICE).multipart(form)).await;
     assert_problem(st, &h, &body, StatusCode::FORBIDDEN);
     assert_eq!(get_as(&c, &s, ALICE, "/v1/usage").await["clouds"], 1);
     // Deleting the job makes room again.
-    let (st, _, _) = send(
+    let (st, _, _) = send_json(
         c.delete(s.url(&format!("/v1/jobs/{job}")))
             .bearer_auth(ALICE),
     )
@@ -344,7 +324,7 @@ async fn each_key_has_its_own_request_rate() {
     let c = client();
     let policy = "\"per-key\";q=3;w=3000";
     for (r, t) in [(2, 1000), (1, 2000), (0, 3000)] {
-        let (st, h, body) = send(c.get(s.url("/v1/usage")).bearer_auth(ALICE)).await;
+        let (st, h, body) = send_json(c.get(s.url("/v1/usage")).bearer_auth(ALICE)).await;
         assert_eq!(st, StatusCode::OK, "{body}");
         assert_eq!(h["ratelimit-policy"], policy);
         // `t`: seconds until the bucket is full again, (3 − r) / 0.001.
@@ -365,7 +345,7 @@ async fn each_key_has_its_own_request_rate() {
             .header(header::CONTENT_TYPE, "application/octet-stream")
             .body(cloud_xyz(2000, 3)),
     ] {
-        let (st, h, body) = send(req).await;
+        let (st, h, body) = send_json(req).await;
         assert_problem(st, &h, &body, StatusCode::TOO_MANY_REQUESTS);
         assert_eq!(body["type"], "/problems/rate-limited");
         assert_eq!(body["limit"], "rate_limit_per_s");
@@ -375,7 +355,7 @@ async fn each_key_has_its_own_request_rate() {
     }
     // Bob's bucket is his own, and requests without a valid key take from nobody's.
     for _ in 0..5 {
-        let (st, h, _) = send(
+        let (st, h, _) = send_json(
             c.get(s.url("/v1/usage"))
                 .bearer_auth("not-a-key-0123456789"),
         )
@@ -383,7 +363,7 @@ async fn each_key_has_its_own_request_rate() {
         assert_eq!(st, StatusCode::UNAUTHORIZED);
         assert!(h.get("ratelimit").is_none());
     }
-    let (st, h, _) = send(c.get(s.url("/v1/jobs")).bearer_auth(BOB)).await;
+    let (st, h, _) = send_json(c.get(s.url("/v1/jobs")).bearer_auth(BOB)).await;
     assert_eq!(st, StatusCode::OK);
     assert_eq!(h["ratelimit"], "\"per-key\";r=2;t=1000");
     // Outside /v1 nothing is limited.

@@ -5,7 +5,7 @@
 //! fine spacing is not yet resolved: the neighbourhood spans many of its triangles. This
 //! stage runs those epochs on a dome of lower frequency, with the same α and σ at every
 //! fraction of the run, and carries its weights onto the full dome through the coarse
-//! triangles ([`sphere_locate::carry`]). The full dome then trains on from that epoch with
+//! triangles ([`SphereLocator::carry`]). The full dome then trains on from that epoch with
 //! the rest of the schedule.
 //!
 //! The coarse stage emits progress (as fractions of the whole run) and snapshots (carried onto
@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dome::Dome;
 use super::normalize::Points;
-use super::sphere_locate;
+use super::sphere_locate::SphereLocator;
 use super::train::{self, Checkpoint, Progress, TrainError, TrainParams};
 
 /// The coarse stage: its dome's frequency and how many of the schedule's first epochs it runs.
@@ -63,6 +63,7 @@ pub fn run<P: Points + ?Sized>(
     on_event: &mut dyn FnMut(Event),
 ) -> Result<(Checkpoint, u64), TrainError> {
     let coarse = Dome::new(stage.frequency);
+    let locator = SphereLocator::new(&coarse.positions, &coarse.triangles);
     let split = stage.epochs as f64 / params.epochs as f64;
     let (alpha_mid, sigma_mid) = params.schedule(split);
     // α(t) = α0 (α1/α0)^t on [0, split] is α0 (α_mid/α0)^(t/split): the same curve. Each
@@ -96,7 +97,7 @@ pub fn run<P: Points + ?Sized>(
                 on_event(Event::Progress(p));
             }
             train::Event::Snapshot { epoch, weights } => {
-                let carried = sphere_locate::carry(&coarse, weights, fine);
+                let carried = locator.carry(weights, fine);
                 on_event(Event::Snapshot {
                     epoch,
                     weights: &carried,
@@ -105,7 +106,7 @@ pub fn run<P: Points + ?Sized>(
             train::Event::EpochEnd(_) => {}
         },
     )?;
-    let weights = sphere_locate::carry(&coarse, &trained.weights, fine);
+    let weights = locator.carry(&trained.weights, fine);
     Ok((
         Checkpoint {
             epoch: stage.epochs,
@@ -152,7 +153,7 @@ mod tests {
             .iter()
             .map(|p| DVec3::new(2.0 * p.x, p.y, 0.5 * p.z))
             .collect();
-        let carried = sphere_locate::carry(&coarse, &w, &fine);
+        let carried = super::super::sphere_locate::carry(&coarse, &w, &fine);
         assert_eq!(carried.len(), fine.vertex_count());
         let mut shared = 0;
         for (q, c) in fine.positions.iter().zip(&carried) {

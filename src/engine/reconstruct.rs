@@ -374,7 +374,12 @@ pub fn reconstruct(
     let dome = Dome::new(params.frequency);
     let v = dome.vertex_count();
     let mut wrap_info = None;
-    let from_sphere = matches!(start, Start::Sphere);
+    // Coarse to fine only from the sphere (validate keeps it apart from the wrapping stage):
+    // morphing starts from another mesh on the job's dome, and a checkpoint is on it too.
+    let coarse_stage = match start {
+        Start::Sphere => params.coarse,
+        _ => None,
+    };
     let start = match start {
         Start::Sphere => {
             let mut weights = dome.positions.clone();
@@ -402,10 +407,10 @@ pub fn reconstruct(
     on_event(Event::Stage(Stage::Training));
     let scale = normalization.scale;
     let mut coarse_steps = 0;
-    let start = match (&params.coarse, start) {
-        (Some(stage), ck) if ck.epoch == 0 && wrap_info.is_none() && from_sphere => {
+    let start = match coarse_stage {
+        Some(stage) => {
             let (ck, steps) = coarse::run(
-                stage,
+                &stage,
                 &dome,
                 &points,
                 &params.train,
@@ -425,7 +430,7 @@ pub fn reconstruct(
             coarse_steps = steps;
             ck
         }
-        (_, ck) => ck,
+        None => start,
     };
     let trained = train::train(
         &dome,

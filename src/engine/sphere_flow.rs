@@ -205,20 +205,21 @@ pub fn sphere_map(mesh: &SurfaceMesh, steps: usize, tau: f64, roundness: f64) ->
     sphere_map_keeping(mesh, steps, tau, roundness, 0).0
 }
 
-/// [`sphere_map`], and the flowed surface's positions after `keep` steps (centred, scaled to
-/// area 4π; the last state reached if the flow stopped before): the flow pulls protrusions
-/// into the body first, so an early state is the shape with its limbs shortened.
+/// [`sphere_map`], and for `keep` > 0 the flowed surface's positions after `keep` steps
+/// (centred, scaled to area 4π; the last state reached if the flow stopped before): the flow
+/// pulls protrusions into the body first, so an early state is the shape with its limbs
+/// shortened.
 pub fn sphere_map_keeping(
     mesh: &SurfaceMesh,
     steps: usize,
     tau: f64,
     roundness: f64,
     keep: usize,
-) -> (Vec<DVec3>, Vec<DVec3>) {
+) -> (Vec<DVec3>, Option<Vec<DVec3>>) {
     let l = stiffness(mesh);
     let mut x = mesh.positions.clone();
     let mut m = normalize(&mut x, &mesh.triangles);
-    let mut kept = x.clone();
+    let mut kept = (keep > 0).then(|| x.clone());
     let Some(mut system) = System::new(&l) else {
         return (x.iter().map(|p| p.normalize_or_zero()).collect(), kept);
     };
@@ -229,8 +230,8 @@ pub fn sphere_map_keeping(
             break;
         }
         m = normalize(&mut x, &mesh.triangles);
-        if step < keep {
-            kept.clone_from(&x);
+        if let Some(k) = kept.as_mut().filter(|_| step < keep) {
+            k.clone_from(&x);
         }
         let round = x.iter().all(|p| (p.length() - 1.0).abs() < roundness);
         if round {

@@ -122,17 +122,22 @@ impl<'a> SphereLocator<'a> {
         let tri = self.triangles[t as usize];
         (0..3).map(|k| positions[tri[k] as usize] * l[k]).sum()
     }
+
+    /// [`carry`] with this locator (built over the coarse dome), for callers that carry
+    /// several sets of values through the same dome.
+    pub fn carry(&self, values: &[DVec3], fine: &Dome) -> Vec<DVec3> {
+        fine.positions
+            .par_iter()
+            .map(|&q| self.pull_back(q, values))
+            .collect()
+    }
 }
 
 /// A finer dome's points carried through values at a coarser dome's vertices: each fine point
 /// takes the coarse triangle it lies in and the values at its corners, weighted by its gnomonic
 /// barycentric coordinates there. Coarse vertices that the fine dome shares keep their values.
 pub fn carry(coarse: &Dome, values: &[DVec3], fine: &Dome) -> Vec<DVec3> {
-    let loc = SphereLocator::new(&coarse.positions, &coarse.triangles);
-    fine.positions
-        .par_iter()
-        .map(|&q| loc.pull_back(q, values))
-        .collect()
+    SphereLocator::new(&coarse.positions, &coarse.triangles).carry(values, fine)
 }
 
 #[cfg(test)]

@@ -98,32 +98,31 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
     if mesh.triangles.len() < 8 || info.surface_genus != 0 {
         return (None, info);
     }
+    // The state to place the dome on: a step of the flow itself, or of a separate flow with
+    // its own step size (`equalize_flow_tau`).
+    let k = params.equalize_flow_step as usize;
+    let own_tau = k > 0 && params.equalize_flow_tau > 0.0;
     let (u, flowed) = sphere_flow::sphere_map_keeping(
         &mesh,
         params.flow_steps as usize,
         params.tau,
         params.roundness,
-        params.equalize_flow_step as usize,
+        if own_tau { 0 } else { k },
     );
     info.flipped = sphere_flow::flipped(&u, &mesh.triangles);
     if info.flipped > 0 {
         return (None, info);
     }
-    let flowed = if params.equalize_flow_step > 0 && params.equalize_flow_tau > 0.0 {
-        let k = params.equalize_flow_step as usize;
+    let flowed = if own_tau {
         sphere_flow::sphere_map_keeping(&mesh, k, params.equalize_flow_tau, 0.0, k).1
     } else {
         flowed
     };
-    let shortened = SurfaceMesh {
-        positions: flowed,
+    let shortened = flowed.map(|positions| SurfaceMesh {
+        positions,
         triangles: mesh.triangles.clone(),
-    };
-    let placed_on = if params.equalize_flow_step > 0 {
-        &shortened
-    } else {
-        &mesh
-    };
+    });
+    let placed_on = shortened.as_ref().unwrap_or(&mesh);
     let map = SurfaceMap::new(placed_on, &u);
     let omega = equal_area_images(
         dome,

@@ -85,6 +85,8 @@ fn take(b: &mut Bucket, now: f64, rate: f64, burst: f64) -> Decision {
 pub struct RateLimiter {
     rate: f64,
     burst: f64,
+    /// The `RateLimit-Policy` value, the same on every answer.
+    policy: String,
     started: Instant,
     buckets: Mutex<HashMap<String, Bucket>>,
 }
@@ -92,11 +94,16 @@ pub struct RateLimiter {
 impl RateLimiter {
     /// `None` when the rate is 0 (no rate limit).
     pub fn new(rate_per_s: f64, burst: u32) -> Option<RateLimiter> {
-        (rate_per_s > 0.0).then(|| RateLimiter {
-            rate: rate_per_s,
-            burst: f64::from(burst.max(1)),
-            started: Instant::now(),
-            buckets: Mutex::new(HashMap::new()),
+        (rate_per_s > 0.0).then(|| {
+            let burst = f64::from(burst.max(1));
+            let window = (burst / rate_per_s).ceil().max(1.0) as u64;
+            RateLimiter {
+                rate: rate_per_s,
+                burst,
+                policy: format!("\"{POLICY}\";q={};w={window}", burst as u64),
+                started: Instant::now(),
+                buckets: Mutex::new(HashMap::new()),
+            }
         })
     }
 
@@ -121,9 +128,8 @@ impl RateLimiter {
 
     /// `RateLimit-Policy`: the burst as the quota, and the seconds an empty bucket takes to
     /// fill as the window.
-    pub fn policy(&self) -> String {
-        let window = (self.burst / self.rate).ceil().max(1.0) as u64;
-        format!("\"{POLICY}\";q={};w={window}", self.burst())
+    pub fn policy(&self) -> &str {
+        &self.policy
     }
 
     /// `RateLimit` for one decision.
@@ -133,7 +139,7 @@ impl RateLimiter {
 
     fn set_headers(&self, resp: &mut Response, d: &Decision) {
         for (name, value) in [
-            (RATELIMIT_POLICY, self.policy()),
+            (RATELIMIT_POLICY, self.policy.clone()),
             (RATELIMIT, RateLimiter::state(d)),
         ] {
             if let Ok(v) = HeaderValue::from_str(&value) {

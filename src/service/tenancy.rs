@@ -46,35 +46,36 @@ fn quota_exceeded(detail: String) -> Problem {
         .with_limit("max_stored_bytes_per_owner")
 }
 
+/// What the owner stores and its limit, when it has one.
+async fn stored_and_limit(state: &AppState, owner: &Owner) -> ApiResult<Option<(u64, u64)>> {
+    let Some(limit) = max_stored(state) else {
+        return Ok(None);
+    };
+    let stored = state.jobs.db.owner_storage(&owner.0).await?.total().max(0) as u64;
+    Ok(Some((stored, limit)))
+}
+
 /// Before an upload of `bytes` new bytes is stored: `403` when it would take the owner over
 /// its limit. Called under the store's clouds lock, so two uploads cannot both fit in the
 /// same room.
 pub async fn check_upload(state: &AppState, owner: &Owner, bytes: u64) -> ApiResult<()> {
-    let Some(limit) = max_stored(state) else {
-        return Ok(());
-    };
-    let stored = state.jobs.db.owner_storage(&owner.0).await?.total().max(0) as u64;
-    if stored.saturating_add(bytes) > limit {
-        return Err(quota_exceeded(format!(
+    match stored_and_limit(state, owner).await? {
+        Some((stored, limit)) if stored.saturating_add(bytes) > limit => Err(quota_exceeded(format!(
             "this key stores {stored} bytes; the upload's {bytes} bytes would exceed its limit of {limit} bytes: delete clouds or jobs (GET /v1/usage shows what it stores)"
-        )));
+        ))),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 /// Before a job is queued: `403` when the owner is at or over its limit (the job's results
 /// would have no room).
 pub async fn check_job(state: &AppState, owner: &Owner) -> ApiResult<()> {
-    let Some(limit) = max_stored(state) else {
-        return Ok(());
-    };
-    let stored = state.jobs.db.owner_storage(&owner.0).await?.total().max(0) as u64;
-    if stored >= limit {
-        return Err(quota_exceeded(format!(
+    match stored_and_limit(state, owner).await? {
+        Some((stored, limit)) if stored >= limit => Err(quota_exceeded(format!(
             "this key stores {stored} bytes, at or over its limit of {limit} bytes, so a job's results have no room: delete clouds or jobs (GET /v1/usage shows what it stores)"
-        )));
+        ))),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 /// The `429` for an owner with its `max_queued_per_owner` jobs queued or running. It may

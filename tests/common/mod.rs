@@ -158,6 +158,31 @@ pub async fn upload_bytes(
     (status, headers, r.json().await.unwrap())
 }
 
+/// Sends `req`; the answer's status, headers and JSON body (`null` when it is not JSON).
+pub async fn send_json(req: reqwest::RequestBuilder) -> (StatusCode, header::HeaderMap, Value) {
+    let r = req.send().await.unwrap();
+    let (status, headers) = (r.status(), r.headers().clone());
+    let bytes = r.bytes().await.unwrap();
+    let body = serde_json::from_slice(&bytes).unwrap_or(Value::Null);
+    (status, headers, body)
+}
+
+/// Uploads `bytes` as a raw body with `key` as the bearer token.
+pub async fn upload_as(
+    c: &Client,
+    s: &Server,
+    key: &str,
+    bytes: Vec<u8>,
+) -> (StatusCode, header::HeaderMap, Value) {
+    send_json(
+        c.post(s.url("/v1/clouds"))
+            .bearer_auth(key)
+            .header(header::CONTENT_TYPE, "application/octet-stream")
+            .body(bytes),
+    )
+    .await
+}
+
 /// `GET path` as JSON.
 pub async fn get_json(c: &Client, s: &Server, path: &str) -> Value {
     c.get(s.url(path))
