@@ -2252,8 +2252,9 @@ components:
             steps_per_neuron:
               description: |
                 Each epoch visits at most this many points per neuron (the default schedule:
-                20, so 51,240 at f = 16; a cloud no larger than that is visited whole). Absent
-                (every point, every epoch) for the `paper` preset.
+                320 over the run, so 4 in each of its 80 epochs, 10,248 points at f = 16; 20
+                when a job asks for 16 epochs; a cloud no larger than that is visited whole).
+                Absent (every point, every epoch) for the `paper` preset.
               type: integer
               minimum: 1
         refine:
@@ -2274,6 +2275,19 @@ components:
         conformal_map:
           description: Present (and `false`) only when the job turned the conformal map off.
           type: boolean
+        coarse:
+          description: |
+            Coarse to fine: the schedule's first `epochs` run on a dome of this lower
+            `frequency` (same α and σ curve; a quarter of the steps per epoch with α scaled to
+            keep its sum), then carried onto the job's dome. The default schedule runs three
+            quarters of its epochs at half the frequency, at most 8; absent for the `paper`
+            preset and for jobs too small for it (frequency below 4 or a single epoch).
+          type: object
+          required: [frequency, epochs]
+          additionalProperties: false
+          properties:
+            frequency: {type: integer, minimum: 1}
+            epochs: {type: integer, minimum: 1}
 
     Progress:
       description: |

@@ -138,6 +138,7 @@ fn reconstruct_reports_in_original_coordinates_and_is_deterministic() {
     let mut params = Params::preset(Preset::Default);
     params.frequency = 6;
     params.train.epochs = 4;
+    params.refit_to_size();
     let run = || {
         reconstruct(
             &cloud,
@@ -225,6 +226,7 @@ fn the_fitting_stage_never_makes_a_thin_legged_shape_intersect_itself() {
     let mut params = Params::preset(Preset::Default);
     params.frequency = 12;
     params.train.epochs = 8;
+    params.refit_to_size();
     let never = AtomicBool::new(false);
     let run = |p: &Params| {
         reconstruct(
@@ -298,6 +300,7 @@ fn coarse_to_fine_snapshots_progress_and_resume_hold_across_the_two_domes() {
     let mut params = Params::preset(Preset::Default);
     params.frequency = 6;
     params.train.epochs = 8;
+    params.refit_to_size();
     params.train.snapshot_every = 1;
     params.coarse = Some(CoarseStage {
         frequency: 3,
@@ -365,6 +368,7 @@ fn coarse_to_fine_fits_as_closely_as_the_full_dome_alone() {
     let mut params = Params::preset(Preset::Default);
     params.frequency = 8;
     params.train.epochs = 10;
+    params.refit_to_size();
     let run = |p: &Params| {
         reconstruct(
             &cloud,
@@ -376,15 +380,16 @@ fn coarse_to_fine_fits_as_closely_as_the_full_dome_alone() {
         )
         .unwrap()
     };
-    // The saving is in the cost of each coarse step (a quarter of the neurons), which the
-    // benchmark measures; here: the same number of steps, and as close a fit.
-    let plain = run(&params);
-    params.coarse = CoarseStage::for_job(8, 10);
+    // The saving (fewer neurons per coarse step, a quarter of the steps per coarse epoch) is
+    // measured by the benchmark; here: fewer steps, and as close a fit.
+    assert_eq!(params.coarse, CoarseStage::for_job(8, 10));
     let c2f = run(&params);
+    params.coarse = None;
+    let plain = run(&params);
     let mean = |r: &cssm::engine::Reconstruction| {
         r.vertices.iter().map(|&x| off_ellipsoid(x)).sum::<f64>() / r.vertices.len() as f64
     };
     let (a, b) = (mean(&plain), mean(&c2f));
     assert!(b < 1.5 * a + 1e-4, "coarse to fine {b} vs plain {a}");
-    assert_eq!(c2f.timing.steps, plain.timing.steps);
+    assert!(c2f.timing.steps < plain.timing.steps);
 }

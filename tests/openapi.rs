@@ -1415,7 +1415,7 @@ async fn the_running_server_matches_openapi_yaml() {
         .await;
     assert_eq!(got.json()["type"], "/problems/webhook-secret-missing");
     let resumable =
-        json!({"cloud_id": cloud, "frequency": 8, "epochs": 60, "refine_iterations": 0});
+        json!({"cloud_id": cloud, "frequency": 24, "epochs": 80, "refine_iterations": 0});
     let job = id_of(
         &k.expect(
             "/v1/jobs",
@@ -1437,7 +1437,8 @@ async fn the_running_server_matches_openapi_yaml() {
             .await
             .json()
             .clone();
-        if j["progress"]["epoch"].as_u64().unwrap_or(0) >= 1 {
+        // The coarse stage (the first 60 epochs) writes no checkpoint; the job's dome does.
+        if j["progress"]["epoch"].as_u64().unwrap_or(0) >= 62 {
             assert_eq!(
                 j["state"], "running",
                 "the job should still run: make it longer"

@@ -492,23 +492,24 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     let r = create_job(
         &c,
         &s,
-        json!({"cloud_id": cloud["id"], "frequency": 10, "epochs": 60, "refine_iterations": 2}),
+        json!({"cloud_id": cloud["id"], "frequency": 24, "epochs": 80, "refine_iterations": 2}),
     )
     .await;
     let id = r.json::<Value>().await.unwrap()["id"]
         .as_str()
         .unwrap()
         .to_string();
-    // Wait until at least two epochs (and so a checkpoint) are done.
+    // Wait until a checkpoint is surely written: the default's coarse stage runs the first
+    // 60 of the 80 epochs and writes none; the job's own dome checkpoints from epoch 61 on.
     wait_job(&c, &s, &id, |j| {
-        j["progress"]["epoch"].as_u64().unwrap_or(0) >= 2
+        j["progress"]["epoch"].as_u64().unwrap_or(0) >= 62
     })
     .await;
     s.kill9();
     let s = Server::start(&s.data, &[]);
     let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
     assert_eq!(j["state"], "succeeded", "{j}");
-    assert!(j["resumed_from_epoch"].as_u64().unwrap() >= 1, "{j}");
+    assert!(j["resumed_from_epoch"].as_u64().unwrap() >= 61, "{j}");
     assert_eq!(j["attempts"], 2);
     let events = read_events(&c, &s, &id, None, usize::MAX).await;
     assert!(events.iter().any(|e| e.1 == "resumed"));

@@ -33,15 +33,39 @@ pub struct CoarseStage {
 }
 
 impl CoarseStage {
-    /// The default schedule's stage for a job of frequency `f` and `epochs` epochs: half the
-    /// frequency for the first half of the epochs; none where either would be below 2.
+    /// The default schedule's stage for a job of frequency `f` and `epochs` epochs: the first
+    /// three quarters of the epochs (σ 0.3 → 0.053 in the default schedule) on a dome of half
+    /// the frequency, at most 8 (642 neurons); none where the frequency would be below 2 or
+    /// the stage would run no epoch.
     pub fn for_job(f: u32, epochs: u32) -> Option<CoarseStage> {
         let stage = CoarseStage {
-            frequency: f / 2,
-            epochs: epochs / 2,
+            frequency: (f / 2).min(MAX_FREQUENCY),
+            epochs: epochs * 3 / 4,
         };
         (stage.frequency >= 2 && stage.epochs >= 1).then_some(stage)
     }
+}
+
+/// The default stage's coarsest dome is at most this fine: at f = 8 the stage's σ (down to
+/// 0.053 rad) still spans a few of its cells, and its 642 neurons make a step cheap.
+pub const MAX_FREQUENCY: u32 = 8;
+
+/// A coarse epoch takes this share of a full epoch's steps.
+pub const STEP_SHARE: usize = 4;
+
+/// The coarse epochs' learning-rate factor and step budget per neuron: a quarter
+/// ([`STEP_SHARE`]) of the steps a full epoch takes, at least one per coarse neuron, with α
+/// scaled up by the ratio of the two so that each epoch moves the network as far in all
+/// (Σα). With as many steps as a full epoch and α unchanged, the stage cost four times as
+/// much and came out the same (issue 9's measurements on igea, spot, horse and armadillo,
+/// f = 16 and 32); with fewer steps and α unchanged, the network moved less and was dragged
+/// less far into protrusions.
+fn coarse_budget(points: usize, fine: &Dome, coarse: &Dome, params: &TrainParams) -> (f64, u32) {
+    let full = train::epoch_steps(points, fine.vertex_count(), params.steps_per_neuron);
+    let wanted = (full / STEP_SHARE).max(1);
+    let per_neuron = wanted.div_ceil(coarse.vertex_count()).max(1) as u32;
+    let taken = train::epoch_steps(points, coarse.vertex_count(), per_neuron);
+    (full as f64 / taken as f64, per_neuron)
 }
 
 /// What the stage tells its caller: progress over the whole run, and snapshots on the full
@@ -66,16 +90,14 @@ pub fn run<P: Points + ?Sized>(
     let locator = SphereLocator::new(&coarse.positions, &coarse.triangles);
     let split = stage.epochs as f64 / params.epochs as f64;
     let (alpha_mid, sigma_mid) = params.schedule(split);
-    // α(t) = α0 (α1/α0)^t on [0, split] is α0 (α_mid/α0)^(t/split): the same curve. Each
-    // coarse epoch takes as many steps as a full one would (the budget per neuron scaled by
-    // the ratio of the domes' sizes): with fewer, the network moves less in all (Σα) and is
-    // dragged less far into protrusions; the saving is in what each step costs.
-    let ratio = fine.vertex_count().div_ceil(coarse.vertex_count()) as u32;
+    // α(t) = α0 (α1/α0)^t on [0, split] is α0 (α_mid/α0)^(t/split): the same curve, scaled
+    // up by as much as the coarse epochs take fewer steps (`coarse_budget`).
+    let (alpha_scale, steps_per_neuron) = coarse_budget(points.len(), fine, &coarse, params);
     let cparams = TrainParams {
         epochs: stage.epochs,
-        alpha: (params.alpha.0, alpha_mid),
+        alpha: (params.alpha.0 * alpha_scale, alpha_mid * alpha_scale),
         sigma: (params.sigma.0, sigma_mid),
-        steps_per_neuron: params.steps_per_neuron.saturating_mul(ratio),
+        steps_per_neuron,
         ..params.clone()
     };
     let start = Checkpoint {
@@ -122,23 +144,44 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_default_stage_halves_frequency_and_epochs_and_skips_small_jobs() {
-        assert_eq!(
-            CoarseStage::for_job(16, 80),
-            Some(CoarseStage {
-                frequency: 8,
-                epochs: 40
-            })
-        );
-        assert_eq!(
-            CoarseStage::for_job(5, 3),
-            Some(CoarseStage {
-                frequency: 2,
-                epochs: 1
-            })
-        );
+    fn the_default_stage_takes_three_quarters_at_half_the_frequency_capped_and_skips_small_jobs() {
+        let stage = |frequency, epochs| Some(CoarseStage { frequency, epochs });
+        assert_eq!(CoarseStage::for_job(16, 80), stage(8, 60));
+        assert_eq!(CoarseStage::for_job(32, 80), stage(8, 60));
+        assert_eq!(CoarseStage::for_job(10, 20), stage(5, 15));
+        assert_eq!(CoarseStage::for_job(5, 3), stage(2, 2));
+        assert_eq!(CoarseStage::for_job(4, 2), stage(2, 1));
         assert_eq!(CoarseStage::for_job(3, 80), None);
         assert_eq!(CoarseStage::for_job(16, 1), None);
+    }
+
+    #[test]
+    fn coarse_epochs_take_a_quarter_of_the_steps_with_alpha_raised_to_keep_the_sum() {
+        let params = |spn| TrainParams {
+            method: train::Method::Cssm,
+            mapping: train::Mapping::Conformal,
+            epochs: 80,
+            alpha: (0.01, 0.001),
+            sigma: (0.3, 0.03),
+            seed: 0,
+            cutoff: 1e-6,
+            snapshot_every: 0,
+            steps_per_neuron: spn,
+        };
+        let (f16, f8, f2) = (Dome::new(16), Dome::new(8), Dome::new(2));
+        // 2562 and 642 vertices. Budget 4 per neuron: 10,248 steps a full epoch, a quarter is
+        // 2,562, so 4 per coarse neuron (2,568 steps) and α × 10248/2568.
+        let (scale, spn) = coarse_budget(50_000, &f16, &f8, &params(4));
+        assert_eq!(spn, 4);
+        assert!((scale - 10_248.0 / 2_568.0).abs() < 1e-12);
+        // Every point each epoch (spn 0): 50,000 steps, a quarter is 12,500: 20 per neuron
+        // (12,840 steps).
+        let (scale, spn) = coarse_budget(50_000, &f16, &f8, &params(0));
+        assert_eq!(spn, 20);
+        assert!((scale - 50_000.0 / 12_840.0).abs() < 1e-12);
+        // A cloud smaller than the coarse budget is visited whole in both: α unchanged.
+        let (scale, spn) = coarse_budget(30, &f16, &f2, &params(4));
+        assert_eq!((scale, spn), (1.0, 1));
     }
 
     #[test]

@@ -52,10 +52,19 @@ fn is_yes(b: &bool) -> bool {
     *b
 }
 
-/// The default schedule's step budget: an epoch visits at most 20 points per neuron (51,240
-/// at f = 16, 204,840 at f = 32), so a cloud of a million points costs about what a 50k
-/// cloud does, and a cloud no larger than the budget is visited whole, as before.
-pub const DEFAULT_STEPS_PER_NEURON: u32 = 20;
+/// The default schedule's step budget over the whole run: 320 points per neuron, so an epoch
+/// of the 80-epoch default visits at most 4 points per neuron (10,248 at f = 16, 40,968 at
+/// f = 32) and a cloud of a million points costs about what a 50k cloud does. A job with
+/// fewer epochs takes more steps in each ([`default_steps_per_neuron`]): 20 at 16 epochs, as
+/// the default had at every length before the coarse-to-fine stage came in. With that stage,
+/// 4 per epoch at 80 epochs gave the same fit, angles and distances to the true surfaces of
+/// igea, spot, horse and armadillo as 20 (issue 9), in a fifth of the fine epochs' time.
+pub const DEFAULT_RUN_STEPS_PER_NEURON: u32 = 320;
+
+/// The default's budget per epoch for a run of `epochs` epochs.
+pub fn default_steps_per_neuron(epochs: u32) -> u32 {
+    DEFAULT_RUN_STEPS_PER_NEURON.div_ceil(epochs.max(1))
+}
 
 /// Named parameter sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -90,18 +99,19 @@ impl Params {
                 coarse: None,
             },
             // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
-            // as in the paper's hole, noise and mixed-cloud runs), then the fitting stage.
+            // as in the paper's hole, noise and mixed-cloud runs), its first three quarters on
+            // a coarser dome (coarse to fine), a step budget per neuron, then the fitting stage.
             Preset::Default => Params {
                 frequency: 16,
                 train: TrainParams {
                     sigma: (0.3, 0.03),
-                    steps_per_neuron: DEFAULT_STEPS_PER_NEURON,
+                    steps_per_neuron: default_steps_per_neuron(80),
                     ..paper_train
                 },
                 refine: RefineParams::DEFAULT,
                 wrap: None,
                 conformal_map: true,
-                coarse: None,
+                coarse: CoarseStage::for_job(16, 80),
             },
         }
     }
@@ -118,7 +128,9 @@ impl Params {
         let mut p = Params::preset(Preset::Default);
         p.frequency = frequency;
         p.wrap = Some(WrapParams::DEFAULT);
+        p.coarse = None;
         p.train.epochs = 1;
+        p.train.steps_per_neuron = 20;
         p.train.alpha = (1e-6, 1e-6);
         p.refine = RefineParams {
             iterations: 60,
@@ -127,6 +139,21 @@ impl Params {
             ..RefineParams::DEFAULT
         };
         p
+    }
+}
+
+impl Params {
+    /// After a change of frequency or epochs, the default preset's derived parts follow the
+    /// job's own: its coarse stage ([`CoarseStage::for_job`]; no stage stays no stage) and its
+    /// step budget per epoch ([`default_steps_per_neuron`]; no budget, the paper's every
+    /// point, stays none).
+    pub fn refit_to_size(&mut self) {
+        if self.coarse.is_some() {
+            self.coarse = CoarseStage::for_job(self.frequency, self.train.epochs);
+        }
+        if self.train.steps_per_neuron != 0 {
+            self.train.steps_per_neuron = default_steps_per_neuron(self.train.epochs);
+        }
     }
 }
 
@@ -198,6 +225,7 @@ impl Overrides {
             };
         }
         p.conformal_map = self.conformal_map.unwrap_or(p.conformal_map);
+        p.refit_to_size();
         validate(&p)?;
         Ok(p)
     }
@@ -530,4 +558,60 @@ pub fn reconstruct(
         wrap: wrap_info,
         conformal,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_budget_is_320_steps_per_neuron_over_the_run() {
+        assert_eq!(default_steps_per_neuron(80), 4);
+        assert_eq!(default_steps_per_neuron(16), 20);
+        assert_eq!(default_steps_per_neuron(3), 107);
+        assert_eq!(default_steps_per_neuron(1), 320);
+        assert_eq!(default_steps_per_neuron(0), 320);
+    }
+
+    #[test]
+    fn resolving_a_size_refits_the_default_stage_and_budget_and_leaves_the_paper_alone() {
+        let default = Overrides {
+            frequency: Some(32),
+            epochs: Some(20),
+            ..Overrides::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(
+            default.coarse,
+            Some(CoarseStage {
+                frequency: 8,
+                epochs: 15
+            })
+        );
+        assert_eq!(default.train.steps_per_neuron, 16);
+        // Too small for a coarse dome: none, and it does not come back.
+        let small = Overrides {
+            frequency: Some(3),
+            ..Overrides::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(small.coarse, None);
+        assert_eq!(small.train.steps_per_neuron, 4);
+        let paper = Overrides {
+            preset: Some(Preset::Paper),
+            frequency: Some(32),
+            epochs: Some(20),
+            ..Overrides::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!((paper.coarse, paper.train.steps_per_neuron), (None, 0));
+        // The untouched default is the preset itself.
+        assert_eq!(
+            Overrides::default().resolve().unwrap(),
+            Params::preset(Preset::Default)
+        );
+    }
 }

@@ -126,6 +126,7 @@ impl Scale {
                 p.train.snapshot_every = 1;
             }
             p.refine.iterations = p.refine.iterations.min(4);
+            p.refit_to_size();
         }
         p
     }
