@@ -51,6 +51,7 @@ fn experiments_quick_mode_writes_every_section() {
         "## 7. Noise",
         "## 8. Beyond the paper",
         "## 9. Large clouds",
+        "## 10. Shapes with limbs",
         "## Differences from the paper",
     ] {
         assert!(doc.contains(heading), "RESULTS.md lacks {heading}");

@@ -299,26 +299,13 @@ pub fn render(
 /// `## ` heading), or the section inserted before "## Differences from the paper" (at the end
 /// if that is missing too); the contents line gains the entry if it lacks it.
 pub fn splice(doc: &str, section: &str) -> String {
-    let mut out = match doc.find(HEADING) {
-        Some(start) => {
-            let after = start + HEADING.len();
-            let end = doc[after..]
-                .find("\n## ")
-                .map_or(doc.len(), |i| after + i + 1);
-            format!("{}{}{}", &doc[..start], section, &doc[end..])
-        }
-        None => match doc.find("## Differences from the paper") {
-            Some(at) => format!("{}{}{}", &doc[..at], section, &doc[at..]),
-            None => format!("{doc}\n{section}"),
-        },
-    };
-    const ENTRY: &str = " · 9. Large clouds";
-    if !out.contains(ENTRY) {
-        if let Some(at) = out.find("8. Genus 1 and an open scan") {
-            out.insert_str(at + "8. Genus 1 and an open scan".len(), ENTRY);
-        }
-    }
-    out
+    super::splice::splice_section(
+        doc,
+        HEADING,
+        section,
+        " · 9. Large clouds",
+        "8. Genus 1 and an open scan",
+    )
 }
 
 #[cfg(test)]

@@ -10,6 +10,8 @@
 //! figures say nothing about the method.
 
 pub mod large;
+pub mod limbs;
+mod splice;
 pub mod surface;
 
 use std::collections::BTreeMap;
@@ -53,6 +55,14 @@ pub struct ExperimentsArgs {
     /// The ground-truth mesh in `--data` that section 9 samples its clouds from.
     #[arg(long, default_value = "igea.ply")]
     pub large_mesh: String,
+    /// Run only section 10, shapes with limbs, and put it into the existing `RESULTS.md` in
+    /// `--out` in place of the old one (the other sections are left as they are).
+    #[arg(long, conflicts_with = "large")]
+    pub limbs: bool,
+    /// Section 10 also runs Open3D's Poisson + QEM on the same clouds (`tools/anchor/`,
+    /// which makes its virtual environment on first use); not with `--quick`.
+    #[arg(long)]
+    pub anchor: bool,
 }
 
 /// The paper's published conformality measures (Tables 1–3), quoted for comparison.
@@ -163,6 +173,22 @@ struct Lab {
 }
 
 impl Lab {
+    fn new(args: &ExperimentsArgs) -> Result<Lab> {
+        let figures = args.out.join("figures");
+        std::fs::create_dir_all(&figures)
+            .with_context(|| format!("cannot create {}", figures.display()))?;
+        Ok(Lab {
+            data: args.data.clone(),
+            figures,
+            scale: Scale { quick: args.quick },
+            runs: Vec::new(),
+            gts: BTreeMap::new(),
+            validator: Vec::new(),
+            load: (load_average(), None),
+            commit: git_commit(),
+        })
+    }
+
     fn read_points(&self, name: &str) -> Result<Vec<DVec3>> {
         let path = self.data.join(name);
         let (cloud, _) = read::read_cloud_path(&path)
@@ -607,20 +633,11 @@ pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
     if !args.large.is_empty() {
         return run_large_only(args);
     }
+    if args.limbs {
+        return run_limbs_only(args);
+    }
     let began = Instant::now();
-    let figures = args.out.join("figures");
-    std::fs::create_dir_all(&figures)
-        .with_context(|| format!("cannot create {}", figures.display()))?;
-    let mut lab = Lab {
-        data: args.data.clone(),
-        figures,
-        scale: Scale { quick: args.quick },
-        runs: Vec::new(),
-        gts: BTreeMap::new(),
-        validator: Vec::new(),
-        load: (load_average(), None),
-        commit: git_commit(),
-    };
+    let mut lab = Lab::new(args)?;
     let sc = |p| lab_scale(args.quick, p);
     let mut doc = String::new();
 
@@ -747,6 +764,9 @@ pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
         args.quick,
     )?);
 
+    // 10. Shapes with limbs (issue 9).
+    limbs::section(&mut lab, &mut doc, args.anchor)?;
+
     let total = began.elapsed().as_secs_f64();
     lab.load.1 = load_average();
     let head = header(&lab, args, total);
@@ -773,6 +793,23 @@ fn run_large_only(args: &ExperimentsArgs) -> Result<()> {
     let section = large::section(&args.data, &args.large_mesh, &args.large, args.quick)?;
     crate::cli::write_atomically(&path, large::splice(&doc, &section).as_bytes())?;
     eprintln!("wrote section 9 of {}", path.display());
+    Ok(())
+}
+
+/// `--limbs`: section 10 alone, spliced into the existing document.
+fn run_limbs_only(args: &ExperimentsArgs) -> Result<()> {
+    let path = args.out.join("RESULTS.md");
+    let doc = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "--limbs replaces section 10 of an existing {}; run cssm experiments first",
+            path.display()
+        )
+    })?;
+    let mut lab = Lab::new(args)?;
+    let mut section = String::new();
+    limbs::section(&mut lab, &mut section, args.anchor)?;
+    crate::cli::write_atomically(&path, limbs::splice(&doc, &section).as_bytes())?;
+    eprintln!("wrote section 10 of {}", path.display());
     Ok(())
 }
 
@@ -1550,7 +1587,7 @@ fn header(lab: &Lab, args: &ExperimentsArgs, total_s: f64) -> String {
         "Contents: 1. Igea (Tables 1, 2) · 2. Spot (Table 3, Fig. 11) · 3. Mesh angles \
          (Fig. 12) · 4. Morphing (Figs. 13, 14) · 5. Hole recovery (Fig. 15) · 6. Mixed \
          patterns (Fig. 16) · 7. Noise (Fig. 17) · 8. Genus 1 and an open scan · 9. Large \
-         clouds · Differences from the paper\n\n",
+         clouds · 10. Shapes with limbs · Differences from the paper\n\n",
     );
     s
 }

@@ -1,0 +1,363 @@
+//! Section 10 of `RESULTS.md`: shapes with limbs (issue 9). The default schedule at f = 16
+//! and 32 on `horse-50k.ply` and `armadillo-50k.ply`, the paper's schedule beside it, one
+//! ablation row per stage of the default (the coarse stage, its step budget, the fitting
+//! stage), the wrapping stage that is still work in progress, and with `--anchor` Open3D's
+//! screened Poisson (depth 9, normals and orientation included) decimated by QEM to the same
+//! vertex counts, run by `tools/anchor/` in the same process and measured with the same
+//! measure against the same ground truth.
+//!
+//! `cssm experiments --limbs` runs this section alone and splices it into an existing
+//! `RESULTS.md`, as `--large` does for section 9.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use glam::DVec3;
+
+use super::surface::GroundTruthFit;
+use super::{as_arrays, lab_scale, pct, side, table, Lab, Run, DIST_RANGE};
+use crate::bench::shapes::{anchor_script, angle_quality, read_mesh_path, run_anchor};
+use crate::engine::measures;
+use crate::engine::{Params, Preset, Start};
+use crate::figures::render::{self, View};
+
+/// The section's heading (what the splice looks for).
+pub const HEADING: &str = "## 10. Shapes with limbs";
+
+/// Cloud, ground truth, id prefix, label.
+const SHAPES: [(&str, &str, &str, &str); 2] = [
+    ("horse-50k.ply", "horse.ply", "horse", "horse"),
+    (
+        "armadillo-50k.ply",
+        "armadillo.obj",
+        "armadillo",
+        "armadillo",
+    ),
+];
+
+/// The default's step budget per epoch before the coarse stage came in.
+const OLD_STEPS_PER_NEURON: u32 = 20;
+
+const VIEWS: [View; 4] = [
+    View {
+        yaw_deg: 0.0,
+        pitch_deg: 0.0,
+    },
+    View {
+        yaw_deg: 90.0,
+        pitch_deg: 0.0,
+    },
+    View {
+        yaw_deg: 180.0,
+        pitch_deg: 0.0,
+    },
+    View {
+        yaw_deg: 270.0,
+        pitch_deg: 0.0,
+    },
+];
+
+/// One row of the table that is not a run of ours: a Poisson + QEM mesh.
+struct AnchorRow {
+    label: String,
+    vertices: usize,
+    poisson_wall_s: f64,
+    fit: GroundTruthFit,
+    below_30: f64,
+    dev60: f64,
+    topology: measures::Topology,
+    far_area_share: f64,
+    picture: String,
+}
+
+/// The runs of one shape: the default at f = 16 first, then the others.
+fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
+    let default = |f: u32| {
+        let mut p = Params::preset(Preset::Default);
+        p.frequency = f;
+        p.refit_to_size();
+        p
+    };
+    let mut no_coarse = default(16);
+    no_coarse.coarse = None;
+    let mut old_default = no_coarse.clone();
+    old_default.train.steps_per_neuron = OLD_STEPS_PER_NEURON;
+    let mut no_fit = default(16);
+    no_fit.refine.iterations = 0;
+    let mut runs = vec![
+        ("default-f16", "default, f = 16".to_string(), default(16)),
+        ("default-f32", "default, f = 32".to_string(), default(32)),
+        (
+            "no-coarse",
+            "default f = 16 without the coarse stage".to_string(),
+            no_coarse,
+        ),
+        (
+            "no-coarse-20",
+            format!(
+                "default f = 16 without the coarse stage, {OLD_STEPS_PER_NEURON} steps per neuron per epoch (the default before)"
+            ),
+            old_default,
+        ),
+        (
+            "no-fit",
+            "default f = 16 without the fitting stage".to_string(),
+            no_fit,
+        ),
+        (
+            "paper",
+            "the paper's schedule, f = 16".to_string(),
+            Params::preset(Preset::Paper),
+        ),
+    ];
+    if !quick {
+        runs.push((
+            "wrapped",
+            "wrapping stage, f = 16 (work in progress, not a preset)".to_string(),
+            Params::wrapped(16),
+        ));
+    }
+    runs
+}
+
+/// Runs the section and appends it to `doc`.
+pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<()> {
+    let quick = lab.scale.quick;
+    let anchor = anchor && !quick;
+    let _ = writeln!(doc, "{HEADING}\n");
+    let _ = writeln!(
+        doc,
+        "Issue 9: shapes with limbs and deep concavities, where an online SOM started from the \
+         sphere spans a membrane (a *web*) across the gaps. Clouds `horse-50k.ply` (four legs, \
+         ears, tail) and `armadillo-50k.ply` (arms held away from the body, claws, ears), each \
+         measured against its ground-truth mesh. The rows under the default take one stage \
+         away each: the coarse stage (the first 60 of 80 epochs on the f = 8 dome), then also \
+         its smaller step budget (4 points per neuron per epoch instead of {OLD_STEPS_PER_NEURON}), \
+         and the fitting stage. \"× Poisson\" is the run's wall time over Open3D's Poisson \
+         (normals, orientation and depth 9, without the decimation) on the same cloud in this \
+         same run. \"Web\" is the share of the mesh's area farther than 0.5% of the diagonal \
+         from every input point (the report's `fit.surface_to_cloud.far_area_share`).\n"
+    );
+    if !anchor {
+        let _ = writeln!(
+            doc,
+            "This run had no Poisson rows: `cssm experiments --anchor` (or `--limbs --anchor`) \
+             adds them (Open3D in `tools/anchor/.venv`, made on first use).\n"
+        );
+    }
+    for (cloud, gt, prefix, name) in SHAPES {
+        eprintln!("10. {name}");
+        let points = lab.cloud(cloud)?;
+        let anchors = if anchor {
+            poisson_rows(lab, cloud, gt, prefix, &points)?
+        } else {
+            Vec::new()
+        };
+        let poisson_s = anchors.first().map(|a| a.poisson_wall_s);
+        let mut runs = Vec::new();
+        for (id, label, p) in schedules(quick) {
+            runs.push(lab.run(
+                &format!("limbs-{prefix}-{id}"),
+                &label,
+                cloud,
+                &points,
+                Some(gt),
+                lab_scale(quick, p),
+                Start::Sphere,
+            )?);
+        }
+        let _ = writeln!(doc, "### {name}\n");
+        let mut rows: Vec<Vec<String>> = runs
+            .iter()
+            .map(|&i| run_row(&lab.runs[i], poisson_s))
+            .collect();
+        rows.extend(anchors.iter().map(anchor_row));
+        doc.push_str(&table(
+            &[
+                "run",
+                "f (V)",
+                "time (s)",
+                "× Poisson",
+                "to ground truth: mean / max (% diag)",
+                "mesh → truth max",
+                "truth → mesh max",
+                "angles < 30°",
+                "mean deviation from 60°",
+                "folded edges",
+                "self-int. pairs",
+                "web",
+            ],
+            &rows,
+        ));
+        doc.push('\n');
+        let _ = writeln!(
+            doc,
+            "Coloured by each vertex's distance to the ground truth (blue 0, red {}% of the \
+             diagonal and beyond; colour bar in section 5), four views 90° apart:\n",
+            100.0 * DIST_RANGE.1
+        );
+        let mut pictures = Vec::new();
+        for &i in runs.iter().filter(|&&i| {
+            let id = &lab.runs[i].id;
+            ["default-f16", "default-f32", "paper", "wrapped"]
+                .iter()
+                .any(|s| id.ends_with(s))
+        }) {
+            let run = &lab.runs[i];
+            let path = lab.views(run, &VIEWS, lab.distance_colors(run))?;
+            pictures.push(vec![run.label.clone(), format!("![{}]({path})", run.label)]);
+        }
+        for a in &anchors {
+            pictures.push(vec![
+                a.label.clone(),
+                format!("![{}]({})", a.label, a.picture),
+            ]);
+        }
+        doc.push_str(&table(&["mesh", "views"], &pictures));
+        doc.push('\n');
+    }
+    Ok(())
+}
+
+fn run_row(run: &Run, poisson_s: Option<f64>) -> Vec<String> {
+    let m = &run.rec.measures;
+    let gt = run.gt.as_ref();
+    vec![
+        run.label.clone(),
+        format!("{} ({})", run.params.frequency, run.rec.vertices.len()),
+        format!("{:.1}", run.wall_s),
+        poisson_s.map_or("–".into(), |p| format!("{:.2}", run.wall_s / p)),
+        side(gt.map(|g| g.two_sided())),
+        gt.map_or("–".into(), |g| pct(g.mesh_side().max_rel)),
+        gt.map_or("–".into(), |g| pct(g.gt_side().max_rel)),
+        format!("{:.1}%", 100.0 * m.angles.below_30_share),
+        format!("{:.1}°", m.angles.mean_abs_dev_from_60_deg),
+        m.topology.folded_edges.to_string(),
+        m.topology.self_intersecting_pairs.to_string(),
+        format!("{:.1}%", 100.0 * m.fit.surface_to_cloud.far_area_share),
+    ]
+}
+
+fn anchor_row(a: &AnchorRow) -> Vec<String> {
+    vec![
+        a.label.clone(),
+        format!("– ({})", a.vertices),
+        format!("{:.1}", a.poisson_wall_s),
+        "1".into(),
+        side(Some(a.fit.two_sided())),
+        pct(a.fit.mesh_side().max_rel),
+        pct(a.fit.gt_side().max_rel),
+        format!("{:.1}%", 100.0 * a.below_30),
+        format!("{:.1}°", a.dev60),
+        a.topology.folded_edges.to_string(),
+        a.topology.self_intersecting_pairs.to_string(),
+        format!("{:.1}%", 100.0 * a.far_area_share),
+    ]
+}
+
+/// Poisson + QEM at the default's vertex counts (f = 16 and 32), measured as our runs are.
+fn poisson_rows(
+    lab: &mut Lab,
+    cloud: &str,
+    gt: &'static str,
+    prefix: &str,
+    points: &[DVec3],
+) -> Result<Vec<AnchorRow>> {
+    let script = anchor_script();
+    let tmp = tempfile::tempdir().context("a temporary folder for the Poisson meshes")?;
+    let counts = [2562, 10242];
+    let (report, _, _) = run_anchor(&script, &lab.data.join(cloud), &counts, tmp.path())?;
+    let mut rows = Vec::new();
+    for v in counts {
+        let target = report
+            .targets
+            .iter()
+            .find(|t| t.target_vertices == v)
+            .expect("checked in run_anchor");
+        let mesh = read_mesh_path(Path::new(&target.path))?;
+        let truth = lab.ground_truth(gt)?;
+        let fit = GroundTruthFit::measure(&mesh.points, &mesh.triangles, truth, 1);
+        let angles = angle_quality(&mesh.points, &mesh.triangles);
+        let topology = measures::topology(&mesh.points, &mesh.triangles);
+        let far = measures::fit(points, &mesh.points, &mesh.triangles)
+            .surface_to_cloud
+            .far_area_share;
+        let rel: Vec<f64> = fit.mesh_to_gt.iter().map(|d| d / fit.diagonal).collect();
+        let colors = render::colormap(&rel, DIST_RANGE.0, DIST_RANGE.1);
+        let png = render::render_views_png(
+            &as_arrays(&mesh.points),
+            &mesh.triangles,
+            Some(&colors),
+            &VIEWS,
+            300,
+            v <= 5762,
+        );
+        let picture = lab.write(&format!("limbs-{prefix}-poisson-v{v}-views.png"), &png)?;
+        rows.push(AnchorRow {
+            label: format!(
+                "Open3D {} Poisson d9 + QEM to {} vertices",
+                report.open3d_version, target.vertices
+            ),
+            vertices: target.vertices,
+            poisson_wall_s: report.poisson_wall_s,
+            fit,
+            below_30: angles.below_30_share,
+            dev60: angles.mean_abs_dev_from_60_deg,
+            topology,
+            far_area_share: far,
+            picture,
+        });
+    }
+    Ok(rows)
+}
+
+/// `doc` with its limbs section replaced by `section` (or inserted before the differences).
+pub fn splice(doc: &str, section: &str) -> String {
+    super::splice::splice_section(
+        doc,
+        HEADING,
+        section,
+        " · 10. Shapes with limbs",
+        "9. Large clouds",
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splicing_puts_the_section_after_the_large_clouds_and_replaces_it_later() {
+        let doc = "# R\n\nContents: 8. Genus 1 and an open scan · 9. Large clouds · Differences \
+                   from the paper\n\n## 9. Large clouds\n\nbig\n\n## Differences from the paper\n\nend\n";
+        let one = splice(doc, "## 10. Shapes with limbs\n\nfirst\n\n");
+        assert!(one.contains("big\n\n## 10. Shapes with limbs\n\nfirst\n\n## Differences"));
+        assert!(one.contains("9. Large clouds · 10. Shapes with limbs · Differences"));
+        let two = splice(&one, "## 10. Shapes with limbs\n\nsecond\n\n");
+        assert!(!two.contains("first") && two.contains("second\n\n## Differences"));
+        assert_eq!(two.matches("10. Shapes with limbs").count(), 2);
+    }
+
+    #[test]
+    fn each_ablation_takes_away_one_stage_of_the_default() {
+        let runs = schedules(false);
+        let get = |id: &str| &runs.iter().find(|r| r.0 == id).unwrap().2;
+        let default = get("default-f16");
+        assert_eq!(default, &Params::preset(Preset::Default));
+        let no_coarse = get("no-coarse");
+        assert!(default.coarse.is_some() && no_coarse.coarse.is_none());
+        assert_eq!(
+            Params {
+                coarse: default.coarse,
+                ..no_coarse.clone()
+            },
+            *default
+        );
+        let old = get("no-coarse-20");
+        assert_eq!(old.train.steps_per_neuron, OLD_STEPS_PER_NEURON);
+        assert_eq!(get("no-fit").refine.iterations, 0);
+        assert_eq!(get("default-f32").frequency, 32);
+        assert_eq!(get("paper"), &Params::preset(Preset::Paper));
+    }
+}
