@@ -195,11 +195,12 @@ pub fn render(
         ),
         _ => String::new(),
     };
+    let default = crate::engine::Params::preset(crate::engine::Preset::Default);
     let _ = writeln!(
         s,
-        "Issue 13, at commit `{}`: the default job (f = 16, 2,562 vertices; an epoch visits at most \
-         `train.steps_per_neuron` = 20 points per neuron, the fitting stage fits a sample of \
-         at most `refine.points_per_neuron` = 40 points per neuron) on clouds sampled \
+        "Issue 13, at commit `{}`: the default job (f = {}, {} vertices; {}an epoch of the job's \
+         dome visits at most `train.steps_per_neuron` = {} points per neuron, the fitting stage \
+         fits a sample of at most `refine.points_per_neuron` = {} points per neuron) on clouds sampled \
          uniformly by area from `{mesh_name}` (seed 1) by this experiment, so nothing large \
          is stored. Each size ran in a fresh process (`cssm bench --large N --json`) on {} \
          ({} hardware threads{}{}), {:.0} s in all. \"Job peak\" is the process's peak \
@@ -207,6 +208,14 @@ pub fn render(
          counts the cloud itself (24 bytes a point); the fit is to the ground-truth mesh \
          (mean over both directions pooled / the larger maximum, % of its diagonal).\n",
         commit,
+        default.frequency,
+        crate::engine::dome::vertex_count(default.frequency),
+        default.coarse.map_or(String::new(), |c| format!(
+            "its first {} epochs on the f = {} dome, ",
+            c.epochs, c.frequency
+        )),
+        default.train.steps_per_neuron,
+        default.refine.points_per_neuron,
         machine["cpu"].as_str().unwrap_or("an unknown CPU"),
         machine["threads"],
         if ext.is_empty() {

@@ -146,6 +146,8 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
              adds them (Open3D in `tools/anchor/.venv`, made on first use).\n"
         );
     }
+    let load_before = super::load_average();
+    let cpu = crate::bench::shapes::machine_detail();
     for (cloud, gt, prefix, name) in SHAPES {
         eprintln!("10. {name}");
         let points = lab.cloud(cloud)?;
@@ -217,6 +219,26 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
         doc.push_str(&table(&["mesh", "views"], &pictures));
         doc.push('\n');
     }
+    let load = |l: Option<f64>| l.map_or("unknown".to_string(), |l| format!("{l:.1}"));
+    let _ = writeln!(
+        doc,
+        "Machine: {} ({} hardware threads; {}); 1-minute load average {} before these runs and \
+         {} after. The times (and so the ratios) move with the load; Open3D uses both hardware \
+         threads in its normal estimation and Poisson solve, our training one.\n",
+        cpu["cpu"].as_str().unwrap_or("an unknown CPU"),
+        cpu["threads"],
+        cpu["vector_extensions"]
+            .as_object()
+            .map(|m| m
+                .iter()
+                .filter(|(_, v)| v.as_bool() == Some(true))
+                .map(|(k, _)| k.as_str())
+                .collect::<Vec<_>>()
+                .join(", "))
+            .unwrap_or_default(),
+        load(load_before),
+        load(super::load_average()),
+    );
     Ok(())
 }
 
