@@ -1,132 +1,22 @@
-//! The cluster mode's real services, started the way its tests will start them (issue 11,
+//! The cluster mode's real services, started the way its tests start them (issue 11,
 //! item 8): PostgreSQL from Debian's package in a temporary folder on its own port
-//! (`tools/postgres/ensure.sh` installs the package when it is missing), and moto's
-//! S3-compatible server, pinned in `tools/s3/requirements.txt`, checked for what the blob store
-//! relies on (multipart uploads, ranged reads, `If-None-Match: *` and `If-Match` writes).
+//! (`tests/common/postgres.rs`; `tools/postgres/ensure.sh` installs the package when it is
+//! missing), and moto's S3-compatible server, pinned in `tools/s3/requirements.txt`, checked
+//! for what the blob store will rely on (multipart uploads, ranged reads, `If-None-Match: *`
+//! and `If-Match` writes). And `cssm serve --database-url` itself: which URLs it takes, and
+//! what it answers while its PostgreSQL is down.
 
-use std::net::TcpListener;
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use common::postgres::{free_port, Postgres};
+use common::*;
+use reqwest::StatusCode;
+
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn is_root() -> bool {
-    Command::new("id")
-        .arg("-u")
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
-        .unwrap_or(false)
-}
-
-/// A PostgreSQL server of its own: a fresh cluster in a temporary folder, on a free port,
-/// stopped (immediately) when dropped. As root (CI), the server runs as the `postgres` user
-/// that Debian's package makes, since PostgreSQL refuses to run as root.
-struct Postgres {
-    bin: PathBuf,
-    dir: tempfile::TempDir,
-    port: u16,
-    as_postgres: bool,
-}
-
-impl Postgres {
-    fn start() -> Postgres {
-        let out = Command::new(Path::new(ROOT).join("tools/postgres/ensure.sh"))
-            .output()
-            .expect("run tools/postgres/ensure.sh");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let bin = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
-        let dir = tempfile::tempdir().unwrap();
-        let as_postgres = is_root();
-        if as_postgres {
-            let st = Command::new("chown")
-                .args(["-R", "postgres:postgres"])
-                .arg(dir.path())
-                .status()
-                .unwrap();
-            assert!(st.success());
-        }
-        let pg = Postgres {
-            bin,
-            dir,
-            port: free_port(),
-            as_postgres,
-        };
-        let data = pg.dir.path().join("data");
-        let init = pg
-            .command("initdb")
-            .args(["-A", "trust", "-U", "cssm", "-E", "UTF8", "-D"])
-            .arg(&data)
-            .output()
-            .unwrap();
-        assert!(
-            init.status.success(),
-            "initdb: {}",
-            String::from_utf8_lossy(&init.stderr)
-        );
-        let opts = format!(
-            "-p {} -k {} -c listen_addresses=127.0.0.1 -c fsync=off",
-            pg.port,
-            pg.dir.path().display()
-        );
-        let start = pg
-            .command("pg_ctl")
-            .arg("-D")
-            .arg(&data)
-            .args(["-o", &opts, "-w", "-t", "60", "-l"])
-            .arg(pg.dir.path().join("server.log"))
-            .arg("start")
-            .output()
-            .unwrap();
-        assert!(
-            start.status.success(),
-            "pg_ctl start: {}{}",
-            String::from_utf8_lossy(&start.stdout),
-            std::fs::read_to_string(pg.dir.path().join("server.log")).unwrap_or_default()
-        );
-        pg
-    }
-
-    fn command(&self, program: &str) -> Command {
-        let exe = self.bin.join(program);
-        if self.as_postgres {
-            let mut c = Command::new("runuser");
-            c.args(["-u", "postgres", "--"]).arg(exe);
-            c
-        } else {
-            Command::new(exe)
-        }
-    }
-
-    fn url(&self) -> String {
-        format!("postgres://cssm@127.0.0.1:{}/postgres", self.port)
-    }
-}
-
-impl Drop for Postgres {
-    fn drop(&mut self) {
-        let _ = self
-            .command("pg_ctl")
-            .arg("-D")
-            .arg(self.dir.path().join("data"))
-            .args(["-m", "immediate", "stop"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
-    }
-}
 
 /// moto's S3-compatible server on a free port, killed when dropped.
 struct S3 {
@@ -169,28 +59,15 @@ impl Drop for S3 {
 #[test]
 fn postgres_starts_in_a_temporary_folder_and_answers_sql() {
     let pg = Postgres::start();
-    let out = Command::new("psql")
-        .arg(pg.url())
-        .args([
-            "-XAtq",
-            "-v",
-            "ON_ERROR_STOP=1",
-            "-c",
-            "CREATE TABLE t (id bigint primary key, v text)",
-            "-c",
-            "INSERT INTO t VALUES (1, 'a'), (2, 'b')",
-            // The queue's claim: one row locked by one transaction is skipped by the next.
-            "-c",
-            "SELECT count(*) FROM (SELECT id FROM t ORDER BY id FOR UPDATE SKIP LOCKED LIMIT 1) s",
-        ])
-        .output()
-        .expect("psql");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    pg.psql("CREATE TABLE t (id bigint primary key, v text)");
+    pg.psql("INSERT INTO t VALUES (1, 'a'), (2, 'b')");
+    // The queue's claim: one row locked by one transaction is skipped by the next.
+    assert_eq!(
+        pg.psql(
+            "SELECT count(*) FROM (SELECT id FROM t ORDER BY id FOR UPDATE SKIP LOCKED LIMIT 1) s"
+        ),
+        "1"
     );
-    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "1");
 }
 
 #[test]
@@ -206,4 +83,108 @@ fn moto_does_multipart_ranged_reads_and_conditional_writes() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// `GET path`: status and JSON body.
+async fn get(c: &reqwest::Client, s: &Server, path: &str) -> (StatusCode, serde_json::Value) {
+    let (st, _, body) = send_json(c.get(s.url(path))).await;
+    (st, body)
+}
+
+/// `cssm serve` on PostgreSQL (through `CSSM_DATABASE_URL`): `/readyz` checks that
+/// database; while the database server is down, readiness says so and requests answer `503`
+/// problems, never `500`s; once it is back, the same process serves and runs jobs again.
+#[tokio::test(flavor = "multi_thread")]
+async fn on_postgres_readyz_checks_the_database_and_while_it_is_down_requests_are_503() {
+    let pg = Postgres::start();
+    let dir = tempfile::tempdir().unwrap();
+    let url = pg.url();
+    let s = Server::start_env(
+        dir.path(),
+        &["--workers", "1"],
+        &[("CSSM_DATABASE_URL", url.as_str())],
+    );
+    assert!(
+        !dir.path().join("cssm.sqlite").exists(),
+        "no SQLite file beside PostgreSQL"
+    );
+    let c = client();
+    let (st, body) = get(&c, &s, "/readyz").await;
+    assert_eq!(st, StatusCode::OK, "{body}");
+    assert_eq!(body["database"], true, "{body}");
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 1)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    let cloud = cloud["id"].as_str().unwrap().to_string();
+
+    pg.pg_ctl_stop();
+    let (st, body) = get(&c, &s, "/readyz").await;
+    assert_eq!(st, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert_eq!(body["database"], false, "{body}");
+    assert_eq!(body["storage"], true, "{body}");
+    let (st, h, body) = send_json(c.get(s.url(&format!("/v1/clouds/{cloud}")))).await;
+    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
+    let job = serde_json::json!({"cloud_id": cloud, "frequency": 2, "epochs": 1});
+    let (st, h, body) = send_json(c.post(s.url("/v1/jobs")).json(&job)).await;
+    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
+    let (st, h, body) = send_json(c.get(s.url("/v1/jobs"))).await;
+    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
+
+    pg.pg_ctl_start();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (st, body) = get(&c, &s, "/readyz").await;
+        if st == StatusCode::OK {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never ready again: {body}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let (st, body) = get(&c, &s, &format!("/v1/clouds/{cloud}")).await;
+    assert_eq!(st, StatusCode::OK, "{body}");
+    let id = queue_job(&c, &s, job).await;
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+}
+
+/// `--database-url sqlite://PATH` puts the database there instead of the data folder.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_sqlite_database_url_puts_the_database_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("elsewhere.sqlite");
+    let data = dir.path().join("data");
+    let url = format!("sqlite://{}", file.display());
+    let s = Server::start(&data, &["--database-url", &url]);
+    let c = client();
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 2)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    assert!(file.exists());
+    assert!(!data.join("cssm.sqlite").exists());
+}
+
+/// Runs `cssm serve` with these settings, expecting it to refuse to start; returns stderr.
+fn refused(args: &[&str]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cssm"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(dir.path())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "started with {args:?}");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A database URL of another kind, or one whose server does not answer, stops the server at
+/// start-up, and the message never shows the URL's password.
+#[test]
+fn other_database_urls_and_an_unreachable_database_stop_the_server_at_start_up() {
+    for url in ["mysql://cssm@127.0.0.1/cssm", "./data/cssm.sqlite", ""] {
+        let e = refused(&["--database-url", url]);
+        assert!(e.contains("--database-url"), "{url}: {e}");
+    }
+    let url = format!("postgres://cssm:hunter2@127.0.0.1:{}/cssm", free_port());
+    let e = refused(&["--database-url", &url]);
+    assert!(e.contains("cannot open the database"), "{e}");
+    assert!(!e.contains("hunter2"), "{e}");
 }

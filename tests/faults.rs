@@ -199,11 +199,11 @@ fn small_job(cloud: &str) -> Value {
 
 // ---------------------------------------------------------------- a full disk
 
+on_both_backends!(a_full_disk_answers_507_keeps_nothing_partial_and_recovers);
 /// Fills the data folder's disk (a 16 MiB tmpfs) under a running server: uploads answer 507,
 /// `/readyz` says not ready, nothing partial stays; once space returns, uploads and jobs work
 /// again. Where mounting is not allowed, a file-size limit on the server process (EFBIG)
 /// drives the same 507 path instead.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_full_disk_answers_507_keeps_nothing_partial_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
     let mnt = dir.path().join("mnt");
@@ -268,11 +268,11 @@ async fn a_full_disk_answers_507_keeps_nothing_partial_and_recovers() {
     drop(s);
 }
 
+on_both_backends!(a_job_whose_results_do_not_fit_fails_with_507_and_succeeds_once_space_returns);
 /// A job whose results do not fit fails with a 507 problem, lists no artifact and leaves no
 /// file behind; the same job succeeds once space returns. Likewise for a snapshot. The limit
 /// is a file-size limit on the server process (EFBIG, the server ignores SIGXFSZ): smaller
 /// than the job's mesh files, larger than anything the database writes.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_job_whose_results_do_not_fit_fails_with_507_and_succeeds_once_space_returns() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
@@ -326,9 +326,9 @@ async fn a_job_whose_results_do_not_fit_fails_with_507_and_succeeds_once_space_r
 
 // ---------------------------------------------------------------- an unwritable folder
 
+on_both_backends!(an_unwritable_data_folder_answers_503_and_recovers);
 /// The data folder's `tmp/` gone (always) and read-only (where bind mounts are allowed):
 /// uploads answer 503 storage-unavailable, `/readyz` says not ready, and both recover.
-#[tokio::test(flavor = "multi_thread")]
 async fn an_unwritable_data_folder_answers_503_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
@@ -369,11 +369,11 @@ async fn an_unwritable_data_folder_answers_503_and_recovers() {
     drop(s);
 }
 
+on_both_backends!(a_read_only_data_folder_answers_503_fails_jobs_with_503_and_recovers);
 /// The whole data folder read-only (a read-only bind mount over it, where mounts are
 /// allowed): uploads answer 503, `/readyz` says not ready, a job (the database still takes
 /// writes through its open files) fails with a 503 problem as it cannot make its folder;
 /// once writable again, the same job succeeds.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_read_only_data_folder_answers_503_fails_jobs_with_503_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
@@ -451,10 +451,10 @@ fn stalled_body(bytes: Vec<u8>, first: usize) -> reqwest::Body {
 
 use futures_util::StreamExt;
 
+on_both_backends!(kill_9_during_uploads_loses_no_accepted_cloud_and_leaves_no_partial_file);
 /// kill -9 while uploads are in flight (one of them stalled after half its body), several
 /// times: after each restart every upload that got its answer is there with the same hash,
 /// and no temporary or row-less file is left.
-#[tokio::test(flavor = "multi_thread")]
 async fn kill_9_during_uploads_loses_no_accepted_cloud_and_leaves_no_partial_file() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().to_path_buf();
@@ -566,10 +566,10 @@ impl Moment {
     }
 }
 
+on_both_backends!(kill_9_during_jobs_and_artifact_writes_loses_no_job_and_lists_only_whole_files);
 /// kill -9 at varied moments of running jobs (training, a snapshot, the final artifacts
 /// half-written), several times: after each restart the jobs resume, and at the end every
 /// accepted job has succeeded, every listed artifact is whole and every `.glb` is valid.
-#[tokio::test(flavor = "multi_thread")]
 async fn kill_9_during_jobs_and_artifact_writes_loses_no_job_and_lists_only_whole_files() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

@@ -72,7 +72,7 @@ async fn start_upload(s: &Server, key: &str, len: usize) -> TcpStream {
     conn
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(the_same_key_twice_on_post_jobs_gives_one_job_and_the_same_answer);
 async fn the_same_key_twice_on_post_jobs_gives_one_job_and_the_same_answer() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &["--workers", "1"]);
@@ -122,9 +122,9 @@ async fn the_same_key_twice_on_post_jobs_gives_one_job_and_the_same_answer() {
     assert_eq!(job_count(&c, &s).await, 2);
 }
 
+on_both_backends!(concurrent_retries_of_one_job_creation_make_exactly_one_job);
 /// A client that times out and retries, many times at once: every answer is the one job's
 /// `202` or a `409` while the first is in progress, and there is exactly one job.
-#[tokio::test(flavor = "multi_thread")]
 async fn concurrent_retries_of_one_job_creation_make_exactly_one_job() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &["--workers", "1"]);
@@ -160,7 +160,7 @@ async fn concurrent_retries_of_one_job_creation_make_exactly_one_job() {
     assert_eq!(job_count(&c, &s).await, 1);
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(the_same_key_with_another_request_is_422_and_a_failed_request_frees_its_key);
 async fn the_same_key_with_another_request_is_422_and_a_failed_request_frees_its_key() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &["--workers", "1"]);
@@ -268,10 +268,10 @@ async fn the_same_key_with_another_request_is_422_and_a_failed_request_frees_its
     assert!(problems.is_empty(), "{problems:?}");
 }
 
+on_both_backends!(a_key_in_progress_is_409_and_uploads_are_replayed_after);
 /// A slow upload holds its key: another request with the key meanwhile is `409`; once the
 /// upload is answered, a retry of the same bytes gets that answer (the cloud stored once), and
 /// the one-shot form sent again (a new boundary) is the same request too.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_key_in_progress_is_409_and_uploads_are_replayed_after() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &["--workers", "1"]);
@@ -404,10 +404,10 @@ async fn a_key_in_progress_is_409_and_uploads_are_replayed_after() {
     assert!(problems.is_empty(), "{problems:?}");
 }
 
+on_both_backends!(a_crash_or_a_dropped_connection_does_not_pin_the_key);
 /// A server killed while a keyed request is in progress does not leave the key blocked: the
 /// retry after the restart runs (and stores the cloud once); a client that gives up
 /// mid-upload frees the key at once.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_crash_or_a_dropped_connection_does_not_pin_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &[]);
@@ -447,9 +447,9 @@ async fn a_crash_or_a_dropped_connection_does_not_pin_the_key() {
     assert!(problems.is_empty(), "{problems:?}");
 }
 
+on_both_backends!(keys_of_two_owners_do_not_collide);
 /// With API keys, idempotency keys are per owner: the same key names two requests of two
 /// owners, each replayed to its owner only.
-#[tokio::test(flavor = "multi_thread")]
 async fn keys_of_two_owners_do_not_collide() {
     const ALICE: &str = "alice-key-7f3a9c2e41d8b6";
     const BOB: &str = "bob-key-05e1c7aa93f24d";

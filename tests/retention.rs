@@ -5,11 +5,10 @@
 
 mod common;
 
-use std::str::FromStr;
 use std::time::Duration;
 
 use common::*;
-use cssm::service::{db::Db, retention, store::Store};
+use cssm::service::{retention, store::Store};
 use reqwest::{Client, StatusCode};
 use serde_json::{json, Value};
 
@@ -18,20 +17,9 @@ async fn finished_days_ago(data: &std::path::Path, job: &str, days: i64) {
     let at = (time::OffsetDateTime::now_utc() - time::Duration::days(days))
         .format(&time::format_description::well_known::Rfc3339)
         .unwrap();
-    let opts = sqlx::sqlite::SqliteConnectOptions::from_str(&format!(
-        "sqlite://{}",
-        data.join("cssm.sqlite").display()
-    ))
-    .unwrap();
-    let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
-    let done = sqlx::query("UPDATE jobs SET finished_at = ? WHERE id = ?")
-        .bind(&at)
-        .bind(job)
-        .execute(&pool)
-        .await
-        .unwrap();
-    assert_eq!(done.rows_affected(), 1);
-    pool.close().await;
+    // Both are the server's own values (an RFC 3339 time, a UUID): no quoting to do.
+    let sql = format!("UPDATE jobs SET finished_at = '{at}' WHERE id = '{job}'");
+    assert_eq!(backend::execute(data, &sql).await, 1);
 }
 
 async fn status_of(c: &Client, s: &Server, path: &str) -> StatusCode {
@@ -52,7 +40,7 @@ async fn finished_job(c: &Client, s: &Server, cloud: &str) -> String {
     job
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(finished_jobs_older_than_the_retention_are_pruned_with_their_files);
 async fn finished_jobs_older_than_the_retention_are_pruned_with_their_files() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &["--workers", "1"]);
@@ -80,7 +68,7 @@ async fn finished_jobs_older_than_the_retention_are_pruned_with_their_files() {
 
     // The pruner, run beside the live server on its database and data folder.
     let store = Store::open(&s.data).unwrap();
-    let db = Db::open(&store.database_path()).await.unwrap();
+    let db = backend::open_db(&s.data).await;
     let week = retention::parse_duration("7d").unwrap();
     let pruned = retention::prune(&db, &store, week, time::OffsetDateTime::now_utc())
         .await

@@ -8,7 +8,7 @@ use common::*;
 use reqwest::{header, StatusCode};
 use serde_json::{json, Value};
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(the_whole_flow_on_igea_upload_job_events_download);
 async fn the_whole_flow_on_igea_upload_job_events_download() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
@@ -181,7 +181,7 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id);
 async fn one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
@@ -225,7 +225,7 @@ async fn one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_i
     }
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(cancel_queue_full_and_pagination);
 async fn cancel_queue_full_and_pagination() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &["--workers", "1", "--queue-capacity", "2"]);
@@ -306,7 +306,7 @@ async fn cancel_queue_full_and_pagination() {
     assert_eq!(events.last().unwrap().2["state"], "cancelled");
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(bad_requests_get_a_4xx_problem_naming_what_is_wrong);
 async fn bad_requests_get_a_4xx_problem_naming_what_is_wrong() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(
@@ -483,7 +483,7 @@ async fn bad_requests_get_a_4xx_problem_naming_what_is_wrong() {
     );
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(a_job_survives_kill_9_and_resumes_from_its_checkpoint);
 async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &[]);
@@ -524,7 +524,7 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     assert_valid_glb(&c, &s, &id, dir.path(), "after-crash.glb").await;
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(sigterm_stops_cleanly_and_the_running_job_resumes_after_restart);
 async fn sigterm_stops_cleanly_and_the_running_job_resumes_after_restart() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &[]);
@@ -581,7 +581,7 @@ fn obj_triangles(text: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
     (v, f)
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its_surface);
 async fn a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its_surface() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);

@@ -90,7 +90,7 @@ fn quick(cloud: &str) -> Value {
     json!({"cloud_id": cloud, "frequency": 2, "epochs": 1, "refine_iterations": 0, "conformal_map": false})
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(one_worker_takes_the_keys_jobs_in_turn);
 async fn one_worker_takes_the_keys_jobs_in_turn() {
     let dir = tempfile::tempdir().unwrap();
     let s = keyed(
@@ -131,7 +131,7 @@ async fn one_worker_takes_the_keys_jobs_in_turn() {
     assert!(starts.windows(2).all(|w| w[0] < w[1]), "{starts:?}");
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(the_turn_is_durable_across_a_kill_and_restart);
 async fn the_turn_is_durable_across_a_kill_and_restart() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = keyed(dir.path(), &["--workers", "1"]);
@@ -160,7 +160,7 @@ async fn the_turn_is_durable_across_a_kill_and_restart() {
     }
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(each_key_has_its_own_limit_on_queued_and_running_jobs);
 async fn each_key_has_its_own_limit_on_queued_and_running_jobs() {
     let dir = tempfile::tempdir().unwrap();
     let s = keyed(
@@ -221,7 +221,7 @@ async fn each_key_has_its_own_limit_on_queued_and_running_jobs() {
     );
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(each_key_has_its_own_storage_allowance);
 async fn each_key_has_its_own_storage_allowance() {
     let a = cloud_xyz(400, 1);
     let b = cloud_xyz(400, 2);
@@ -313,7 +313,7 @@ async fn each_key_has_its_own_storage_allowance() {
     );
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(each_key_has_its_own_request_rate);
 async fn each_key_has_its_own_request_rate() {
     // One request per 1000 s after a burst of 3: the fourth must wait 1000 s.
     let dir = tempfile::tempdir().unwrap();
@@ -372,7 +372,7 @@ async fn each_key_has_its_own_request_rate() {
     assert!(r.headers().get("ratelimit").is_none());
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(without_keys_everything_is_one_anonymous_owner);
 async fn without_keys_everything_is_one_anonymous_owner() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(

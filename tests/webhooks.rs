@@ -159,7 +159,7 @@ fn header_of<'a>(h: &'a HeaderMap, name: &str) -> &'a str {
     h.get(name).and_then(|v| v.to_str().ok()).unwrap_or("")
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(a_finished_job_is_posted_signed_with_its_exact_get_body);
 async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     let (recv, url) = Receiver::start(&[]).await;
     let dir = tempfile::tempdir().unwrap();
@@ -258,8 +258,8 @@ async fn a_finished_job_is_posted_signed_with_its_exact_get_body() {
     assert_eq!(r.status(), StatusCode::NOT_FOUND);
 }
 
+on_both_backends!(a_cancelled_job_is_posted_too);
 /// A queued job that is cancelled is posted too (`job.cancelled`), with its cancelled state.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_cancelled_job_is_posted_too() {
     let (recv, url) = Receiver::start(&[]).await;
     let dir = tempfile::tempdir().unwrap();
@@ -299,7 +299,7 @@ async fn a_cancelled_job_is_posted_too() {
     assert_eq!(r.status(), StatusCode::ACCEPTED);
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(a_500_is_retried_with_the_same_id_and_every_attempt_is_listed);
 async fn a_500_is_retried_with_the_same_id_and_every_attempt_is_listed() {
     let (recv, url) = Receiver::start(&[Reply::Status(500), Reply::Status(503)]).await;
     let dir = tempfile::tempdir().unwrap();
@@ -350,7 +350,7 @@ async fn a_500_is_retried_with_the_same_id_and_every_attempt_is_listed() {
     }
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(a_slow_receiver_times_out_and_is_retried);
 async fn a_slow_receiver_times_out_and_is_retried() {
     let (recv, url) = Receiver::start(&[Reply::Slow(Duration::from_secs(4))]).await;
     let dir = tempfile::tempdir().unwrap();
@@ -371,7 +371,7 @@ async fn a_slow_receiver_times_out_and_is_retried() {
     assert_eq!(recv.hits().len(), 2);
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(callbacks_to_internal_addresses_and_malformed_urls_are_refused);
 async fn callbacks_to_internal_addresses_and_malformed_urls_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let secret = secret(KEY);
@@ -440,10 +440,10 @@ async fn callbacks_to_internal_addresses_and_malformed_urls_are_refused() {
     assert_eq!(body["field"], "callback_url");
 }
 
+on_both_backends!(a_pending_delivery_survives_kill_9_and_the_address_is_checked_again_per_attempt);
 /// The receiver is down when the job ends; the server is killed with the delivery pending
 /// and restarted; the delivery goes out once the receiver is back, with the same id. Then a
 /// restart without `--allow-private-callbacks` refuses the same address at the attempt.
-#[tokio::test(flavor = "multi_thread")]
 async fn a_pending_delivery_survives_kill_9_and_the_address_is_checked_again_per_attempt() {
     // A port with nobody listening: bind, note it, close.
     let port = {
@@ -525,7 +525,7 @@ async fn a_pending_delivery_survives_kill_9_and_the_address_is_checked_again_per
     );
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(secrets_are_per_key_and_deliveries_are_the_owners_alone);
 async fn secrets_are_per_key_and_deliveries_are_the_owners_alone() {
     const ALICE: &str = "alice-webhook-key-7f3a9c2e";
     const BOB: &str = "bob-webhook-key-05e1c7aa";

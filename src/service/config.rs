@@ -12,9 +12,14 @@ pub struct ServeArgs {
     /// Address to listen on.
     #[arg(long, env = "CSSM_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
-    /// Folder for the SQLite database and the blobs (created on first start).
+    /// Folder for the blobs and, by default, the SQLite database (created on first start).
     #[arg(long, env = "CSSM_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
+    /// The database: `sqlite://PATH` or `postgres://USER:PASSWORD@HOST:PORT/DATABASE`
+    /// (cluster mode, in progress). Unset: SQLite in `<data-dir>/cssm.sqlite`. Never shown in
+    /// logs (a URL may carry a password).
+    #[arg(long, env = "CSSM_DATABASE_URL", hide_env_values = true)]
+    pub database_url: Option<super::db::DatabaseUrl>,
     /// Jobs that run at the same time (each on one rayon worker thread).
     #[arg(long, env = "CSSM_WORKERS", default_value_t = default_workers())]
     pub workers: usize,
@@ -145,6 +150,7 @@ impl Default for ServeArgs {
         ServeArgs {
             addr: "127.0.0.1:8080".parse().expect("valid address"),
             data_dir: PathBuf::from("./data"),
+            database_url: None,
             workers: default_workers(),
             queue_capacity: 64,
             max_queued_per_owner: 16,

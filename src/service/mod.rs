@@ -280,7 +280,12 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     store::ignore_file_size_signal();
     let store = store::Store::open(&args.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
-    let db = db::Db::open(&store.database_path()).await?;
+    let db = match &args.database_url {
+        None => db::Db::open(&store.database_path()).await,
+        Some(url) => db::Db::connect(url).await,
+    }
+    .map_err(|e| anyhow::anyhow!("cannot open the database: {e}"))?;
+    tracing::info!(backend = db.backend(), "database open, migrations applied");
     let interval = Duration::from_secs_f64(args.progress_interval_s.clamp(0.05, 1.0));
     // A request holds its key at most for its body's time-out and its processing after.
     let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);

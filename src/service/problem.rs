@@ -210,22 +210,10 @@ impl StorageFault {
         }
     }
 
-    /// The fault an SQLite error means: `SQLITE_FULL` (13) is a full disk; `SQLITE_READONLY`
-    /// (8) and `SQLITE_CANTOPEN` (14) an unwritable folder. Extended codes keep the primary
-    /// code in their low byte.
+    /// The fault a database error means (whichever backend runs; see
+    /// [`super::db::fault`]), or `None` for any other failure.
     pub fn of_sqlx(e: &sqlx::Error) -> Option<StorageFault> {
-        match e {
-            sqlx::Error::Io(io) => StorageFault::of_io(io),
-            sqlx::Error::Database(db) => {
-                let code: i64 = db.code()?.parse().ok()?;
-                match code & 0xff {
-                    13 => Some(StorageFault::Full),
-                    8 | 14 => Some(StorageFault::Unavailable),
-                    _ => None,
-                }
-            }
-            _ => None,
-        }
+        super::db::fault(e)
     }
 
     /// The problem `type` kind and HTTP status of this fault.

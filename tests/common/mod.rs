@@ -1,8 +1,12 @@
 //! What the integration tests share: the real `cssm` binary as a child process on a real
-//! socket, a real HTTP client, a real SSE reader, and the problem+json check.
+//! socket, a real HTTP client, a real SSE reader, and the problem+json check; the database
+//! it runs on ([`backend`]: SQLite in the data folder, or a real PostgreSQL, [`postgres`]).
 //!
 //! Each test file that uses it says `mod common;`; not every file uses every helper.
 #![allow(dead_code)]
+
+pub mod backend;
+pub mod postgres;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -32,11 +36,17 @@ impl Server {
         Server::start_env(data, extra, &[])
     }
 
-    /// Like `start`, with extra environment variables for the server.
+    /// Like `start`, with extra environment variables for the server. On the test's
+    /// PostgreSQL backend ([`backend`]) the server gets the folder's database with
+    /// `--database-url`.
     pub fn start_env(data: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_cssm"))
-            .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
-            .arg(data)
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_cssm"));
+        cmd.args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .arg(data);
+        if let Some(url) = backend::database_url(data) {
+            cmd.args(["--database-url", &url]);
+        }
+        let mut child = cmd
             .args(extra)
             .env("CSSM_LOG", "info")
             .envs(env.iter().copied())
@@ -426,9 +436,7 @@ pub fn files_under(dir: &Path) -> Vec<PathBuf> {
 /// of a succeeded one. Returns what is wrong, and the listed `.glb` files.
 pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String>, Vec<PathBuf>) {
     let mut problems = Vec::new();
-    let db = cssm::service::db::Db::open(&data.join("cssm.sqlite"))
-        .await
-        .unwrap();
+    let db = backend::open_db(data).await;
     let (shas, jobs) = db.files_in_use().await.unwrap();
     for sha in &shas {
         match std::fs::read(data.join("clouds").join(sha)) {
