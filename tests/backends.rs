@@ -117,17 +117,25 @@ async fn on_postgres_readyz_checks_the_database_and_while_it_is_down_requests_ar
     let cloud = cloud["id"].as_str().unwrap().to_string();
 
     pg.pg_ctl_stop();
-    let (st, body) = get(&c, &s, "/readyz").await;
+    // Each waits for a connection (the pool's 5 s) before it answers: all at once.
+    let job = serde_json::json!({"cloud_id": cloud, "frequency": 2, "epochs": 1});
+    let ((st, body), read, create, list) = tokio::join!(
+        get(&c, &s, "/readyz"),
+        send_json(c.get(s.url(&format!("/v1/clouds/{cloud}")))),
+        send_json(c.post(s.url("/v1/jobs")).json(&job)),
+        send_json(c.get(s.url("/v1/jobs"))),
+    );
     assert_eq!(st, StatusCode::SERVICE_UNAVAILABLE, "{body}");
     assert_eq!(body["database"], false, "{body}");
     assert_eq!(body["storage"], true, "{body}");
-    let (st, h, body) = send_json(c.get(s.url(&format!("/v1/clouds/{cloud}")))).await;
-    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
-    let job = serde_json::json!({"cloud_id": cloud, "frequency": 2, "epochs": 1});
-    let (st, h, body) = send_json(c.post(s.url("/v1/jobs")).json(&job)).await;
-    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
-    let (st, h, body) = send_json(c.get(s.url("/v1/jobs"))).await;
-    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
+    for (st, h, body) in [read, create, list] {
+        assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(body["type"], "/problems/storage-unavailable", "{body}");
+        assert!(
+            body["detail"].as_str().unwrap().contains("database"),
+            "{body}"
+        );
+    }
 
     pg.pg_ctl_start();
     let deadline = Instant::now() + Duration::from_secs(30);

@@ -240,6 +240,19 @@ impl StorageFault {
 impl From<sqlx::Error> for Problem {
     fn from(e: sqlx::Error) -> Problem {
         match StorageFault::of_sqlx(&e) {
+            // A database server (PostgreSQL) that is full, down or unreachable, or a pool
+            // without a free connection in time: not the data folder's fault.
+            Some(f) if super::db::is_server_fault(&e) => {
+                tracing::warn!(error = %e, fault = ?f, "database failed: it cannot take the request now");
+                let (kind, status) = f.kind_and_status();
+                let detail = match f {
+                    StorageFault::Full => "the server's database is out of space; try again later",
+                    StorageFault::Unavailable => {
+                        "the server's database cannot take the request now; try again later"
+                    }
+                };
+                Problem::new(status, kind, detail)
+            }
             Some(f) => f.problem("database", &e),
             None => Problem::internal(format!("database: {e}")),
         }

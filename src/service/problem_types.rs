@@ -96,8 +96,8 @@ pub const TYPES: &[ProblemType] = &[
     t("storage", 500, "Storage error", "The server could not read or write its data folder for a reason other than space or permissions.", "Retry later; the operator should check the server's log."),
     t("unavailable", 503, "Unavailable", "The server is shutting down.", "Retry in a moment (against another node, if there is one)."),
     t("too-many-uploads", 503, "Too many uploads", "As many uploads as `--max-concurrent-uploads` are being read.", "Retry after the `Retry-After` seconds."),
-    t("storage-unavailable", 503, "Storage unavailable", "The server's data folder cannot be written (read-only or missing). Nothing partial was kept.", "Retry later; the same request succeeds once the folder is writable."),
-    t("insufficient-storage", 507, "Insufficient storage", "The server's data folder is out of space. Nothing partial was kept.", "Retry later; the same request succeeds once space returns."),
+    t("storage-unavailable", 503, "Storage unavailable", "The server's data folder cannot be written (read-only or missing), or its database cannot be reached. Nothing partial was kept.", "Retry later; the same request succeeds once the folder is writable and the database is back."),
+    t("insufficient-storage", 507, "Insufficient storage", "The server's data folder (or its database) is out of space. Nothing partial was kept.", "Retry later; the same request succeeds once space returns."),
 ];
 
 /// The `type` URI of a kind.

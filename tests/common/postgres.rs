@@ -192,9 +192,11 @@ impl Postgres {
         } else {
             format!("'{}'", pg_ctl.display())
         };
+        // The shell puts the watchdog in the background and exits at once, so the watchdog
+        // is nobody's child here (no zombie, no wait) and outlives this process.
         let script = format!(
-            "while kill -0 {pid} 2>/dev/null; do sleep 1; done; \
-             {stop} -D '{data}' -m immediate stop; rm -rf '{dir}'",
+            "(while kill -0 {pid} 2>/dev/null; do sleep 1; done; \
+             {stop} -D '{data}' -m immediate stop; rm -rf '{dir}') >/dev/null 2>&1 &",
             pid = std::process::id(),
             data = self.data().display(),
             dir = self.dir.path().display(),
@@ -204,7 +206,7 @@ impl Postgres {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::null())
-            .spawn()
+            .status()
             .expect("start the watchdog");
     }
 }

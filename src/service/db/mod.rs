@@ -655,6 +655,19 @@ pub fn fault(e: &sqlx::Error) -> Option<super::problem::StorageFault> {
     }
 }
 
+/// Whether a [`fault`] is the database server's (PostgreSQL's errors, a connection that
+/// failed, a pool without a free connection in time) rather than the data folder's.
+pub fn is_server_fault(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(io) => connection_fault(io).is_some(),
+        sqlx::Error::Database(db) => db
+            .try_downcast_ref::<sqlx::postgres::PgDatabaseError>()
+            .is_some(),
+        sqlx::Error::PoolTimedOut | sqlx::Error::PoolClosed => true,
+        _ => false,
+    }
+}
+
 /// A connection to a database server that failed or broke (PostgreSQL restarting, a network
 /// between): the database cannot take the write now.
 fn connection_fault(e: &std::io::Error) -> Option<super::problem::StorageFault> {

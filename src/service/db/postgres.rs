@@ -28,8 +28,9 @@ pub async fn open(url: &str) -> Result<Sql<Postgres>, sqlx::Error> {
     let opts = PgConnectOptions::from_str(url)?.application_name("cssm");
     let pool = PgPoolOptions::new()
         .max_connections(8)
-        // A database that went away answers 503 within this, not after sqlx's 30 s.
-        .acquire_timeout(Duration::from_secs(10))
+        // A request waits at most this for a connection (sqlx retries connecting meanwhile):
+        // a database that went away answers 503 within it, not after sqlx's 30 s.
+        .acquire_timeout(Duration::from_secs(5))
         .connect_with(opts)
         .await?;
     sqlx::migrate!("./migrations/postgres").run(&pool).await?;
