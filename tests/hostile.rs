@@ -256,7 +256,7 @@ async fn far_too_many_concurrent_uploads_are_turned_away_with_retry_after() {
     assert!(m.contains("cssm_uploads_in_progress 0"), "{m}");
 }
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem);
 async fn odd_numbers_encodings_clouds_ids_and_queries_get_a_4xx_problem() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);

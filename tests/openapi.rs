@@ -537,7 +537,7 @@ fn fill(path: &str, job: &str, cloud: &str) -> String {
 
 // ---------------------------------------------------------------- tests
 
-#[tokio::test(flavor = "multi_thread")]
+on_both_backends!(the_running_server_matches_openapi_yaml);
 async fn the_running_server_matches_openapi_yaml() {
     let began = Instant::now();
     let k = Contract::load();

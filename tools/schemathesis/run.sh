@@ -8,7 +8,8 @@
 #
 # It makes a virtual environment (target/schemathesis-venv, or $SCHEMATHESIS_VENV), starts
 # the release binary on a free loopback port with a temporary data folder, runs, and stops
-# the server whatever happens.
+# the server whatever happens. The server reads CSSM_DATABASE_URL like any other setting:
+# set it (to an empty PostgreSQL database, say) to fuzz that backend instead of SQLite.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 here=tools/schemathesis
