@@ -1,7 +1,8 @@
 //! The reconstruction service (SPEC §7): REST over HTTP/1.1 (axum on tokio), jobs on a rayon
-//! pool ([`jobs`]), state in SQLite through sqlx ([`db`], schema in `migrations/`), blobs in the
-//! data folder ([`store`]), live progress over server-sent events ([`hub`]), errors as
-//! problem+json ([`problem`]), and a web page over that API ([`web`]).
+//! pool ([`jobs`]), state in SQLite or PostgreSQL through sqlx ([`db`], one boundary over
+//! both; schemas in `migrations/sqlite/` and `migrations/postgres/`), blobs in the data folder
+//! ([`store`]), live progress over server-sent events ([`hub`]), errors as problem+json
+//! ([`problem`]), and a web page over that API ([`web`]).
 //!
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
 //! the database and on disk before the answer is sent; a request retried with the same

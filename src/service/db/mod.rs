@@ -148,7 +148,7 @@ pub struct ArtifactRow {
     pub content_type: String,
 }
 
-/// A row of `webhook_deliveries` (see `migrations/0005_webhook_deliveries.sql`); times are
+/// A row of `webhook_deliveries` (see `migrations/sqlite/0005_webhook_deliveries.sql`); times are
 /// unix milliseconds.
 #[derive(Debug, Clone, FromRow)]
 pub struct DeliveryRow {
@@ -219,7 +219,7 @@ impl OwnerStorage {
     }
 }
 
-/// A row of `idempotency_keys` (see `migrations/0004_idempotency_keys.sql`).
+/// A row of `idempotency_keys` (see `migrations/sqlite/0004_idempotency_keys.sql`).
 #[derive(Debug, Clone, FromRow)]
 pub struct KeyRow {
     pub owner: String,

@@ -57,6 +57,8 @@ impl Dialect for Postgres {
             .unwrap_or(false)
     }
 
+    const STATEMENTS_EXCLUDE_WRITERS: bool = false;
+
     fn rows_affected(done: &sqlx::postgres::PgQueryResult) -> u64 {
         done.rows_affected()
     }

@@ -7,7 +7,9 @@
 //! Every transaction that reads before it writes (a count before an insert, a `MAX + 1`,
 //! the claim) is a *writing transaction* ([`Dialect::begin_write`]): it excludes every other
 //! writing transaction until it ends, as SQLite's `BEGIN IMMEDIATE` does (one writer at a
-//! time), so the two backends give the same answers under concurrency.
+//! time), so the two backends give the same answers under concurrency. A single statement
+//! that reads before it writes runs alone where the backend already serializes statements
+//! (SQLite, exactly as before), and in a writing transaction elsewhere.
 
 use std::collections::{HashMap, HashSet};
 use std::future::Future;
@@ -30,6 +32,12 @@ pub trait Dialect: Database {
 
     /// Whether the database answers and takes writes.
     fn ping(pool: &Pool<Self>) -> impl Future<Output = bool> + Send;
+
+    /// Whether a single statement already excludes every other writer (SQLite: one write
+    /// lock for the whole database). Then a statement that reads before it writes (a
+    /// `MAX + 1`, a pick of due rows) runs alone, as it always did; otherwise (PostgreSQL)
+    /// inside a writing transaction.
+    const STATEMENTS_EXCLUDE_WRITERS: bool;
 
     /// Rows a statement changed.
     fn rows_affected(done: &Self::QueryResult) -> u64;
@@ -371,15 +379,18 @@ where
         before: &str,
         limit: i64,
     ) -> Result<Vec<String>, sqlx::Error> {
-        // A writing transaction: no job can start from one of these between the check and
-        // the delete.
-        let mut tx = B::begin_write(&self.pool).await?;
-        let rows: Vec<(String,)> = sqlx::query_as(B::PRUNE_FINISHED_JOBS)
+        // No job may start from one of these between the check and the delete.
+        let prune = sqlx::query_as(B::PRUNE_FINISHED_JOBS)
             .bind(before)
-            .bind(limit)
-            .fetch_all(&mut *tx)
-            .await?;
-        tx.commit().await?;
+            .bind(limit);
+        let rows: Vec<(String,)> = if B::STATEMENTS_EXCLUDE_WRITERS {
+            prune.fetch_all(&self.pool).await?
+        } else {
+            let mut tx = B::begin_write(&self.pool).await?;
+            let rows = prune.fetch_all(&mut *tx).await?;
+            tx.commit().await?;
+            rows
+        };
         Ok(rows.into_iter().map(|r| r.0).collect())
     }
 
@@ -519,7 +530,10 @@ where
         kind: &str,
         data: &str,
     ) -> Result<i64, sqlx::Error> {
-        // A writing transaction: its `MAX(seq) + 1` is the job's next id, never another's.
+        // Its `MAX(seq) + 1` must be the job's next id, never another event's too.
+        if B::STATEMENTS_EXCLUDE_WRITERS {
+            return Self::put_event(&self.pool, job_id, kind, data).await;
+        }
         let mut tx = B::begin_write(&self.pool).await?;
         let seq = Self::put_event(&mut *tx, job_id, kind, data).await?;
         tx.commit().await?;
@@ -634,9 +648,8 @@ where
         lease_until: i64,
         limit: i64,
     ) -> Result<Vec<DeliveryRow>, sqlx::Error> {
-        // A writing transaction: the rows it picks are leased before anyone else picks.
-        let mut tx = B::begin_write(&self.pool).await?;
-        let rows = sqlx::query_as(
+        // The rows it picks are leased before anyone else picks.
+        let claim = sqlx::query_as(
             "UPDATE webhook_deliveries SET lease_until = $2 WHERE id IN ( \
                  SELECT id FROM webhook_deliveries \
                  WHERE state = 'pending' AND next_attempt_at <= $1 AND (lease_until IS NULL OR lease_until <= $1) \
@@ -645,9 +658,12 @@ where
         )
         .bind(now)
         .bind(lease_until)
-        .bind(limit)
-        .fetch_all(&mut *tx)
-        .await?;
+        .bind(limit);
+        if B::STATEMENTS_EXCLUDE_WRITERS {
+            return claim.fetch_all(&self.pool).await;
+        }
+        let mut tx = B::begin_write(&self.pool).await?;
+        let rows = claim.fetch_all(&mut *tx).await?;
         tx.commit().await?;
         Ok(rows)
     }

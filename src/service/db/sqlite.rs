@@ -66,6 +66,8 @@ impl Dialect for Sqlite {
         sqlx::query("SELECT 1").execute(pool).await.is_ok()
     }
 
+    const STATEMENTS_EXCLUDE_WRITERS: bool = true;
+
     fn rows_affected(done: &sqlx::sqlite::SqliteQueryResult) -> u64 {
         done.rows_affected()
     }
