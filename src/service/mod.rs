@@ -1,7 +1,8 @@
 //! The reconstruction service (SPEC §7): REST over HTTP/1.1 (axum on tokio), jobs on a rayon
-//! pool ([`jobs`]), state in SQLite through sqlx ([`db`], schema in `migrations/`), blobs in the
-//! data folder ([`store`]), live progress over server-sent events ([`hub`]), errors as
-//! problem+json ([`problem`]), and a web page over that API ([`web`]).
+//! pool ([`jobs`]), state in SQLite or PostgreSQL through sqlx ([`db`], one boundary over
+//! both; schemas in `migrations/sqlite/` and `migrations/postgres/`), blobs in the data folder
+//! ([`store`]), live progress over server-sent events ([`hub`]), errors as problem+json
+//! ([`problem`]), and a web page over that API ([`web`]).
 //!
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
 //! the database and on disk before the answer is sent; a request retried with the same
@@ -280,7 +281,12 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     store::ignore_file_size_signal();
     let store = store::Store::open(&args.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
-    let db = db::Db::open(&store.database_path()).await?;
+    let db = match &args.database_url {
+        None => db::Db::open(&store.database_path()).await,
+        Some(url) => db::Db::connect(url).await,
+    }
+    .map_err(|e| anyhow::anyhow!("cannot open the database: {e}"))?;
+    tracing::info!(backend = db.backend(), "database open, migrations applied");
     let interval = Duration::from_secs_f64(args.progress_interval_s.clamp(0.05, 1.0));
     // A request holds its key at most for its body's time-out and its processing after.
     let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);

@@ -210,22 +210,10 @@ impl StorageFault {
         }
     }
 
-    /// The fault an SQLite error means: `SQLITE_FULL` (13) is a full disk; `SQLITE_READONLY`
-    /// (8) and `SQLITE_CANTOPEN` (14) an unwritable folder. Extended codes keep the primary
-    /// code in their low byte.
+    /// The fault a database error means (whichever backend runs; see
+    /// [`super::db::fault`]), or `None` for any other failure.
     pub fn of_sqlx(e: &sqlx::Error) -> Option<StorageFault> {
-        match e {
-            sqlx::Error::Io(io) => StorageFault::of_io(io),
-            sqlx::Error::Database(db) => {
-                let code: i64 = db.code()?.parse().ok()?;
-                match code & 0xff {
-                    13 => Some(StorageFault::Full),
-                    8 | 14 => Some(StorageFault::Unavailable),
-                    _ => None,
-                }
-            }
-            _ => None,
-        }
+        super::db::fault(e)
     }
 
     /// The problem `type` kind and HTTP status of this fault.
@@ -252,6 +240,19 @@ impl StorageFault {
 impl From<sqlx::Error> for Problem {
     fn from(e: sqlx::Error) -> Problem {
         match StorageFault::of_sqlx(&e) {
+            // A database server (PostgreSQL) that is full, down or unreachable, or a pool
+            // without a free connection in time: not the data folder's fault.
+            Some(f) if super::db::is_server_fault(&e) => {
+                tracing::warn!(error = %e, fault = ?f, "database failed: it cannot take the request now");
+                let (kind, status) = f.kind_and_status();
+                let detail = match f {
+                    StorageFault::Full => "the server's database is out of space; try again later",
+                    StorageFault::Unavailable => {
+                        "the server's database cannot take the request now; try again later"
+                    }
+                };
+                Problem::new(status, kind, detail)
+            }
             Some(f) => f.problem("database", &e),
             None => Problem::internal(format!("database: {e}")),
         }
