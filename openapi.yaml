@@ -2212,6 +2212,14 @@ components:
             and `qc_conformal`), `conformal_map` in `report.json` and in the job's `result`.
             `false` leaves all of those out.
           type: [boolean, 'null']
+        coarse_to_fine:
+          description: |
+            The coarse-to-fine stage (`params.coarse`): `false` trains the job's own dome from
+            the first epoch (the default schedule without it is about twice as slow, with the
+            same fit); `true` adds the default's stage to any preset (the first three quarters
+            of the epochs at half the frequency, at most 8), where the job is large enough for
+            it. Absent or `null`: the preset's (the default has it, `paper` does not).
+          type: [boolean, 'null']
         callback_url:
           description: |
             Where to POST the job when it ends (a webhook, see `createJob`'s `jobFinished`

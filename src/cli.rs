@@ -98,6 +98,9 @@ pub struct TrainArgs {
     /// `conformal_map`).
     #[arg(long)]
     pub no_conformal_map: bool,
+    /// Train the job's own dome from the first epoch (no coarse-to-fine stage).
+    #[arg(long)]
+    pub no_coarse: bool,
 }
 
 fn parse_pair(s: &str) -> Result<(f64, f64), String> {
@@ -133,6 +136,7 @@ impl TrainArgs {
             snapshot_every: None,
             refine_iterations: self.refine_iterations,
             conformal_map: self.no_conformal_map.then_some(false),
+            coarse_to_fine: self.no_coarse.then_some(false),
         };
         overrides.resolve().map_err(|e| anyhow::anyhow!("{e}"))
     }

@@ -710,3 +710,51 @@ async fn a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its
     assert_eq!(report["input"]["mesh"]["faces"], f.len());
     assert_valid_glb(&c, &s, &id, dir.path(), "spot.glb").await;
 }
+
+/// `coarse_to_fine` turns the default's coarse stage off, or adds it to the paper's schedule;
+/// a job's `params` say which ran, and a value of the wrong type is a 422 naming the field.
+#[tokio::test(flavor = "multi_thread")]
+async fn coarse_to_fine_can_be_turned_off_and_on_per_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &[]);
+    let c = client();
+    let (_, cloud) = upload(&c, &s, IGEA).await;
+    let base =
+        json!({"cloud_id": cloud["id"], "frequency": 8, "epochs": 8, "refine_iterations": 1});
+    let with = |extra: Value| {
+        let mut body = base.clone();
+        body.as_object_mut()
+            .unwrap()
+            .extend(extra.as_object().unwrap().clone());
+        body
+    };
+    let default = queue_job(&c, &s, base.clone()).await;
+    let off = queue_job(&c, &s, with(json!({"coarse_to_fine": false}))).await;
+    let paper_on = queue_job(
+        &c,
+        &s,
+        with(json!({"preset": "paper", "coarse_to_fine": true})),
+    )
+    .await;
+    // The stage of an 8-epoch f = 8 job: its first 6 epochs at f = 4.
+    let stage = json!({"frequency": 4, "epochs": 6});
+    for (id, want) in [
+        (default, Some(&stage)),
+        (off, None),
+        (paper_on, Some(&stage)),
+    ] {
+        let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+        assert_eq!(j["state"], "succeeded", "{j}");
+        match want {
+            Some(w) => assert_eq!(&j["params"]["coarse"], w, "{}", j["params"]),
+            None => assert!(j["params"].get("coarse").is_none(), "{}", j["params"]),
+        }
+    }
+    let r = create_job(&c, &s, with(json!({"coarse_to_fine": "no"}))).await;
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let body: Value = r.json().await.unwrap();
+    assert!(
+        body["detail"].as_str().unwrap().contains("coarse_to_fine"),
+        "{body}"
+    );
+}

@@ -181,6 +181,9 @@ pub struct Overrides {
     pub snapshot_every: Option<u32>,
     pub refine_iterations: Option<u32>,
     pub conformal_map: Option<bool>,
+    /// `Some(false)` leaves out the preset's coarse stage; `Some(true)` asks for the default
+    /// one ([`CoarseStage::for_job`]) on any preset, where the job is large enough for it.
+    pub coarse_to_fine: Option<bool>,
 }
 
 impl Overrides {
@@ -226,6 +229,11 @@ impl Overrides {
         }
         p.conformal_map = self.conformal_map.unwrap_or(p.conformal_map);
         p.refit_to_size();
+        match self.coarse_to_fine {
+            Some(false) => p.coarse = None,
+            Some(true) => p.coarse = CoarseStage::for_job(p.frequency, p.train.epochs),
+            None => {}
+        }
         validate(&p)?;
         Ok(p)
     }
@@ -608,6 +616,24 @@ mod tests {
         .resolve()
         .unwrap();
         assert_eq!((paper.coarse, paper.train.steps_per_neuron), (None, 0));
+        // The switch: off on the default, on for the paper's schedule.
+        let off = Overrides {
+            coarse_to_fine: Some(false),
+            ..Overrides::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(off.coarse, None);
+        assert_eq!(off.train, Params::preset(Preset::Default).train);
+        let on = Overrides {
+            preset: Some(Preset::Paper),
+            coarse_to_fine: Some(true),
+            ..Overrides::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(on.coarse, CoarseStage::for_job(16, 80));
+        assert_eq!(on.train.steps_per_neuron, 0);
         // The untouched default is the preset itself.
         assert_eq!(
             Overrides::default().resolve().unwrap(),

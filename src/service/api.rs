@@ -312,6 +312,8 @@ pub struct JobRequest {
     pub refine_iterations: Option<u32>,
     /// The mesh's own conformal sphere map (default true).
     pub conformal_map: Option<bool>,
+    /// The coarse-to-fine stage (default: the preset's).
+    pub coarse_to_fine: Option<bool>,
     /// Where the job is POSTed when it ends ([`super::webhooks`]).
     pub callback_url: Option<String>,
 }
@@ -380,6 +382,7 @@ fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
         snapshot_every: r.snapshot_every,
         refine_iterations: r.refine_iterations,
         conformal_map: r.conformal_map,
+        coarse_to_fine: r.coarse_to_fine,
     };
     let p = overrides.resolve().map_err(|e| match e {
         ReconstructError::Invalid { field, message } => {
