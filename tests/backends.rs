@@ -169,20 +169,6 @@ async fn a_sqlite_database_url_puts_the_database_there() {
     assert!(!data.join("cssm.sqlite").exists());
 }
 
-/// Runs `cssm serve` with these settings, expecting it to refuse to start; returns stderr.
-fn refused(args: &[&str]) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_cssm"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
-        .arg(dir.path())
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(!out.status.success(), "started with {args:?}");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
 /// A database URL of another kind, or one whose server does not answer, stops the server at
 /// start-up, and the message never shows the URL's password.
 #[test]

@@ -6,7 +6,6 @@
 
 mod common;
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -427,19 +426,6 @@ async fn without_keys_everything_is_one_anonymous_owner() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start_env(dir.path(), &[], &[("CSSM_MAX_QUEUED_PER_OWNER", "0")]);
     assert!(get_json(&c, &s, "/v1/usage").await["limits"]["max_queued_per_owner"].is_null());
-}
-
-/// Runs `cssm serve` with these settings, expecting it to refuse to start; returns stderr.
-fn refused(args: &[&str]) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_cssm"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
-        .arg(dir.path())
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(!out.status.success(), "started with {args:?}");
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]

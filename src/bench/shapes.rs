@@ -71,6 +71,20 @@ pub(crate) fn machine_detail() -> Value {
     m
 }
 
+/// The vector extensions `machine_detail` found present, as `avx2, avx512f, fma`.
+pub(crate) fn extension_list(machine: &Value) -> String {
+    machine["vector_extensions"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter(|(_, on)| on.as_bool() == Some(true))
+                .map(|(name, _)| name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .unwrap_or_default()
+}
+
 /// `a / b`, or `None` when `b` is not a positive finite number (or `a` is not finite).
 pub fn ratio(a: f64, b: f64) -> Option<f64> {
     (a.is_finite() && b.is_finite() && b > 0.0).then(|| a / b)

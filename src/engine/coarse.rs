@@ -158,15 +158,8 @@ mod tests {
     #[test]
     fn coarse_epochs_take_a_quarter_of_the_steps_with_alpha_raised_to_keep_the_sum() {
         let params = |spn| TrainParams {
-            method: train::Method::Cssm,
-            mapping: train::Mapping::Conformal,
-            epochs: 80,
-            alpha: (0.01, 0.001),
-            sigma: (0.3, 0.03),
-            seed: 0,
-            cutoff: 1e-6,
-            snapshot_every: 0,
             steps_per_neuron: spn,
+            ..crate::engine::Params::preset(crate::engine::Preset::Default).train
         };
         let (f16, f8, f2) = (Dome::new(16), Dome::new(8), Dome::new(2));
         // 2562 and 642 vertices. Budget 4 per neuron: 10,248 steps a full epoch, a quarter is

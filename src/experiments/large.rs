@@ -171,17 +171,7 @@ pub fn render(
              experiment's code path only.\n\n",
         );
     }
-    // `{"avx2": true, "avx512f": true, "fma": true}` (bench::shapes::vector_extensions).
-    let ext = machine["vector_extensions"]
-        .as_object()
-        .map(|m| {
-            m.iter()
-                .filter(|(_, on)| on.as_bool() == Some(true))
-                .map(|(name, _)| name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        })
-        .unwrap_or_default();
+    let ext = crate::bench::shapes::extension_list(machine);
     let threads = machine["threads"].as_f64().unwrap_or(1.0);
     let loads = match load {
         (Some(a), Some(b)) => format!(

@@ -227,15 +227,7 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
          threads in its normal estimation and Poisson solve, our training one.\n",
         cpu["cpu"].as_str().unwrap_or("an unknown CPU"),
         cpu["threads"],
-        cpu["vector_extensions"]
-            .as_object()
-            .map(|m| m
-                .iter()
-                .filter(|(_, v)| v.as_bool() == Some(true))
-                .map(|(k, _)| k.as_str())
-                .collect::<Vec<_>>()
-                .join(", "))
-            .unwrap_or_default(),
+        crate::bench::shapes::extension_list(&cpu),
         load(load_before),
         load(super::load_average()),
     );

@@ -566,3 +566,17 @@ pub async fn read_response(conn: &mut tokio::net::TcpStream) -> RawResponse {
     .await;
     read.expect("a response within 60 s")
 }
+
+/// Runs `cssm serve` with these settings, expecting it to refuse to start; returns stderr.
+pub fn refused(args: &[&str]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cssm"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(dir.path())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "started with {args:?}");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
