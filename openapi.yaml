@@ -2286,8 +2286,8 @@ components:
         coarse:
           description: |
             Coarse to fine: the schedule's first `epochs` run on a dome of this lower
-            `frequency` (same α and σ curve; a quarter of the steps per epoch with α scaled to
-            keep its sum), then carried onto the job's dome. The default schedule runs three
+            `frequency` (same α and σ curve; a quarter of the steps per epoch of a dome twice as
+            fine as the coarse one, with α scaled to keep its sum), then carried onto the job's dome. The default schedule runs three
             quarters of its epochs at half the frequency, at most 8; absent for the `paper`
             preset and for jobs too small for it (frequency below 4 or a single epoch).
           type: object

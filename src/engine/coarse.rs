@@ -20,7 +20,7 @@ use std::time::Duration;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use super::dome::Dome;
+use super::dome::{self, Dome};
 use super::normalize::Points;
 use super::sphere_locate::SphereLocator;
 use super::train::{self, Checkpoint, Progress, TrainError, TrainParams};
@@ -60,8 +60,14 @@ pub const STEP_SHARE: usize = 4;
 /// much and came out the same (issue 9's measurements on igea, spot, horse and armadillo,
 /// f = 16 and 32); with fewer steps and α unchanged, the network moved less and was dragged
 /// less far into protrusions.
+///
+/// The full epoch it is measured against is that of a dome twice as fine as the coarse one
+/// (the job's own when it is no finer): the stage then trains the same as in a job of that
+/// frequency, whatever the job's. At f = 32 a quarter of the job's own epoch gave the 642
+/// coarse neurons 16 steps each per epoch, four times an f = 16 job's, for the same result.
 fn coarse_budget(points: usize, fine: &Dome, coarse: &Dome, params: &TrainParams) -> (f64, u32) {
-    let full = train::epoch_steps(points, fine.vertex_count(), params.steps_per_neuron);
+    let reference = dome::vertex_count(fine.frequency.min(2 * coarse.frequency));
+    let full = train::epoch_steps(points, reference, params.steps_per_neuron);
     let wanted = (full / STEP_SHARE).max(1);
     let per_neuron = wanted.div_ceil(coarse.vertex_count()).max(1) as u32;
     let taken = train::epoch_steps(points, coarse.vertex_count(), per_neuron);
@@ -172,6 +178,12 @@ mod tests {
         let (scale, spn) = coarse_budget(50_000, &f16, &f8, &params(0));
         assert_eq!(spn, 20);
         assert!((scale - 50_000.0 / 12_840.0).abs() < 1e-12);
+        // A finer job's coarse stage trains as an f = 16 job's does.
+        let f32 = Dome::new(32);
+        assert_eq!(
+            coarse_budget(50_000, &f32, &f8, &params(4)),
+            coarse_budget(50_000, &f16, &f8, &params(4))
+        );
         // A cloud smaller than the coarse budget is visited whole in both: α unchanged.
         let (scale, spn) = coarse_budget(30, &f16, &f2, &params(4));
         assert_eq!((scale, spn), (1.0, 1));
