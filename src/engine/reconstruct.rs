@@ -120,10 +120,14 @@ impl Params {
 impl Params {
     /// Work in progress (issue 9), not yet a preset: the wrapping stage ([`wrap`]) puts the
     /// dome on the cloud's own closed surface, then a short, local CSSM and a shrink-wrapping
-    /// fit (vertices also pulled along their normals onto the data). On limbed shapes it
-    /// removes the webs between limbs and reaches most of their length; the hooves are still
-    /// cut short, the triangles on limbs are poor and a few intersect, so the default does not
-    /// use it yet.
+    /// fit (vertices also pulled along their normals onto the data, folded edges left in
+    /// place: relaxing them pulls the limbs' tips in). On limbed shapes it removes the webs
+    /// between limbs and reaches most of their length, with the default's angles or better
+    /// (horse at f = 16: the worst distance to the ground truth 3.5% of the diagonal against
+    /// the default's 16%, 6% of the angles below 30° against 13%); but its mean distance on
+    /// the horse is worse than the default's, it leaves a few dozen folded edges, and on a
+    /// cloud with a hole its lattice solid is a shell (both sides of the scan get wrapped),
+    /// so the default does not use it yet.
     pub fn wrapped(frequency: u32) -> Params {
         let mut p = Params::preset(Preset::Default);
         p.frequency = frequency;
@@ -136,6 +140,7 @@ impl Params {
             iterations: 60,
             smoothing: (0.3, 0.05),
             attract: 0.5,
+            keep_creases: true,
             ..RefineParams::DEFAULT
         };
         p

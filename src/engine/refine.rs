@@ -54,6 +54,19 @@ pub struct RefineParams {
     /// point. Not serialized when 0.
     #[serde(default, skip_serializing_if = "is_zero_u32")]
     pub points_per_neuron: u32,
+    /// Leave folded edges as they are instead of relaxing their vertices toward their rings'
+    /// centroids after each iteration ([`relieve_creases`]). The relief keeps a mesh trained
+    /// from the sphere free of folds, but on a mesh that already reaches into thin limbs (the
+    /// wrapping stage's) the folds sit at the limbs' tips, and relaxing them there pulls each
+    /// tip up its limb by about 1% of the diagonal per iteration (horse at f = 16: the worst
+    /// distance to the ground truth 3.5% of the diagonal with the creases kept, 16% with them
+    /// relieved). Not serialized when false (the presets' value).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub keep_creases: bool,
+}
+
+fn is_false(x: &bool) -> bool {
+    !*x
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -76,6 +89,7 @@ impl RefineParams {
         smoothing: (0.2, 0.0),
         attract: 0.0,
         points_per_neuron: 40,
+        keep_creases: false,
     };
 }
 
@@ -167,7 +181,9 @@ pub fn refine<P: Points + ?Sized>(
                 weights[v] = old[v] + to_centroid * smoothing.max(0.5);
             }
         }
-        relieve_creases(dome, weights);
+        if !params.keep_creases {
+            relieve_creases(dome, weights);
+        }
         if (it + 1) % CHECK_EVERY == 0 || it + 1 == params.iterations {
             let mut pairs = self_intersections(weights, tris);
             for _ in 0..4 {
@@ -337,6 +353,7 @@ mod tests {
             smoothing: (0.5, 0.5),
             attract: 0.0,
             points_per_neuron: 0,
+            keep_creases: false,
         };
         assert!(refine(
             &dome,
@@ -355,6 +372,39 @@ mod tests {
         assert!(worst < 0.006, "worst radial error {worst}");
     }
 
+    /// A mesh already on its data, with one vertex pushed through the far side of its fan
+    /// (its triangles fold over): without smoothing nothing else moves it, so the folded
+    /// vertex stays exactly where it is with `keep_creases` and is relaxed toward its ring
+    /// without.
+    #[test]
+    fn kept_creases_are_left_where_the_data_holds_them() {
+        let dome = Dome::new(4);
+        let mut start = dome.positions.clone();
+        start[7] = -0.2 * start[7];
+        let points = start.clone();
+        let run = |keep_creases: bool| {
+            let mut w = start.clone();
+            let params = RefineParams {
+                iterations: 3,
+                step: 1.0,
+                smoothing: (0.0, 0.0),
+                attract: 0.0,
+                points_per_neuron: 0,
+                keep_creases,
+            };
+            refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {});
+            w
+        };
+        let kept = run(true);
+        assert_eq!(kept[7], start[7]);
+        let relieved = run(false);
+        assert!(
+            (relieved[7] - start[7]).length() > 0.1,
+            "the folded vertex was not relaxed: {:?}",
+            relieved[7]
+        );
+    }
+
     #[test]
     fn vertices_without_data_are_smoothed_not_left_behind() {
         let dome = Dome::new(5);
@@ -371,6 +421,7 @@ mod tests {
             smoothing: (0.5, 0.5),
             attract: 0.0,
             points_per_neuron: 0,
+            keep_creases: false,
         };
         refine(
             &dome,

@@ -30,8 +30,11 @@
 //! Measured at f = 16 with the wrapping schedule (`Params::wrapped`), against the previous
 //! equalizer (a spherical SOM on `φ(M0)`): max distance to the ground truth horse 18.6% →
 //! 5.0% of the diagonal, armadillo 7.5% → 5.8%, spot 2.8% → 1.6%, Igea unchanged (0.76%);
-//! but on limbed shapes the triangles are poor (a third of the angles below 30° on the
-//! horse) and a few dozen intersect. Still work in progress (issue 9).
+//! but with 30 iterations per level the triangles on limbed shapes were poor (a third of
+//! the angles below 30° on the horse). The relaxation trades angles for reach at every
+//! iteration, on the body as well as on the limbs, so the wrapping stage now takes 3 per
+//! level ([`WrapParams::DEFAULT`](super::wrap::WrapParams::DEFAULT)). Still work in progress
+//! (issue 9).
 
 use glam::DVec3;
 use rayon::prelude::*;

@@ -50,7 +50,10 @@ pub struct WrapParams {
     /// distance of the unit sphere.
     pub roundness: f64,
     /// Equal-area relaxation ([`surface_equalize`]): iterations at each level (0 = pull the
-    /// uniform dome back as it is) and the coarsest level's frequency.
+    /// uniform dome back as it is) and the coarsest level's frequency. Each iteration brings
+    /// the limbs more vertices and costs angles everywhere (horse at f = 16, the wrapping
+    /// schedule: 3 iterations give 6% of the angles below 30° and the worst distance to the
+    /// ground truth 3.5% of the diagonal; 5 give 14% and 3.2%; 30 give 36% and 1.4%).
     pub equalize_iterations: u32,
     pub equalize_coarsest: u32,
     /// Place the dome with equal areas on the flow's state after this many steps (0 = on
@@ -71,7 +74,7 @@ impl WrapParams {
         flow_steps: 40,
         tau: 0.5,
         roundness: 0.5,
-        equalize_iterations: 30,
+        equalize_iterations: 3,
         equalize_coarsest: 2,
         equalize_flow_step: 0,
         equalize_flow_tau: 0.0,
