@@ -39,7 +39,7 @@ info:
       (`InsufficientStorage`, type `insufficient-storage`) when the data folder's disk is
       full, its quota is used up or a file-size limit is reached, and `503`
       (`StorageUnavailable`, type `storage-unavailable`) when the data folder is read-only,
-      not writable or missing; nothing is stored then, and the same request succeeds once
+      not writable or missing, or the S3 blob store (`--blob-store`) cannot be reached; nothing is stored then, and the same request succeeds once
       the space or the folder is back. A download answers `503` when its file is missing
       from the data folder.
     * Every response carries `X-Request-Id`: the request's own `X-Request-Id` if it sent one,
@@ -1370,7 +1370,7 @@ paths:
       operationId: readyz
       security: []
       summary: Readiness
-      description: '`200` when the database answers, the job dispatcher runs, the data folder takes a small durable write (`storage`) and the server is not shutting down; `503` (same body) otherwise.'
+      description: '`200` when the database answers, the job dispatcher runs, the data folder takes a small durable write and the blob store (with `--blob-store s3://…`) a small put and delete (`storage`) and the server is not shutting down; `503` (same body) otherwise.'
       responses:
         '200':
           description: Ready.

@@ -8,7 +8,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use cssm::service::{retention, store::Store};
+use cssm::service::{blobs::Blobs, retention};
 use reqwest::{Client, StatusCode};
 use serde_json::{json, Value};
 
@@ -67,10 +67,10 @@ async fn finished_jobs_older_than_the_retention_are_pruned_with_their_files() {
     assert!(old_dir.join("mesh.glb").exists() && old_dir.join("snapshots/1.glb").exists());
 
     // The pruner, run beside the live server on its database and data folder.
-    let store = Store::open(&s.data).unwrap();
+    let blobs = Blobs::open(&s.data, None).await.unwrap();
     let db = backend::open_db(&s.data).await;
     let week = retention::parse_duration("7d").unwrap();
-    let pruned = retention::prune(&db, &store, week, time::OffsetDateTime::now_utc())
+    let pruned = retention::prune(&db, &blobs, week, time::OffsetDateTime::now_utc())
         .await
         .unwrap();
     assert_eq!(pruned.jobs, std::slice::from_ref(&old));

@@ -8,7 +8,7 @@ use common::*;
 use reqwest::{header, StatusCode};
 use serde_json::{json, Value};
 
-on_both_backends!(the_whole_flow_on_igea_upload_job_events_download);
+on_all_backends!(the_whole_flow_on_igea_upload_job_events_download);
 async fn the_whole_flow_on_igea_upload_job_events_download() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
@@ -162,6 +162,29 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
     );
     assert!(metrics.contains("cssm_queue_depth 0"));
 
+    // Where the blobs are: in the data folder, or (cluster mode) all in S3 and none here.
+    let sha = cloud["sha256"].as_str().unwrap();
+    let stored = |key: &str| match backend::blob_store(dir.path()) {
+        Some((url, _)) => common::s3::shared().keys(&url).contains(&key.to_string()),
+        None => dir.path().join(key).is_file(),
+    };
+    for key in [
+        format!("clouds/{sha}"),
+        format!("jobs/{id}/mesh.glb"),
+        format!("jobs/{id}/snapshots/2.glb"),
+        format!("jobs/{id}/weights.bin"),
+    ] {
+        assert!(stored(&key), "{key} is stored");
+    }
+    assert!(
+        !stored(&format!("jobs/{id}/checkpoint.bin")),
+        "a finished job's checkpoint is gone"
+    );
+    if backend::blobs_remote(dir.path()) {
+        assert!(files_under(&dir.path().join("clouds")).is_empty());
+        assert!(files_under(&dir.path().join("jobs")).is_empty());
+    }
+
     // The cloud cannot go while... it is free now: delete it, then the job.
     let r = c
         .delete(s.url(&format!("/v1/jobs/{id}")))
@@ -179,6 +202,11 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
+    assert!(!stored(&format!("clouds/{sha}")), "the cloud's blob is gone");
+    assert!(
+        !stored(&format!("jobs/{id}/mesh.glb")),
+        "the job's blobs are gone"
+    );
 }
 
 on_both_backends!(one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id);
@@ -483,7 +511,7 @@ async fn bad_requests_get_a_4xx_problem_naming_what_is_wrong() {
     );
 }
 
-on_both_backends!(a_job_survives_kill_9_and_resumes_from_its_checkpoint);
+on_all_backends!(a_job_survives_kill_9_and_resumes_from_its_checkpoint);
 async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &[]);

@@ -3,16 +3,14 @@
 use std::convert::Infallible;
 use std::time::Duration;
 
-use axum::body::{Body, Bytes};
+use axum::body::Body;
 use axum::extract::{Multipart, Path, Query, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use futures_util::StreamExt;
 use serde::Deserialize;
 use serde_json::{json, Value};
-use tokio::io::{AsyncReadExt, AsyncSeekExt};
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::auth::Owner;
@@ -881,7 +879,8 @@ pub async fn delete_job(
         ));
     }
     if state.jobs.db.delete_job(&id).await? {
-        let _ = tokio::fs::remove_dir_all(state.jobs.store.job_dir(&id)).await;
+        // A failure leaves blobs without rows, which retention's and start-up's sweeps remove.
+        let _ = state.jobs.blobs.delete_job(&id).await;
     }
     Ok(StatusCode::NO_CONTENT)
 }
@@ -1117,7 +1116,7 @@ async fn serve_artifact(
         .get(header::RANGE)
         .and_then(|v| v.to_str().ok())
         .and_then(|h| parse_range(h, len));
-    let mut file = tokio::fs::File::open(&a.path).await?;
+    let key = super::blobs::job_key(id, &a.name);
     match range {
         Some(Err(())) => {
             let mut resp = Problem::new(
@@ -1133,40 +1132,22 @@ async fn serve_artifact(
             Ok(resp)
         }
         Some(Ok((s, e))) => {
-            file.seek(std::io::SeekFrom::Start(s)).await?;
-            let mut buf = vec![0u8; (e - s + 1) as usize];
-            file.read_exact(&mut buf).await?;
+            // Only the range is read (a ranged GET on S3).
+            let buf = state.jobs.blobs.get_range(&key, s, e).await?;
             base.insert(
                 header::CONTENT_RANGE,
                 HeaderValue::from_str(&format!("bytes {s}-{e}/{len}"))
                     .map_err(Problem::internal)?,
             );
-            Ok((StatusCode::PARTIAL_CONTENT, base, Bytes::from(buf)).into_response())
+            Ok((StatusCode::PARTIAL_CONTENT, base, buf).into_response())
         }
         None => {
+            let stream = state.jobs.blobs.get_stream(&key).await?;
             base.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
-            let body = Body::from_stream(tokio_util_stream(file));
+            let body = Body::from_stream(stream);
             Ok((StatusCode::OK, base, body).into_response())
         }
     }
-}
-
-/// A file as a stream of chunks.
-fn tokio_util_stream(
-    file: tokio::fs::File,
-) -> impl futures_util::Stream<Item = std::io::Result<Bytes>> {
-    futures_util::stream::unfold(file, |mut f| async move {
-        let mut buf = vec![0u8; 64 * 1024];
-        match f.read(&mut buf).await {
-            Ok(0) => None,
-            Ok(n) => {
-                buf.truncate(n);
-                Some((Ok(Bytes::from(buf)), f))
-            }
-            Err(e) => Some((Err(e), f)),
-        }
-    })
-    .boxed()
 }
 
 // ---------------------------------------------------------------- health and metrics

@@ -20,6 +20,11 @@ pub struct ServeArgs {
     /// logs (a URL may carry a password).
     #[arg(long, env = "CSSM_DATABASE_URL", hide_env_values = true)]
     pub database_url: Option<super::db::DatabaseUrl>,
+    /// Where blobs live (clouds, artifacts, snapshots, checkpoints): a folder, or
+    /// `s3://BUCKET/PREFIX` with the usual `AWS_*` variables (`AWS_ENDPOINT_URL` for an
+    /// S3-compatible store). Unset: the data folder, as always.
+    #[arg(long, env = "CSSM_BLOB_STORE")]
+    pub blob_store: Option<super::blobs::BlobStore>,
     /// Jobs that run at the same time (each on one rayon worker thread).
     #[arg(long, env = "CSSM_WORKERS", default_value_t = default_workers())]
     pub workers: usize,
@@ -151,6 +156,7 @@ impl Default for ServeArgs {
             addr: "127.0.0.1:8080".parse().expect("valid address"),
             data_dir: PathBuf::from("./data"),
             database_url: None,
+            blob_store: None,
             workers: default_workers(),
             queue_capacity: 64,
             max_queued_per_owner: 16,

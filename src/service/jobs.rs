@@ -13,7 +13,8 @@
 //! last claim is oldest, then its oldest queued job), from the database's `owner_turns`, so
 //! one owner's burst of jobs does not starve the others and a restart keeps the rotation.
 //!
-//! Durability: every epoch the worker writes `checkpoint.bin` atomically. A job found
+//! Durability: every epoch the worker writes `checkpoint.bin` whole into the blob store
+//! ([`Blobs`]: the data folder, or S3, where a worker on another machine reads it back). A job found
 //! `running` at start-up (a crash) or interrupted by a shutdown goes back to `queued` and
 //! resumes from its checkpoint, which the training makes bit-identical to an uninterrupted run.
 //! A job ends in one transaction (its artifact rows, its state, its terminal event), after
@@ -28,7 +29,6 @@
 //! every few seconds, so it reaches its terminal state when space returns.
 
 use std::collections::{HashMap, HashSet};
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -40,7 +40,7 @@ use tokio::sync::{mpsc, Notify};
 use super::db::{ArtifactRow, CloudRow, Db, JobRow};
 use super::hub::{Hub, JobEvent};
 use super::problem::StorageFault;
-use super::store::Store;
+use super::blobs::{cloud_key, job_key, Blobs};
 use crate::engine::reconstruct::{Event, Params, ReconstructError, Start};
 use crate::engine::train::{Checkpoint, TrainError};
 use crate::io::{read, write};
@@ -90,7 +90,7 @@ pub const DURATION_BUCKETS: [f64; 8] = [1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 900.0
 
 pub struct Jobs {
     pub db: Db,
-    pub store: Store,
+    pub blobs: Blobs,
     pub hub: Arc<Hub>,
     pub counters: Counters,
     pool: rayon::ThreadPool,
@@ -109,7 +109,7 @@ impl Jobs {
     /// Starts the dispatcher and the sink; re-queues jobs a crash left running.
     pub async fn start(
         db: Db,
-        store: Store,
+        blobs: Blobs,
         workers: usize,
         progress_interval: Duration,
     ) -> anyhow::Result<Arc<Jobs>> {
@@ -122,7 +122,7 @@ impl Jobs {
             .thread_name(|i| format!("cssm-worker-{i}"))
             .build()?;
         let (shas, files) = db.files_in_use().await?;
-        let swept = store.sweep(&shas, &files)?;
+        let swept = blobs.sweep(&shas, &files).await?;
         if swept != Default::default() {
             tracing::warn!(
                 ?swept,
@@ -132,7 +132,7 @@ impl Jobs {
         let (tx, rx) = mpsc::unbounded_channel();
         let jobs = Arc::new(Jobs {
             db,
-            store,
+            blobs,
             hub: Arc::new(Hub::default()),
             counters: Counters::default(),
             pool,
@@ -154,16 +154,14 @@ impl Jobs {
         Ok(jobs)
     }
 
-    /// Whether the data folder takes a small durable write now (for `/readyz`).
+    /// Whether the data folder and the blob store take a small write now (for `/readyz`).
     pub async fn storage_writable(&self) -> bool {
-        let store = self.store.clone();
-        match tokio::task::spawn_blocking(move || store.probe_writable()).await {
-            Ok(Ok(())) => true,
-            Ok(Err(e)) => {
-                tracing::warn!(error = %e, "the data folder cannot be written");
+        match self.blobs.probe().await {
+            Ok(()) => true,
+            Err(e) => {
+                tracing::warn!(error = %e, blob_store = self.blobs.kind(), "the data folder or the blob store cannot be written");
                 false
             }
-            Err(_) => false,
         }
     }
 
@@ -344,8 +342,7 @@ impl Jobs {
             Some(f) => f.kind_and_status().0,
             None => "storage",
         };
-        let dir = self.store.job_dir(&job.id);
-        if let Err(e) = std::fs::create_dir_all(&dir) {
+        if let Err(e) = self.blobs.prepare_job_blocking(&job.id) {
             return fail(
                 storage_kind(&e),
                 format!("cannot create the job folder: {e}"),
@@ -360,30 +357,32 @@ impl Jobs {
                 )
             }
         };
-        let cloud_path = self.store.cloud_path(&cloud.sha256);
-        let (points, surface) = match std::fs::read(&cloud_path)
+        let (points, surface) = match self
+            .blobs
+            .read_blocking(&cloud_key(&cloud.sha256))
             .map_err(|e| e.to_string())
             .and_then(|b| cloud_points(&b, &cloud))
         {
             Ok(p) => p,
             Err(e) => return fail("unreadable-cloud", e),
         };
-        let checkpoint_path = dir.join("checkpoint.bin");
-        let start = match read_checkpoint(&checkpoint_path, params.frequency) {
+        let checkpoint_key = job_key(&job.id, "checkpoint.bin");
+        let start = match read_checkpoint(&self.blobs, &checkpoint_key, params.frequency) {
             Some(ck) => {
                 send(Msg::Resumed(ck.epoch));
                 // Snapshots up to the checkpoint are not made again: list those a crash
-                // left on disk (whole: they were renamed into place) without their rows.
+                // left in the blob store (each written whole) without their rows.
                 for epoch in 1..=ck.epoch {
                     let name = format!("snapshots/{epoch}.glb");
                     if listed.contains(&name) {
                         continue;
                     }
-                    if let Ok(bytes) = std::fs::read(dir.join(&name)) {
+                    let key = job_key(&job.id, &name);
+                    if let Ok(bytes) = self.blobs.read_blocking(&key) {
                         send(Msg::Snapshot {
                             epoch,
                             artifact: ArtifactRow {
-                                path: dir.join(&name).display().to_string(),
+                                path: self.blobs.location(&key),
                                 name,
                                 sha256: super::store::sha256_hex(&bytes),
                                 bytes: bytes.len() as i64,
@@ -395,7 +394,7 @@ impl Jobs {
                 Start::Resume(ck)
             }
             None => match &job.init_job_id {
-                Some(init) => match read_weights(&self.store.job_dir(init).join("weights.bin")) {
+                Some(init) => match read_weights(&self.blobs, &job_key(init, "weights.bin")) {
                     Some(w) => Start::Weights(w),
                     None => {
                         return fail(
@@ -461,7 +460,7 @@ impl Jobs {
                     match write::glb_bytes(&mesh) {
                         Err(e) => snapshot_err = Some(e.to_string()),
                         Ok(b) => match self.put(
-                            &dir,
+                            &job.id,
                             &format!("snapshots/{epoch}.glb"),
                             "model/gltf-binary",
                             &b,
@@ -477,8 +476,8 @@ impl Jobs {
                 }
                 Event::Checkpoint(ck) => {
                     if let Err(e) = self
-                        .store
-                        .write_atomic(&checkpoint_path, &encode_checkpoint(ck))
+                        .blobs
+                        .write_blocking(&checkpoint_key, &encode_checkpoint(ck))
                     {
                         tracing::warn!(job = %job.id, error = %e, "cannot write checkpoint");
                     }
@@ -502,7 +501,7 @@ impl Jobs {
                         &points,
                     )
                 });
-                match self.write_artifacts(&dir, &params, job, &cloud, &rec, surface_fit) {
+                match self.write_artifacts(&params, job, &cloud, &rec, surface_fit) {
                     Ok(artifacts) => {
                         let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
                         summary["timing"] = json!(rec.timing);
@@ -517,7 +516,7 @@ impl Jobs {
                     Err(e) => {
                         // Nothing of a failed job's results stays (none of them has a row).
                         for name in ARTIFACT_FILES.iter().chain(["weights.bin"].iter()) {
-                            let _ = std::fs::remove_file(dir.join(name));
+                            self.blobs.remove_blocking(&job_key(&job.id, name));
                         }
                         let kind = match e.downcast_ref::<std::io::Error>() {
                             Some(io) => storage_kind(io),
@@ -539,27 +538,26 @@ impl Jobs {
 
     fn put(
         &self,
-        dir: &Path,
+        job_id: &str,
         name: &str,
         content_type: &str,
         bytes: &[u8],
     ) -> std::io::Result<ArtifactRow> {
-        let path = dir.join(name);
-        let sha256 = self.store.write_atomic(&path, bytes)?;
+        let key = job_key(job_id, name);
+        let sha256 = self.blobs.write_blocking(&key, bytes)?;
         Ok(ArtifactRow {
             name: name.to_string(),
-            path: path.display().to_string(),
+            path: self.blobs.location(&key),
             sha256,
             bytes: bytes.len() as i64,
             content_type: content_type.to_string(),
         })
     }
 
-    /// Writes the final artifacts (each atomically, see [`Store::persist`]) and returns
-    /// their rows, in [`ARTIFACT_FILES`] order.
+    /// Writes the final artifacts (each whole or not at all, see [`Blobs::write_blocking`])
+    /// and returns their rows, in [`ARTIFACT_FILES`] order.
     fn write_artifacts(
         &self,
-        dir: &Path,
         params: &Params,
         job: &JobRow,
         cloud: &CloudRow,
@@ -597,14 +595,15 @@ impl Jobs {
             ),
             rec,
         );
-        self.store
-            .write_atomic(&dir.join("weights.bin"), &encode_points(&rec.vertices))?;
+        let id = job.id.as_str();
+        self.blobs
+            .write_blocking(&job_key(id, "weights.bin"), &encode_points(&rec.vertices))?;
         Ok(vec![
-            self.put(dir, "mesh.glb", "model/gltf-binary", &glb)?,
-            self.put(dir, "mesh.ply", "application/x-ply", &ply)?,
-            self.put(dir, "mesh.obj", "model/obj", &obj)?,
-            self.put(dir, "report.json", "application/json", &report_json)?,
-            self.put(dir, "report.svg", "image/svg+xml", svg.as_bytes())?,
+            self.put(id, "mesh.glb", "model/gltf-binary", &glb)?,
+            self.put(id, "mesh.ply", "application/x-ply", &ply)?,
+            self.put(id, "mesh.obj", "model/obj", &obj)?,
+            self.put(id, "report.json", "application/json", &report_json)?,
+            self.put(id, "report.svg", "image/svg+xml", svg.as_bytes())?,
         ])
     }
 
@@ -729,7 +728,7 @@ impl Jobs {
                         },
                     );
                     // The checkpoint has served its purpose once the end is recorded.
-                    let _ = std::fs::remove_file(self.store.job_dir(id).join("checkpoint.bin"));
+                    let _ = self.blobs.delete(&job_key(id, "checkpoint.bin")).await;
                     if let Ok(Some(job)) = self.db.job(id).await {
                         self.record_duration(&job);
                     }
@@ -813,8 +812,8 @@ pub fn decode_points(bytes: &[u8]) -> Option<(Vec<DVec3>, &[u8])> {
     Some((pts, &bytes[8 + n * 24..]))
 }
 
-fn read_weights(path: &Path) -> Option<Vec<DVec3>> {
-    decode_points(&std::fs::read(path).ok()?).map(|(p, _)| p)
+fn read_weights(blobs: &Blobs, key: &str) -> Option<Vec<DVec3>> {
+    decode_points(&blobs.read_blocking(key).ok()?).map(|(p, _)| p)
 }
 
 pub fn encode_checkpoint(ck: &Checkpoint) -> Vec<u8> {
@@ -845,8 +844,10 @@ pub fn decode_checkpoint(bytes: &[u8]) -> Option<Checkpoint> {
     })
 }
 
-fn read_checkpoint(path: &Path, frequency: u32) -> Option<Checkpoint> {
-    let ck = decode_checkpoint(&std::fs::read(path).ok()?)?;
+/// The job's checkpoint from the blob store (so any worker resumes any job), if it has one
+/// of its dome's size.
+fn read_checkpoint(blobs: &Blobs, key: &str, frequency: u32) -> Option<Checkpoint> {
+    let ck = decode_checkpoint(&blobs.read_blocking(key).ok()?)?;
     (ck.weights.len() == crate::engine::dome::vertex_count(frequency)).then_some(ck)
 }
 

@@ -21,6 +21,7 @@
 
 pub mod api;
 pub mod auth;
+pub mod blobs;
 pub mod config;
 pub mod db;
 pub mod http;
@@ -279,10 +280,10 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         "limits per owner (0: none)"
     );
     store::ignore_file_size_signal();
-    let store = store::Store::open(&args.data_dir)
-        .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", args.data_dir.display()))?;
+    let blobs = blobs::Blobs::open(&args.data_dir, args.blob_store.as_ref()).await?;
+    tracing::info!(blob_store = blobs.kind(), "blob store open");
     let db = match &args.database_url {
-        None => db::Db::open(&store.database_path()).await,
+        None => db::Db::open(&blobs.database_path()).await,
         Some(url) => db::Db::connect(url).await,
     }
     .map_err(|e| anyhow::anyhow!("cannot open the database: {e}"))?;
@@ -291,7 +292,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     // A request holds its key at most for its body's time-out and its processing after.
     let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);
     let idempotency = Arc::new(idempotency::Keys::new(db.clone(), stale));
-    let jobs = jobs::Jobs::start(db.clone(), store, args.workers, interval).await?;
+    let jobs = jobs::Jobs::start(db.clone(), blobs, args.workers, interval).await?;
     idempotency.clone().spawn_pruner();
     if args.allow_private_callbacks {
         tracing::warn!("--allow-private-callbacks: webhooks may call loopback, private and link-local addresses");

@@ -205,7 +205,10 @@ impl StorageFault {
         use std::io::ErrorKind::*;
         match e.kind() {
             StorageFull | QuotaExceeded | FileTooLarge => Some(StorageFault::Full),
-            ReadOnlyFilesystem | PermissionDenied | NotFound => Some(StorageFault::Unavailable),
+            // NotConnected: a remote blob store that cannot be reached (super::blobs::s3).
+            ReadOnlyFilesystem | PermissionDenied | NotFound | NotConnected => {
+                Some(StorageFault::Unavailable)
+            }
             _ => None,
         }
     }

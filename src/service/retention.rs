@@ -7,7 +7,7 @@
 //! - A pruned job is gone as a deleted one is: its id answers `404` and no listing shows it.
 //! - Rows go first, [`BATCH`] jobs per transaction (one `DELETE … RETURNING`, events and
 //!   artifacts by cascade), then the folders of those jobs; a crash between the two leaves
-//!   folders without rows, which the start-up sweep removes ([`super::store::Store::sweep`]).
+//!   blobs without rows, which the start-up sweep removes ([`super::blobs::Blobs::sweep`]).
 //! - Queued and running jobs are never pruned, and neither is a succeeded job whose weights a
 //!   queued or running job starts from (`init_job_id`) until that job has finished.
 //! - Clouds are not pruned: they are the client's uploads, kept until `DELETE
@@ -20,7 +20,7 @@ use time::OffsetDateTime;
 
 use super::db::Db;
 use super::jobs::Jobs;
-use super::store::Store;
+use super::blobs::Blobs;
 
 /// Jobs deleted per transaction.
 pub const BATCH: i64 = 100;
@@ -86,7 +86,7 @@ pub struct Pruned {
 /// operators' tools) can ask what a later run would remove.
 pub async fn prune(
     db: &Db,
-    store: &Store,
+    blobs: &Blobs,
     retention: Duration,
     now: OffsetDateTime,
 ) -> Result<Pruned, sqlx::Error> {
@@ -107,9 +107,8 @@ pub async fn prune(
         }
         out.batches += 1;
         for id in &ids {
-            match tokio::fs::remove_dir_all(store.job_dir(id)).await {
+            match blobs.delete_job(id).await {
                 Ok(()) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
                 // The start-up sweep removes a folder without a row.
                 Err(e) => {
                     tracing::warn!(job = %id, error = %e, "cannot remove a pruned job's folder")
@@ -129,7 +128,7 @@ pub async fn prune(
 pub fn spawn(jobs: Arc<Jobs>, retention: Duration) {
     tokio::spawn(async move {
         loop {
-            match prune(&jobs.db, &jobs.store, retention, OffsetDateTime::now_utc()).await {
+            match prune(&jobs.db, &jobs.blobs, retention, OffsetDateTime::now_utc()).await {
                 Ok(p) if p.jobs.is_empty() => {}
                 Ok(p) => tracing::info!(
                     jobs = p.jobs.len(),
@@ -150,6 +149,7 @@ pub fn spawn(jobs: Arc<Jobs>, retention: Duration) {
 mod tests {
     use super::*;
     use crate::service::db::{JobInsert, JobRow};
+    use crate::service::store::Store;
 
     #[test]
     fn durations_take_a_unit_and_add_up() {
@@ -208,6 +208,9 @@ mod tests {
     #[tokio::test]
     async fn prunes_in_batches_and_keeps_what_is_still_needed() {
         let dir = tempfile::tempdir().unwrap();
+        let blobs = crate::service::blobs::Blobs::open(dir.path(), None)
+            .await
+            .unwrap();
         let store = Store::open(dir.path()).unwrap();
         let db = Db::open(&store.database_path()).await.unwrap();
         let insert = |row: JobRow| {
@@ -249,7 +252,7 @@ mod tests {
             .unwrap();
         sqlx_set_finished(&store, "recent", &recent_end).await;
 
-        let p = prune(&db, &store, Duration::from_secs(3600), later)
+        let p = prune(&db, &blobs, Duration::from_secs(3600), later)
             .await
             .unwrap();
         assert_eq!(p.jobs.len(), 250);
@@ -268,14 +271,14 @@ mod tests {
             .await
             .unwrap()
             .unwrap();
-        let p = prune(&db, &store, Duration::from_secs(3600), later)
+        let p = prune(&db, &blobs, Duration::from_secs(3600), later)
             .await
             .unwrap();
         let mut ids = p.jobs.clone();
         ids.sort();
         assert_eq!(ids, ["base", "morph"]);
         assert_eq!(
-            prune(&db, &store, Duration::from_secs(3600), later)
+            prune(&db, &blobs, Duration::from_secs(3600), later)
                 .await
                 .unwrap(),
             Pruned::default()

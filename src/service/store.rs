@@ -93,12 +93,7 @@ impl Store {
                 swept.job_dirs += 1;
                 continue;
             };
-            let unfinished = matches!(job.state.as_str(), "queued" | "running");
-            let keep = |rel: &str| {
-                job.artifacts.contains(rel)
-                    || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
-                    || (rel == "weights.bin" && job.state == "succeeded")
-            };
+            let keep = |rel: &str| job_keeps(job, rel);
             swept.job_files += sweep_dir(&entry.path(), "", &keep)?;
         }
         Ok(swept)
@@ -153,6 +148,16 @@ impl Store {
         self.persist(tmp, dest)?;
         Ok(sha256_hex(bytes))
     }
+}
+
+/// Whether the sweep keeps the file `rel` (relative to the job's folder) of `job`: one of its
+/// artifacts, the checkpoint and snapshots of a job that will run again, the weights of a
+/// succeeded one (the rules of [`Store::sweep`], shared with the S3 store's).
+pub fn job_keeps(job: &JobFiles, rel: &str) -> bool {
+    let unfinished = matches!(job.state.as_str(), "queued" | "running");
+    job.artifacts.contains(rel)
+        || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
+        || (rel == "weights.bin" && job.state == "succeeded")
 }
 
 /// Removes every file under `dir` whose path relative to the job folder `keep` rejects;

@@ -1,6 +1,7 @@
 //! Cloud uploads: the body streams to a temporary file while its SHA-256 is computed and its
 //! size is held to the limit; then it is parsed and validated off the async runtime, and only
-//! a valid cloud is renamed into its content-addressed place and recorded.
+//! a valid cloud goes into its content-addressed place in the blob store (renamed into the
+//! folder, or sent to S3) and is recorded.
 
 use bytes::Bytes;
 use futures_util::{Stream, StreamExt};
@@ -134,7 +135,7 @@ where
     E: std::fmt::Display,
 {
     let limit = state.config.max_upload_bytes;
-    let store = state.jobs.store.clone();
+    let store = state.jobs.blobs.clone();
     // A write that fails (full disk, unwritable folder) does not end the request at once:
     // the rest of the body is read and dropped (still held to the limit) so that the client
     // gets its 507 / 503 instead of a connection reset mid-send.
@@ -244,12 +245,11 @@ where
     }
     // Only new bytes count against the owner's storage limit (a repeat upload is free).
     super::tenancy::check_upload(state, owner, size).await?;
-    let tmp = parsed.tmp;
-    let dest = store.cloud_path(&sha);
-    let persisting = store.clone();
-    tokio::task::spawn_blocking(move || persisting.persist(tmp, &dest))
-        .await
-        .map_err(Problem::internal)??;
+    // Into the blob store whole (a rename in the folder; a put, or a multipart upload for a
+    // large file, on S3) before the row names it.
+    store
+        .put_file(&super::blobs::cloud_key(&sha), parsed.tmp)
+        .await?;
     let row = CloudRow {
         id: uuid::Uuid::now_v7().to_string(),
         owner: owner.0.clone(),
@@ -286,12 +286,12 @@ struct Parsed {
 /// (under the clouds lock, see [`store_cloud`]): `Ok(None)` when unknown, `Ok(Some(false))`
 /// when a queued or running job uses it.
 pub async fn delete_cloud(state: &AppState, row: &CloudRow) -> ApiResult<Option<bool>> {
-    let store = &state.jobs.store;
+    let store = &state.jobs.blobs;
     let _clouds = store.lock_clouds().await;
     let outcome = state.jobs.db.delete_cloud(&row.id).await?;
     if outcome == Some(true) && !state.jobs.db.blob_in_use(&row.sha256).await? {
-        // A failure here leaves a file without a row, which the next start-up removes.
-        let _ = std::fs::remove_file(store.cloud_path(&row.sha256));
+        // A failure here leaves a blob without a row, which a later start-up removes.
+        let _ = store.delete(&super::blobs::cloud_key(&row.sha256)).await;
     }
     Ok(outcome)
 }

@@ -7,6 +7,7 @@
 
 pub mod backend;
 pub mod postgres;
+pub mod s3;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -45,6 +46,9 @@ impl Server {
             .arg(data);
         if let Some(url) = backend::database_url(data) {
             cmd.args(["--database-url", &url]);
+        }
+        if let Some((url, vars)) = backend::blob_store(data) {
+            cmd.args(["--blob-store", &url]).envs(vars);
         }
         let mut child = cmd
             .args(extra)

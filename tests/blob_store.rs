@@ -1,0 +1,248 @@
+//! `--blob-store` on the real server with a real S3-compatible store (moto in server mode,
+//! `tools/s3/`) and PostgreSQL: a job resumes on another machine (a fresh data folder) from
+//! the checkpoint it left in S3, a large cloud goes up in parts and a job reads it back,
+//! `/readyz` checks the store and its outage answers `503`s, the start-up sweep leaves young
+//! objects alone, a local blob folder apart from the data folder, and refused settings. The
+//! service suite's flows on S3 are in `tests/service.rs` (`on_all_backends!`).
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::backend::{self, Backend};
+use common::*;
+use reqwest::{header, StatusCode};
+use serde_json::{json, Value};
+
+/// The blob store URL of a data folder on the S3 backend.
+fn store_of(data: &std::path::Path) -> String {
+    backend::blob_store(data).expect("an S3 blob store").0
+}
+
+/// kill -9 the server running a job, then a server on another data folder (another machine:
+/// the same PostgreSQL and S3, nothing local in common) finishes the job from the checkpoint
+/// the first one wrote to S3.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_job_resumes_on_another_machine_from_its_checkpoint_in_s3() {
+    backend::run(Backend::PostgresS3, async {
+        let a = tempfile::tempdir().unwrap();
+        let mut s = Server::start(a.path(), &[]);
+        let c = client();
+        let (st, cloud) = upload(&c, &s, IGEA).await;
+        assert_eq!(st, StatusCode::CREATED, "{cloud}");
+        let r = create_job(
+            &c,
+            &s,
+            json!({"cloud_id": cloud["id"], "frequency": 24, "epochs": 80, "refine_iterations": 2}),
+        )
+        .await;
+        let id = r.json::<Value>().await.unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        // The coarse stage runs the first 60 epochs and writes no checkpoint; from 61 on.
+        wait_job(&c, &s, &id, |j| {
+            j["progress"]["epoch"].as_u64().unwrap_or(0) >= 62
+        })
+        .await;
+        s.kill9();
+        let store = store_of(a.path());
+        let keys = common::s3::shared().keys(&store);
+        assert!(
+            keys.contains(&format!("jobs/{id}/checkpoint.bin")),
+            "the checkpoint is in S3: {keys:?}"
+        );
+        assert!(
+            files_under(&a.path().join("jobs")).is_empty(),
+            "and nothing of the job on the first machine"
+        );
+
+        let b = tempfile::tempdir().unwrap();
+        backend::share(a.path(), b.path());
+        let s = Server::start(b.path(), &[]);
+        let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+        assert_eq!(j["state"], "succeeded", "{j}");
+        assert!(j["resumed_from_epoch"].as_u64().unwrap() >= 61, "{j}");
+        assert_eq!(j["attempts"], 2);
+        assert_valid_glb(&c, &s, &id, b.path(), "resumed-elsewhere.glb").await;
+        assert!(files_under(&b.path().join("jobs")).is_empty());
+        assert!(files_under(&b.path().join("clouds")).is_empty());
+        assert!(!common::s3::shared()
+            .keys(&store)
+            .contains(&format!("jobs/{id}/checkpoint.bin")));
+    })
+    .await
+}
+
+/// A cloud of about 13 MB goes to S3 as a multipart upload (its ETag says how many parts), a
+/// job reads it back and its artifacts are served whole and by range.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_large_cloud_goes_to_s3_in_parts_and_a_job_reads_it_back() {
+    backend::run(Backend::PostgresS3, async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Server::start(dir.path(), &[]);
+        let c = client();
+        let bytes = cloud_xyz(500_000, 7);
+        assert!(bytes.len() > 8 * 1024 * 1024 + 1, "{} bytes", bytes.len());
+        let sha = sha_hex(&bytes);
+        let (st, _, cloud) = upload_bytes(&c, &s, bytes.clone()).await;
+        assert_eq!(st, StatusCode::CREATED, "{cloud}");
+        assert_eq!(cloud["sha256"], sha);
+        let etag = common::s3::shared()
+            .etag(&store_of(dir.path()), &format!("clouds/{sha}"))
+            .expect("the cloud is in S3");
+        let parts: usize = etag
+            .rsplit_once('-')
+            .and_then(|(_, n)| n.parse().ok())
+            .unwrap_or_else(|| panic!("not a multipart ETag: {etag}"));
+        assert_eq!(parts, bytes.len().div_ceil(8 * 1024 * 1024), "{etag}");
+
+        let id = queue_job(
+            &c,
+            &s,
+            json!({"cloud_id": cloud["id"], "frequency": 4, "epochs": 2, "refine_iterations": 1}),
+        )
+        .await;
+        let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+        assert_eq!(j["state"], "succeeded", "{j}");
+        assert_valid_glb(&c, &s, &id, dir.path(), "large.glb").await;
+        let ply = get_bytes(&c, &s, &format!("/v1/jobs/{id}/mesh.ply")).await;
+        let part = c
+            .get(s.url(&format!("/v1/jobs/{id}/mesh.ply")))
+            .header(header::RANGE, "bytes=100-")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(part.status(), StatusCode::PARTIAL_CONTENT);
+        assert_eq!(
+            part.headers()[header::CONTENT_RANGE],
+            format!("bytes 100-{}/{}", ply.len() - 1, ply.len())
+        );
+        assert_eq!(&part.bytes().await.unwrap()[..], &ply[100..]);
+        assert!(files_under(&dir.path().join("tmp")).is_empty());
+    })
+    .await
+}
+
+async fn ready(c: &reqwest::Client, s: &Server) -> (StatusCode, Value) {
+    let (st, _, body) = send_json(c.get(s.url("/readyz"))).await;
+    (st, body)
+}
+
+/// `/readyz` checks the blob store: while it is down readiness says so and an upload answers
+/// a `503` problem (never a `500`); once it is back the same process serves again.
+#[tokio::test(flavor = "multi_thread")]
+async fn while_the_blob_store_is_down_readyz_and_uploads_answer_503() {
+    let port = common::postgres::free_port();
+    let s3 = common::s3::OwnS3::start(port);
+    let dir = tempfile::tempdir().unwrap();
+    let store = s3.server.fresh_store();
+    let env = s3.server.env();
+    let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    let s = Server::start_env(dir.path(), &["--blob-store", &store], &env);
+    let c = client();
+    let (st, body) = ready(&c, &s).await;
+    assert_eq!(st, StatusCode::OK, "{body}");
+    assert_eq!(body["storage"], true, "{body}");
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 1)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+
+    drop(s3);
+    let (st, body) = ready(&c, &s).await;
+    assert_eq!(st, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert_eq!(body["storage"], false, "{body}");
+    assert_eq!(body["database"], true, "{body}");
+    let (st, h, body) = upload_bytes(&c, &s, cloud_xyz(500, 2)).await;
+    assert_problem(st, &h, &body, StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(body["type"], "/problems/storage-unavailable", "{body}");
+    let r = c
+        .get(s.url(&format!("/v1/clouds/{}", cloud["id"].as_str().unwrap())))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK, "rows are still served");
+
+    // Back (moto keeps nothing across a restart: the bucket is made again).
+    let _s3 = common::s3::OwnS3::start(port);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (st, body) = ready(&c, &s).await;
+        if st == StatusCode::OK {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never ready again: {body}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let (st, _, again) = upload_bytes(&c, &s, cloud_xyz(500, 2)).await;
+    assert_eq!(st, StatusCode::CREATED, "{again}");
+}
+
+/// The start-up sweep on S3 removes only objects older than an hour that no row names: an
+/// object another node may be writing now (here: one without a row, just made) stays.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_start_up_sweep_on_s3_leaves_young_objects_alone() {
+    backend::run(Backend::PostgresS3, async {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Server::start(dir.path(), &[]);
+        let store = store_of(dir.path());
+        let s3 = common::s3::shared();
+        let prefix = store.strip_prefix("s3://").unwrap();
+        for key in ["clouds/0000", "jobs/no-such-job/mesh.glb"] {
+            let out = std::process::Command::new("curl")
+                .args(["-sS", "-f", "-X", "PUT", "--data-binary", "x"])
+                .arg(format!("{}/{prefix}/{key}", s3.endpoint()))
+                .output()
+                .unwrap();
+            assert!(out.status.success());
+        }
+        s.terminate();
+        let s = Server::start(dir.path(), &[]);
+        let (st, body) = ready(&client(), &s).await;
+        assert_eq!(st, StatusCode::OK, "{body}");
+        assert_eq!(
+            s3.keys(&store),
+            ["clouds/0000", "jobs/no-such-job/mesh.glb"]
+        );
+    })
+    .await
+}
+
+/// `--blob-store FOLDER`: blobs in that folder with the data folder's layout, the database
+/// and temporary files in the data folder.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_blob_folder_apart_from_the_data_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, blobs) = (dir.path().join("data"), dir.path().join("blobs"));
+    let folder = blobs.to_str().unwrap();
+    let s = Server::start(&data, &["--blob-store", folder]);
+    let c = client();
+    let bytes = cloud_xyz(2000, 3);
+    let (st, _, cloud) = upload_bytes(&c, &s, bytes.clone()).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    let id = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 4, "epochs": 2}),
+    )
+    .await;
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert_eq!(
+        std::fs::read(blobs.join("clouds").join(sha_hex(&bytes))).unwrap(),
+        bytes
+    );
+    assert!(blobs.join("jobs").join(&id).join("mesh.glb").is_file());
+    assert!(data.join("cssm.sqlite").is_file());
+    assert!(files_under(&data.join("clouds")).is_empty());
+    assert!(files_under(&data.join("jobs")).is_empty());
+    assert_valid_glb(&c, &s, &id, dir.path(), "apart.glb").await;
+}
+
+/// Blob stores of other kinds and malformed S3 URLs stop the server at start-up.
+#[test]
+fn other_blob_stores_stop_the_server_at_start_up() {
+    for url in ["gs://bucket/x", "s3://", "s3://Bad_Bucket/x", "s3://b/../x", ""] {
+        let e = refused(&["--blob-store", url]);
+        assert!(e.contains("--blob-store"), "{url}: {e}");
+    }
+}
