@@ -241,7 +241,13 @@ async fn a_blob_folder_apart_from_the_data_folder() {
 /// Blob stores of other kinds and malformed S3 URLs stop the server at start-up.
 #[test]
 fn other_blob_stores_stop_the_server_at_start_up() {
-    for url in ["gs://bucket/x", "s3://", "s3://Bad_Bucket/x", "s3://b/../x", ""] {
+    for url in [
+        "gs://bucket/x",
+        "s3://",
+        "s3://Bad_Bucket/x",
+        "s3://b/../x",
+        "",
+    ] {
         let e = refused(&["--blob-store", url]);
         assert!(e.contains("--blob-store"), "{url}: {e}");
     }

@@ -202,14 +202,17 @@ async fn the_whole_flow_on_igea_upload_job_events_download() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
-    assert!(!stored(&format!("clouds/{sha}")), "the cloud's blob is gone");
+    assert!(
+        !stored(&format!("clouds/{sha}")),
+        "the cloud's blob is gone"
+    );
     assert!(
         !stored(&format!("jobs/{id}/mesh.glb")),
         "the job's blobs are gone"
     );
 }
 
-on_both_backends!(one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id);
+on_all_backends!(one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id);
 async fn one_shot_multipart_upload_and_job_and_resuming_events_with_last_event_id() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);
@@ -553,7 +556,7 @@ async fn a_job_survives_kill_9_and_resumes_from_its_checkpoint() {
     assert_valid_glb(&c, &s, &id, dir.path(), "after-crash.glb").await;
 }
 
-on_both_backends!(sigterm_stops_cleanly_and_the_running_job_resumes_after_restart);
+on_all_backends!(sigterm_stops_cleanly_and_the_running_job_resumes_after_restart);
 async fn sigterm_stops_cleanly_and_the_running_job_resumes_after_restart() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Server::start(dir.path(), &[]);
@@ -610,7 +613,7 @@ fn obj_triangles(text: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
     (v, f)
 }
 
-on_both_backends!(a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its_surface);
+on_all_backends!(a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its_surface);
 async fn a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its_surface() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(dir.path(), &[]);

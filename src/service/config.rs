@@ -12,7 +12,8 @@ pub struct ServeArgs {
     /// Address to listen on.
     #[arg(long, env = "CSSM_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
-    /// Folder for the blobs and, by default, the SQLite database (created on first start).
+    /// Folder for the SQLite database (by default), uploads in progress and, unless
+    /// `--blob-store` says otherwise, the blobs (created on first start).
     #[arg(long, env = "CSSM_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
     /// The database: `sqlite://PATH` or `postgres://USER:PASSWORD@HOST:PORT/DATABASE`

@@ -37,10 +37,10 @@ use glam::DVec3;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
+use super::blobs::{cloud_key, job_key, Blobs};
 use super::db::{ArtifactRow, CloudRow, Db, JobRow};
 use super::hub::{Hub, JobEvent};
 use super::problem::StorageFault;
-use super::blobs::{cloud_key, job_key, Blobs};
 use crate::engine::reconstruct::{Event, Params, ReconstructError, Start};
 use crate::engine::train::{Checkpoint, TrainError};
 use crate::io::{read, write};

@@ -18,9 +18,9 @@ use std::time::Duration;
 
 use time::OffsetDateTime;
 
+use super::blobs::Blobs;
 use super::db::Db;
 use super::jobs::Jobs;
-use super::blobs::Blobs;
 
 /// Jobs deleted per transaction.
 pub const BATCH: i64 = 100;

@@ -80,10 +80,7 @@ pub fn blobs_remote(data: &Path) -> bool {
 pub fn share(data: &Path, other: &Path) {
     let db = databases().lock().unwrap().get(data).cloned();
     if let Some(url) = db {
-        databases()
-            .lock()
-            .unwrap()
-            .insert(other.to_path_buf(), url);
+        databases().lock().unwrap().insert(other.to_path_buf(), url);
     }
     let store = blob_stores().lock().unwrap().get(data).cloned();
     if let Some(url) = store {

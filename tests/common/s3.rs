@@ -78,7 +78,13 @@ impl S3Server {
         let s3 = S3Server { port };
         // moto takes unsigned requests: a plain PUT makes the bucket.
         let out = Command::new("curl")
-            .args(["-sS", "-f", "-X", "PUT", &format!("{}/{BUCKET}", s3.endpoint())])
+            .args([
+                "-sS",
+                "-f",
+                "-X",
+                "PUT",
+                &format!("{}/{BUCKET}", s3.endpoint()),
+            ])
             .output()
             .expect("run curl");
         assert!(
@@ -160,12 +166,10 @@ impl S3Server {
         if !out.status.success() {
             return None;
         }
-        String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .find_map(|l| {
-                let (name, value) = l.split_once(':')?;
-                name.eq_ignore_ascii_case("etag")
-                    .then(|| value.trim().trim_matches('"').to_string())
-            })
+        String::from_utf8_lossy(&out.stdout).lines().find_map(|l| {
+            let (name, value) = l.split_once(':')?;
+            name.eq_ignore_ascii_case("etag")
+                .then(|| value.trim().trim_matches('"').to_string())
+        })
     }
 }

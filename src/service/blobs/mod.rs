@@ -128,15 +128,15 @@ pub struct Blobs {
 impl Blobs {
     /// Opens the data folder and the blob store; called on the runtime.
     pub async fn open(data_dir: &Path, spec: Option<&BlobStore>) -> anyhow::Result<Blobs> {
-        let data = Store::open(data_dir).map_err(|e| {
-            anyhow::anyhow!("cannot use data folder {}: {e}", data_dir.display())
-        })?;
+        let data = Store::open(data_dir)
+            .map_err(|e| anyhow::anyhow!("cannot use data folder {}: {e}", data_dir.display()))?;
         let backend = match spec {
             None => Backend::Local(data.clone()),
             Some(BlobStore::Folder(p)) if p == data_dir => Backend::Local(data.clone()),
-            Some(BlobStore::Folder(p)) => Backend::Local(Store::open(p).map_err(|e| {
-                anyhow::anyhow!("cannot use blob folder {}: {e}", p.display())
-            })?),
+            Some(BlobStore::Folder(p)) => Backend::Local(
+                Store::open(p)
+                    .map_err(|e| anyhow::anyhow!("cannot use blob folder {}: {e}", p.display()))?,
+            ),
             Some(BlobStore::S3 { bucket, prefix }) => {
                 Backend::S3(std::sync::Arc::new(s3::S3::from_env(bucket, prefix)?))
             }
@@ -366,7 +366,14 @@ mod tests {
             "./blobs".parse::<BlobStore>(),
             Ok(BlobStore::Folder("./blobs".into()))
         );
-        for bad in ["s3://", "s3://Bad_Bucket/x", "s3://b/../x", "s3://b/a//c", "gs://b/x", ""] {
+        for bad in [
+            "s3://",
+            "s3://Bad_Bucket/x",
+            "s3://b/../x",
+            "s3://b/a//c",
+            "gs://b/x",
+            "",
+        ] {
             assert!(bad.parse::<BlobStore>().is_err(), "{bad:?}");
         }
     }

@@ -102,7 +102,10 @@ impl S3 {
             return Ok(());
         }
         let mut w = WriteMultipart::new_with_chunk_size(
-            self.store.put_multipart(&Key::from(key)).await.map_err(io)?,
+            self.store
+                .put_multipart(&Key::from(key))
+                .await
+                .map_err(io)?,
             PART_BYTES,
         );
         w.put(bytes);
@@ -204,7 +207,10 @@ impl S3 {
         tokio::time::timeout(Duration::from_secs(10), done)
             .await
             .map_err(|_| {
-                std::io::Error::new(std::io::ErrorKind::TimedOut, "the blob store did not answer")
+                std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    "the blob store did not answer",
+                )
             })?
     }
 
