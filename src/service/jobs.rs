@@ -357,15 +357,19 @@ impl Jobs {
                 )
             }
         };
-        let (points, surface) = match self
-            .blobs
-            .read_blocking(&cloud_key(&cloud.sha256))
-            .map_err(|e| e.to_string())
-            .and_then(|b| cloud_points(&b, &cloud))
-        {
+        let bytes = match self.blobs.read_blocking(&cloud_key(&cloud.sha256)) {
+            Ok(b) => b,
+            // A remote store that cannot be reached now is the server's fault, not the cloud's.
+            Err(e) if e.kind() == std::io::ErrorKind::NotConnected => {
+                return fail("storage-unavailable", format!("cannot read the cloud: {e}"))
+            }
+            Err(e) => return fail("unreadable-cloud", e.to_string()),
+        };
+        let (points, surface) = match cloud_points(&bytes, &cloud) {
             Ok(p) => p,
             Err(e) => return fail("unreadable-cloud", e),
         };
+        drop(bytes); // the file's bytes are not kept beside the points
         let checkpoint_key = job_key(&job.id, "checkpoint.bin");
         let start = match read_checkpoint(&self.blobs, &checkpoint_key, params.frequency) {
             Some(ck) => {
