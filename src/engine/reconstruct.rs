@@ -160,6 +160,12 @@ impl Params {
             self.train.steps_per_neuron = default_steps_per_neuron(self.train.epochs);
         }
     }
+
+    /// [`Params::refit_to_size`], by value.
+    pub fn refitted(mut self) -> Params {
+        self.refit_to_size();
+        self
+    }
 }
 
 impl Default for Params {
@@ -415,6 +421,33 @@ pub fn reconstruct(
     let dome = Dome::new(params.frequency);
     let v = dome.vertex_count();
     let mut wrap_info = None;
+    // The wrapping stage's starting weights; when it declines (the cloud's surface is not a
+    // sphere, or its map folds), the default schedule runs from the sphere instead: the
+    // wrapping schedule's own training is too short to leave the sphere.
+    let mut wrapped = None;
+    let fallback;
+    let params = match (&start, &params.wrap) {
+        (Start::Sphere, Some(wp)) => {
+            let (w, info) = wrap::wrap(&dome, &points.to_vec(), wp);
+            wrap_info = Some(info);
+            match w {
+                Some(w) => {
+                    wrapped = Some(w);
+                    params
+                }
+                None => {
+                    fallback = Params {
+                        frequency: params.frequency,
+                        conformal_map: params.conformal_map,
+                        ..Params::preset(Preset::Default)
+                    }
+                    .refitted();
+                    &fallback
+                }
+            }
+        }
+        _ => params,
+    };
     // Coarse to fine only from the sphere (validate keeps it apart from the wrapping stage):
     // morphing starts from another mesh on the job's dome, and a checkpoint is on it too.
     let coarse_stage = match start {
@@ -422,21 +455,11 @@ pub fn reconstruct(
         _ => None,
     };
     let start = match start {
-        Start::Sphere => {
-            let mut weights = dome.positions.clone();
-            if let Some(wp) = &params.wrap {
-                let (w, info) = wrap::wrap(&dome, &points.to_vec(), wp);
-                if let Some(w) = w {
-                    weights = w;
-                }
-                wrap_info = Some(info);
-            }
-            Checkpoint {
-                epoch: 0,
-                weights,
-                log_m: vec![0.0; v],
-            }
-        }
+        Start::Sphere => Checkpoint {
+            epoch: 0,
+            weights: wrapped.unwrap_or_else(|| dome.positions.clone()),
+            log_m: vec![0.0; v],
+        },
         Start::Weights(w) => Checkpoint {
             epoch: 0,
             weights: normalization.normalize_all(&w),
@@ -576,6 +599,42 @@ pub fn reconstruct(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// On a torus the wrapping stage declines (its surface is not a sphere); the run is then
+    /// the default schedule's at the job's frequency, weight for weight, not the wrapping
+    /// schedule's one short epoch from the sphere.
+    #[test]
+    fn a_declined_wrap_runs_the_default_schedule() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let cloud: Vec<DVec3> = (0..20_000)
+            .map(|_| {
+                let tau = std::f64::consts::TAU;
+                let (u, v): (f64, f64) = (rng.gen_range(0.0..tau), rng.gen_range(0.0..tau));
+                let r = 0.7 + 0.25 * v.cos();
+                DVec3::new(r * u.cos(), r * u.sin(), 0.25 * v.sin())
+            })
+            .collect();
+        let run = |params: &Params| {
+            reconstruct(
+                &cloud,
+                params,
+                Start::Sphere,
+                &AtomicBool::new(false),
+                Duration::from_secs(3600),
+                &mut |_| {},
+            )
+            .unwrap()
+        };
+        let wrapped = run(&Params::wrapped(6));
+        assert_eq!(wrapped.wrap.as_ref().map(|w| w.surface_genus), Some(1));
+        let default = run(&Params {
+            frequency: 6,
+            ..Params::preset(Preset::Default)
+        }
+        .refitted());
+        assert_eq!(wrapped.vertices, default.vertices);
+    }
 
     #[test]
     fn the_default_budget_is_320_steps_per_neuron_over_the_run() {

@@ -392,7 +392,14 @@ mod tests {
                 points_per_neuron: 0,
                 keep_creases,
             };
-            refine(&dome, &points, &mut w, &params, &AtomicBool::new(false), |_| {});
+            refine(
+                &dome,
+                &points,
+                &mut w,
+                &params,
+                &AtomicBool::new(false),
+                |_| {},
+            );
             w
         };
         let kept = run(true);
