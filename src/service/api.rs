@@ -1214,9 +1214,14 @@ pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
         .map(|(_, n)| *n)
         .unwrap_or(0);
     let _ = writeln!(s, "# HELP cssm_queue_depth Jobs waiting for a worker.\n# TYPE cssm_queue_depth gauge\ncssm_queue_depth {queued}");
+    let q = &state.jobs.queue;
+    let _ = writeln!(s, "# HELP cssm_node_info This process in the cluster: its id (the lease owner of the jobs it runs) and role.\n# TYPE cssm_node_info gauge\ncssm_node_info{{node_id=\"{}\",role=\"{}\"}} 1", q.node, q.role);
+    let c = &state.jobs.counters;
+    let _ = writeln!(s, "# HELP cssm_lease_rescues_total Jobs this node's rescuer returned to the queue (a lease that ended, a node gone).\n# TYPE cssm_lease_rescues_total counter\ncssm_lease_rescues_total {}", c.lease_rescues.load(Ordering::Relaxed));
+    let _ = writeln!(s, "# HELP cssm_heartbeat_failures_total Heartbeats of this node that could not reach the database.\n# TYPE cssm_heartbeat_failures_total counter\ncssm_heartbeat_failures_total {}", c.heartbeat_failures.load(Ordering::Relaxed));
+    let _ = writeln!(s, "# HELP cssm_leases_lost_total Attempts of this node that lost their lease (a heartbeat or a fenced write matched nothing): stopped, their results discarded.\n# TYPE cssm_leases_lost_total counter\ncssm_leases_lost_total {}", c.leases_lost.load(Ordering::Relaxed));
     let uploads = state.config.max_concurrent_uploads - state.uploads.available_permits();
     let _ = writeln!(s, "# HELP cssm_uploads_in_progress Uploads being read now (at most --max-concurrent-uploads).\n# TYPE cssm_uploads_in_progress gauge\ncssm_uploads_in_progress {uploads}");
-    let c = &state.jobs.counters;
     let _ = writeln!(s, "# HELP cssm_points_processed_total Points presented to the network (points × epochs) by finished jobs.\n# TYPE cssm_points_processed_total counter\ncssm_points_processed_total {}", c.points_processed.load(Ordering::Relaxed));
     let _ = writeln!(s, "# HELP cssm_job_duration_seconds Wall time of finished jobs since this process started.\n# TYPE cssm_job_duration_seconds histogram");
     for (i, ub) in super::jobs::DURATION_BUCKETS.iter().enumerate() {

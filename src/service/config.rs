@@ -117,6 +117,52 @@ pub struct ServeArgs {
         hide = true
     )]
     pub webhook_retry_base_s: f64,
+    /// What this process does: `all` (the API and the workers: one node, the default),
+    /// `api` (the HTTP API; runs no jobs) or `worker` (runs jobs; serves only `/healthz`,
+    /// `/readyz` and `/metrics` on `--addr`). `api` and `worker` need a PostgreSQL
+    /// `--database-url` (SQLite is one node's).
+    #[arg(long, env = "CSSM_ROLE", value_enum, default_value_t = Role::All)]
+    pub role: Role,
+    /// This node's id in a cluster: the lease owner of the jobs it runs, in `/metrics`.
+    /// Letters, digits, `.`, `_`, `-`; at most 40. Unset: a random UUID per process.
+    #[arg(long, env = "CSSM_NODE_ID")]
+    pub node_id: Option<String>,
+    /// Seconds a worker's claim on a job lasts without a heartbeat; after it, any node's
+    /// rescuer returns the job to the queue (it resumes from its last checkpoint).
+    #[arg(long, env = "CSSM_LEASE_SECONDS", default_value_t = 30.0)]
+    pub lease_seconds: f64,
+    /// Seconds between a worker's heartbeats, which extend the leases of its jobs (less
+    /// than `--lease-seconds`).
+    #[arg(long, env = "CSSM_HEARTBEAT_SECONDS", default_value_t = 5.0)]
+    pub heartbeat_seconds: f64,
+}
+
+/// `cssm serve --role`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    All,
+    Api,
+    Worker,
+}
+
+impl Role {
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::All => "all",
+            Role::Api => "api",
+            Role::Worker => "worker",
+        }
+    }
+
+    /// Whether it serves the `/v1` API.
+    pub fn serves_api(self) -> bool {
+        self != Role::Worker
+    }
+
+    /// Whether it runs jobs.
+    pub fn runs_jobs(self) -> bool {
+        self != Role::Api
+    }
 }
 
 /// A setting that must never be printed: its `Debug` is `[redacted]`.
@@ -178,6 +224,10 @@ impl Default for ServeArgs {
             allow_private_callbacks: false,
             webhook_timeout_s: 10.0,
             webhook_retry_base_s: 30.0,
+            role: Role::All,
+            node_id: None,
+            lease_seconds: 30.0,
+            heartbeat_seconds: 5.0,
         }
     }
 }

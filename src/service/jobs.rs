@@ -37,7 +37,7 @@ use glam::DVec3;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
-use super::db::{ArtifactRow, CloudRow, Db, JobRow};
+use super::db::{now_ms, ArtifactRow, CloudRow, Db, Fence, JobRow};
 use super::hub::{Hub, JobEvent};
 use super::problem::StorageFault;
 use super::store::Store;
@@ -68,11 +68,49 @@ enum Msg {
     Cancelled,
     /// Stopped by a server shutdown: back to the queue, resumes from the checkpoint.
     Interrupted,
+    /// The attempt lost its lease (see [`Jobs::lose`]): its result, whatever it was, is
+    /// dropped.
+    Lost,
 }
 
 /// Per-running-job controls.
 struct Control {
     cancel: AtomicBool,
+    /// The attempt: every write it makes is fenced by it.
+    fence: Fence,
+    /// It lost its lease: it stops, and nothing more of it is written.
+    lost: AtomicBool,
+    /// Its last message (the end) reached the sink: a heartbeat that finds the job no
+    /// longer running is the end being recorded, not a lost lease.
+    ending: AtomicBool,
+}
+
+/// The queue's settings of this node (`cssm serve --role`, `--node-id`, `--lease-seconds`,
+/// `--heartbeat-seconds`).
+#[derive(Debug, Clone)]
+pub struct QueueSettings {
+    /// This process's id in the cluster: the lease owner of the jobs it runs.
+    pub node: String,
+    /// `all`, `api` or `worker` (for `/metrics`).
+    pub role: &'static str,
+    /// Whether this node runs jobs (roles `all` and `worker`).
+    pub runs_jobs: bool,
+    /// How long a claim or heartbeat holds a job.
+    pub lease: Duration,
+    /// How often the leases of the jobs it runs are extended.
+    pub heartbeat: Duration,
+}
+
+impl Default for QueueSettings {
+    fn default() -> Self {
+        QueueSettings {
+            node: uuid::Uuid::new_v4().to_string(),
+            role: "all",
+            runs_jobs: true,
+            lease: Duration::from_secs(30),
+            heartbeat: Duration::from_secs(5),
+        }
+    }
 }
 
 /// Counters for `/metrics`.
@@ -83,6 +121,13 @@ pub struct Counters {
     /// Sum of durations of finished jobs, in milliseconds, and a histogram of them.
     pub duration_ms_sum: AtomicU64,
     pub duration_buckets: [AtomicU64; DURATION_BUCKETS.len()],
+    /// Jobs this node's rescuer returned to the queue (a lease that ended, a node gone).
+    pub lease_rescues: AtomicU64,
+    /// Heartbeats that could not reach the database.
+    pub heartbeat_failures: AtomicU64,
+    /// Attempts of this node that lost their lease (a heartbeat or a fenced write matched
+    /// nothing): stopped, their results dropped.
+    pub leases_lost: AtomicU64,
 }
 
 /// Upper bounds (seconds) of the job-duration histogram buckets.
@@ -96,22 +141,27 @@ pub struct Jobs {
     pool: rayon::ThreadPool,
     workers: usize,
     progress_interval: Duration,
-    notify: Notify,
+    notify: Arc<Notify>,
     running: Mutex<HashMap<String, Arc<Control>>>,
     shutting_down: AtomicBool,
     dispatcher_alive: AtomicBool,
-    tx: mpsc::UnboundedSender<(String, Msg)>,
+    tx: mpsc::UnboundedSender<(Arc<Control>, Msg)>,
+    pub queue: QueueSettings,
+    /// For the rayon workers' few database calls (the fenced renames).
+    runtime: tokio::runtime::Handle,
     /// Notified when a job's end stored a webhook delivery ([`super::webhooks`]).
     pub deliveries_due: Arc<Notify>,
 }
 
 impl Jobs {
-    /// Starts the dispatcher and the sink; re-queues jobs a crash left running.
+    /// Starts the sink and, on a node that runs jobs, the dispatcher and the heartbeat; on a
+    /// database many nodes share, the rescuer; re-queues jobs a crash left running.
     pub async fn start(
         db: Db,
         store: Store,
         workers: usize,
         progress_interval: Duration,
+        queue: QueueSettings,
     ) -> anyhow::Result<Arc<Jobs>> {
         let threads = std::thread::available_parallelism()
             .map(|n| n.get())
@@ -138,20 +188,128 @@ impl Jobs {
             pool,
             workers: workers.max(1),
             progress_interval,
-            notify: Notify::new(),
+            notify: Arc::new(Notify::new()),
             running: Mutex::new(HashMap::new()),
             shutting_down: AtomicBool::new(false),
             dispatcher_alive: AtomicBool::new(false),
             tx,
             deliveries_due: Arc::new(Notify::new()),
+            queue,
+            runtime: tokio::runtime::Handle::current(),
         });
-        for id in jobs.db.requeue_interrupted().await? {
-            tracing::warn!(job = %id, "job was running when the server stopped; re-queued to resume from its checkpoint");
-            jobs.emit(&id, "state", json!({"state": "queued", "reason": "server restarted; the job resumes from its last checkpoint"})).await;
+        let event = json!({"state": "queued", "reason": "server restarted; the job resumes from its last checkpoint"}).to_string();
+        for (id, seq) in jobs.db.requeue_at_start(&jobs.queue.node, &event).await? {
+            tracing::warn!(job = %id, "job was running when its node stopped; re-queued to resume from its checkpoint");
+            jobs.publish(&id, seq, "state", &event);
         }
         tokio::spawn(Jobs::sink(jobs.clone(), rx));
-        tokio::spawn(Jobs::dispatch(jobs.clone()));
+        if jobs.queue.runs_jobs {
+            // Present (and listening) before the first claim.
+            jobs.db
+                .listen(&jobs.queue.node, jobs.notify.clone())
+                .await?;
+            tokio::spawn(Jobs::dispatch(jobs.clone()));
+            tokio::spawn(Jobs::heartbeat(jobs.clone()));
+        }
+        if !jobs.db.single_node() {
+            tokio::spawn(Jobs::rescuer(jobs.clone()));
+        }
         Ok(jobs)
+    }
+
+    fn publish(&self, job_id: &str, seq: i64, kind: &str, data: &str) {
+        self.hub.publish(
+            job_id,
+            JobEvent {
+                seq,
+                kind: kind.to_string(),
+                data: data.to_string(),
+            },
+        );
+    }
+
+    /// The attempt lost its lease (a heartbeat or one of its writes matched no row): it
+    /// stops at its next check, and nothing more of it is written.
+    fn lose(&self, c: &Control, what: &str) {
+        if !c.lost.swap(true, Ordering::SeqCst) {
+            self.counters.leases_lost.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(job = %c.fence.job, attempt = c.fence.attempt, what, "the attempt lost its lease; it stops and its result is discarded");
+        }
+        c.cancel.store(true, Ordering::SeqCst);
+    }
+
+    /// Stores an event of a running attempt (fenced), then wakes the job's followers.
+    async fn emit_attempt(&self, c: &Control, kind: &str, data: Value) {
+        if c.lost.load(Ordering::SeqCst) {
+            return;
+        }
+        let data = data.to_string();
+        match self.db.append_attempt_event(&c.fence, kind, &data).await {
+            Ok(Some(seq)) => self.publish(&c.fence.job, seq, kind, &data),
+            Ok(None) => self.lose(c, kind),
+            Err(e) => tracing::error!(job = %c.fence.job, error = %e, "cannot store event"),
+        }
+    }
+
+    /// Extends the leases of the jobs this node runs, every `--heartbeat-seconds`; a lease
+    /// found lost stops its attempt, and a cancel asked on another node reaches it here.
+    async fn heartbeat(self: Arc<Jobs>) {
+        let mut tick = tokio::time::interval(self.queue.heartbeat);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            tick.tick().await;
+            let controls: Vec<Arc<Control>> = self
+                .running
+                .lock()
+                .expect("running lock")
+                .values()
+                .cloned()
+                .collect();
+            for c in controls {
+                if c.lost.load(Ordering::SeqCst) {
+                    continue;
+                }
+                let until = now_ms() + self.queue.lease.as_millis() as i64;
+                match self.db.heartbeat(&c.fence, until).await {
+                    Ok(Some(cancel)) => {
+                        if cancel {
+                            c.cancel.store(true, Ordering::SeqCst);
+                        }
+                    }
+                    Ok(None) if c.ending.load(Ordering::SeqCst) => {}
+                    Ok(None) => self.lose(&c, "heartbeat"),
+                    Err(e) => {
+                        self.counters
+                            .heartbeat_failures
+                            .fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(job = %c.fence.job, error = %e, "heartbeat failed");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Every half lease: jobs whose lease ended, or whose node is gone, go back to the
+    /// queue (any node may do it, at once: one statement picks them).
+    async fn rescuer(self: Arc<Jobs>) {
+        let every = (self.queue.lease / 2).max(Duration::from_millis(100));
+        let event = json!({"state": "queued", "reason": "its worker stopped holding it (lease ended); the job resumes from its last checkpoint"}).to_string();
+        loop {
+            tokio::time::sleep(every).await;
+            match self.db.rescue_expired(&event).await {
+                Ok(rescued) => {
+                    for (id, seq) in &rescued {
+                        self.counters.lease_rescues.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(job = %id, "lease ended; the job is back in the queue");
+                        self.publish(id, *seq, "state", &event);
+                    }
+                    if !rescued.is_empty() {
+                        self.notify.notify_one();
+                    }
+                }
+                Err(e) => tracing::warn!(error = %e, "the rescuer cannot reach the database"),
+            }
+        }
     }
 
     /// Whether the data folder takes a small durable write now (for `/readyz`).
@@ -167,8 +325,9 @@ impl Jobs {
         }
     }
 
+    /// Whether the dispatcher runs (always true on a node that runs no jobs).
     pub fn is_alive(&self) -> bool {
-        self.dispatcher_alive.load(Ordering::Relaxed)
+        !self.queue.runs_jobs || self.dispatcher_alive.load(Ordering::Relaxed)
     }
 
     pub fn running_count(&self) -> usize {
@@ -256,7 +415,8 @@ impl Jobs {
             }
             while self.running_count() < self.workers && !self.shutting_down.load(Ordering::SeqCst)
             {
-                match self.db.claim_next().await {
+                let lease_ms = self.queue.lease.as_millis() as i64;
+                match self.db.claim_next(&self.queue.node, lease_ms).await {
                     Ok(Some(job)) => self.launch(job).await,
                     Ok(None) => break,
                     Err(e) => {
@@ -274,13 +434,20 @@ impl Jobs {
     async fn launch(self: &Arc<Jobs>, job: JobRow) {
         let control = Arc::new(Control {
             cancel: AtomicBool::new(job.cancel_requested != 0),
+            fence: Fence {
+                job: job.id.clone(),
+                attempt: job.attempts,
+                node: self.queue.node.clone(),
+            },
+            lost: AtomicBool::new(false),
+            ending: AtomicBool::new(false),
         });
         self.running
             .lock()
             .expect("running lock")
             .insert(job.id.clone(), control.clone());
-        self.emit(
-            &job.id,
+        self.emit_attempt(
+            &control,
             "state",
             json!({"state": "running", "attempt": job.attempts}),
         )
@@ -298,12 +465,13 @@ impl Jobs {
         let me = self.clone();
         self.pool.spawn(move || {
             let tx = me.tx.clone();
-            let id = job.id.clone();
             let msg = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| me.run(&job, cloud, &listed, &control, &tx))) {
                 Ok(m) => m,
                 Err(_) => Msg::Failed(json!({"type": super::problem_types::uri("internal"), "title": "Internal error", "status": 500, "detail": "the engine panicked; this is a bug"})),
             };
-            let _ = tx.send((id, msg));
+            // Whatever an attempt that lost its lease made of the job is not its result.
+            let msg = if control.lost.load(Ordering::SeqCst) { Msg::Lost } else { msg };
+            let _ = tx.send((control, msg));
         });
     }
 
@@ -313,11 +481,11 @@ impl Jobs {
         job: &JobRow,
         cloud: Option<CloudRow>,
         listed: &HashSet<String>,
-        control: &Control,
-        tx: &mpsc::UnboundedSender<(String, Msg)>,
+        control: &Arc<Control>,
+        tx: &mpsc::UnboundedSender<(Arc<Control>, Msg)>,
     ) -> Msg {
         let send = |m: Msg| {
-            let _ = tx.send((job.id.clone(), m));
+            let _ = tx.send((control.clone(), m));
         };
         // A failed job's `error` is a problem document: 422 when the job's input or
         // parameters were at fault, 500 when the server was.
@@ -460,13 +628,19 @@ impl Jobs {
                     let mesh = report::snapshot_mesh(&dome, &weights, json!({"epoch": epoch}));
                     match write::glb_bytes(&mesh) {
                         Err(e) => snapshot_err = Some(e.to_string()),
-                        Ok(b) => match self.put(
-                            &dir,
-                            &format!("snapshots/{epoch}.glb"),
-                            "model/gltf-binary",
-                            &b,
-                        ) {
-                            Ok(artifact) => send(Msg::Snapshot { epoch, artifact }),
+                        Ok(b) => match self
+                            .stage(
+                                &dir,
+                                &format!("snapshots/{epoch}.glb"),
+                                "model/gltf-binary",
+                                &b,
+                            )
+                            .and_then(|(staged, artifact)| {
+                                Ok(self.place(control, vec![staged])?.then_some(artifact))
+                            }) {
+                            Ok(Some(artifact)) => send(Msg::Snapshot { epoch, artifact }),
+                            // No longer this attempt's job, or stopped: it stops anyway.
+                            Ok(None) => control.cancel.store(true, Ordering::SeqCst),
                             Err(e) => {
                                 tracing::warn!(job = %job.id, error = %e, "cannot write a snapshot; the job stops");
                                 snapshot_io_err = Some(e);
@@ -502,8 +676,9 @@ impl Jobs {
                         &points,
                     )
                 });
-                match self.write_artifacts(&dir, &params, job, &cloud, &rec, surface_fit) {
-                    Ok(artifacts) => {
+                match self.write_artifacts(control, &dir, &params, job, &cloud, &rec, surface_fit) {
+                    Ok(None) => self.stopped(control),
+                    Ok(Some(artifacts)) => {
                         let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
                         summary["timing"] = json!(rec.timing);
                         if let Some(f) = surface_fit {
@@ -537,35 +712,87 @@ impl Jobs {
         }
     }
 
-    fn put(
+    /// What a run that stopped before its end is: back to the queue (a shutdown), nothing
+    /// (a lost lease), or cancelled.
+    fn stopped(&self, control: &Control) -> Msg {
+        if control.lost.load(Ordering::SeqCst) {
+            Msg::Lost
+        } else if self.shutting_down.load(Ordering::SeqCst) {
+            Msg::Interrupted
+        } else {
+            Msg::Cancelled
+        }
+    }
+
+    /// Writes an artifact's bytes to a temporary file, durably; its row once placed.
+    fn stage(
         &self,
         dir: &Path,
         name: &str,
         content_type: &str,
         bytes: &[u8],
-    ) -> std::io::Result<ArtifactRow> {
+    ) -> std::io::Result<(Staged, ArtifactRow)> {
+        use std::io::Write as _;
         let path = dir.join(name);
-        let sha256 = self.store.write_atomic(&path, bytes)?;
-        Ok(ArtifactRow {
+        let mut tmp = self.store.temp_file()?;
+        tmp.write_all(bytes)?;
+        tmp.as_file().sync_all()?;
+        let row = ArtifactRow {
             name: name.to_string(),
             path: path.display().to_string(),
-            sha256,
+            sha256: super::store::sha256_hex(bytes),
             bytes: bytes.len() as i64,
             content_type: content_type.to_string(),
-        })
+        };
+        Ok((Staged { tmp, dest: path }, row))
     }
 
-    /// Writes the final artifacts (each atomically, see [`Store::persist`]) and returns
-    /// their rows, in [`ARTIFACT_FILES`] order.
+    /// Renames staged files into place (see [`Store::persist`]) while the attempt's row is
+    /// locked and still its own ([`Db::with_attempt_locked`]), so that an attempt that lost
+    /// its lease never replaces the files of the attempt after it. `Ok(false)`: nothing
+    /// placed (the attempt lost the job, or was stopped while the database was away).
+    fn place(&self, control: &Control, staged: Vec<Staged>) -> std::io::Result<bool> {
+        let mut slot = Some(staged);
+        let mut backoff = Duration::from_millis(250);
+        loop {
+            let placed = self.runtime.block_on(self.db.with_attempt_locked(&control.fence, || {
+                slot.take()
+                    .into_iter()
+                    .flatten()
+                    .try_for_each(|s| self.store.persist(s.tmp, &s.dest))
+            }));
+            match placed {
+                Ok(Some(done)) => return done.map(|()| true),
+                Ok(None) => {
+                    self.lose(control, "artifact files");
+                    return Ok(false);
+                }
+                Err(e) => {
+                    if control.cancel.load(Ordering::SeqCst) {
+                        return Ok(false);
+                    }
+                    tracing::warn!(job = %control.fence.job, error = %e, retry_in_s = backoff.as_secs_f64(), "cannot lock the job to place its files; retrying");
+                    std::thread::sleep(backoff);
+                    backoff = (backoff * 2).min(Duration::from_secs(5));
+                }
+            }
+        }
+    }
+
+    /// Writes the final artifacts and `weights.bin` (staged, then placed together, see
+    /// [`Jobs::place`]) and returns their rows, in [`ARTIFACT_FILES`] order; `None` when the
+    /// attempt no longer holds the job.
+    #[allow(clippy::too_many_arguments)]
     fn write_artifacts(
         &self,
+        control: &Control,
         dir: &Path,
         params: &Params,
         job: &JobRow,
         cloud: &CloudRow,
         rec: &crate::engine::Reconstruction,
         surface_fit: Option<crate::engine::measures::SurfaceFit>,
-    ) -> anyhow::Result<Vec<ArtifactRow>> {
+    ) -> anyhow::Result<Option<Vec<ArtifactRow>>> {
         let extras = report::mesh_extras(params, rec);
         let mesh = report::export_mesh(rec, extras);
         let mut glb = Vec::new();
@@ -597,84 +824,114 @@ impl Jobs {
             ),
             rec,
         );
-        self.store
-            .write_atomic(&dir.join("weights.bin"), &encode_points(&rec.vertices))?;
-        Ok(vec![
-            self.put(dir, "mesh.glb", "model/gltf-binary", &glb)?,
-            self.put(dir, "mesh.ply", "application/x-ply", &ply)?,
-            self.put(dir, "mesh.obj", "model/obj", &obj)?,
-            self.put(dir, "report.json", "application/json", &report_json)?,
-            self.put(dir, "report.svg", "image/svg+xml", svg.as_bytes())?,
-        ])
+        let (weights, _) = self.stage(
+            dir,
+            "weights.bin",
+            "application/octet-stream",
+            &encode_points(&rec.vertices),
+        )?;
+        let mut staged = vec![weights];
+        let mut rows = Vec::new();
+        for (name, content_type, bytes) in [
+            ("mesh.glb", "model/gltf-binary", &glb[..]),
+            ("mesh.ply", "application/x-ply", &ply[..]),
+            ("mesh.obj", "model/obj", &obj[..]),
+            ("report.json", "application/json", &report_json[..]),
+            ("report.svg", "image/svg+xml", svg.as_bytes()),
+        ] {
+            let (s, row) = self.stage(dir, name, content_type, bytes)?;
+            staged.push(s);
+            rows.push(row);
+        }
+        Ok(self.place(control, staged)?.then_some(rows))
     }
 
-    /// Turns worker messages into database rows and events, in order.
-    async fn sink(self: Arc<Jobs>, mut rx: mpsc::UnboundedReceiver<(String, Msg)>) {
+    /// Turns worker messages into database rows and events, in order; each write fenced by
+    /// its attempt (one that matches nothing stops the attempt, see [`Jobs::lose`]).
+    async fn sink(self: Arc<Jobs>, mut rx: mpsc::UnboundedReceiver<(Arc<Control>, Msg)>) {
         let mut last_progress: HashMap<String, Value> = HashMap::new();
-        while let Some((id, msg)) = rx.recv().await {
-            if matches!(msg, Msg::Succeeded { .. } | Msg::Failed(_) | Msg::Cancelled) {
+        while let Some((c, msg)) = rx.recv().await {
+            let id = c.fence.job.clone();
+            let terminal = matches!(
+                msg,
+                Msg::Succeeded { .. } | Msg::Failed(_) | Msg::Cancelled | Msg::Interrupted | Msg::Lost
+            );
+            if terminal {
                 last_progress.remove(&id);
+                c.ending.store(true, Ordering::SeqCst);
+            }
+            if c.lost.load(Ordering::SeqCst) && !terminal {
+                continue;
             }
             match msg {
-                Msg::Progress(p) => {
-                    let _ = self.db.set_progress(&id, &p.to_string()).await;
-                    self.emit(&id, "progress", p.clone()).await;
-                    last_progress.insert(id, p);
-                }
-                Msg::Stage(s) => {
+                Msg::Progress(_) | Msg::Stage(_) | Msg::Refine { .. } => {
                     let mut p = last_progress.get(&id).cloned().unwrap_or_else(|| json!({}));
-                    p["stage"] = json!(s);
-                    let _ = self.db.set_progress(&id, &p.to_string()).await;
-                    self.emit(&id, "progress", p.clone()).await;
-                    last_progress.insert(id, p);
-                }
-                Msg::Refine {
-                    iteration,
-                    iterations,
-                    elapsed_s,
-                } => {
-                    let mut p = last_progress.get(&id).cloned().unwrap_or_else(|| json!({}));
-                    p["stage"] = json!("refining");
-                    p["refine"] = json!({"iteration": iteration, "iterations": iterations});
-                    p["elapsed_s"] = json!(elapsed_s);
-                    let _ = self.db.set_progress(&id, &p.to_string()).await;
-                    self.emit(&id, "progress", p.clone()).await;
+                    match msg {
+                        Msg::Progress(new) => p = new,
+                        Msg::Stage(s) => p["stage"] = json!(s),
+                        Msg::Refine {
+                            iteration,
+                            iterations,
+                            elapsed_s,
+                        } => {
+                            p["stage"] = json!("refining");
+                            p["refine"] =
+                                json!({"iteration": iteration, "iterations": iterations});
+                            p["elapsed_s"] = json!(elapsed_s);
+                        }
+                        _ => unreachable!(),
+                    }
+                    if let Ok(false) = self.db.set_progress(&c.fence, &p.to_string()).await {
+                        self.lose(&c, "progress");
+                        continue;
+                    }
+                    self.emit_attempt(&c, "progress", p.clone()).await;
                     last_progress.insert(id, p);
                 }
                 Msg::Resumed(epoch) => {
-                    let _ = self.db.set_resumed(&id, epoch as i64).await;
-                    self.emit(&id, "resumed", json!({"epoch": epoch})).await;
+                    if let Ok(false) = self.db.set_resumed(&c.fence, epoch as i64).await {
+                        self.lose(&c, "resumed");
+                        continue;
+                    }
+                    self.emit_attempt(&c, "resumed", json!({"epoch": epoch})).await;
                 }
                 Msg::Snapshot { epoch, artifact } => {
-                    if self.db.insert_artifact(&id, &artifact).await.is_ok() {
-                        self.emit(&id, "snapshot", json!({"epoch": epoch, "url": format!("/v1/jobs/{id}/snapshots/{epoch}.glb")})).await;
+                    match self.db.insert_attempt_artifact(&c.fence, &artifact).await {
+                        Ok(true) => self.emit_attempt(&c, "snapshot", json!({"epoch": epoch, "url": format!("/v1/jobs/{id}/snapshots/{epoch}.glb")})).await,
+                        Ok(false) => self.lose(&c, "snapshot"),
+                        Err(_) => {}
                     }
                 }
                 Msg::Succeeded { artifacts, summary } => {
                     let me = self.clone();
                     tokio::spawn(async move {
-                        me.finish(&id, "succeeded", None, Some(summary), artifacts)
+                        me.finish(&c, "succeeded", None, Some(summary), artifacts)
                             .await
                     });
                 }
                 Msg::Failed(problem) => {
                     let me = self.clone();
                     tokio::spawn(async move {
-                        me.finish(&id, "failed", Some(problem), None, vec![]).await
+                        me.finish(&c, "failed", Some(problem), None, vec![]).await
                     });
                 }
                 Msg::Cancelled => {
                     let me = self.clone();
                     tokio::spawn(
-                        async move { me.finish(&id, "cancelled", None, None, vec![]).await },
+                        async move { me.finish(&c, "cancelled", None, None, vec![]).await },
                     );
                 }
                 Msg::Interrupted => {
-                    let _ = self
-                        .db
-                        .transition(&id, &["running"], "queued", None, None)
-                        .await;
-                    self.emit(&id, "state", json!({"state": "queued", "reason": "server shutting down; the job resumes from its last checkpoint"})).await;
+                    let event = json!({"state": "queued", "reason": "server shutting down; the job resumes from its last checkpoint"}).to_string();
+                    match self.db.hand_back(&c.fence, &event).await {
+                        Ok(Some(seq)) => self.publish(&id, seq, "state", &event),
+                        Ok(None) => self.lose(&c, "hand back"),
+                        Err(e) => tracing::error!(job = %id, error = %e, "cannot hand the job back; its lease ends it"),
+                    }
+                    self.release(&id);
+                }
+                Msg::Lost => {
+                    tracing::warn!(job = %id, attempt = c.fence.attempt, "discarded the result of an attempt that lost its lease");
                     self.release(&id);
                 }
             }
@@ -685,7 +942,7 @@ impl Jobs {
     /// transaction), retrying while the database cannot be written; then frees its worker.
     async fn finish(
         &self,
-        id: &str,
+        c: &Control,
         state: &str,
         error: Option<Value>,
         result: Option<Value>,
@@ -703,13 +960,13 @@ impl Jobs {
             result.map(|r| r.to_string()),
             data.to_string(),
         );
+        let id = c.fence.job.as_str();
         let mut backoff = Duration::from_millis(250);
         loop {
             match self
                 .db
-                .finish_job(
-                    id,
-                    "running",
+                .finish_attempt(
+                    &c.fence,
                     state,
                     error.as_deref(),
                     result.as_deref(),
@@ -737,7 +994,8 @@ impl Jobs {
                     break;
                 }
                 Ok(None) => {
-                    tracing::warn!(job = %id, state, "job was no longer running");
+                    // Cancelled meanwhile, or rescued and run by another attempt: not ours.
+                    self.lose(c, "end");
                     break;
                 }
                 Err(e) => {
@@ -774,6 +1032,12 @@ impl Jobs {
             }
         }
     }
+}
+
+/// A file written but not yet in place (see [`Jobs::place`]).
+struct Staged {
+    tmp: tempfile::NamedTempFile,
+    dest: std::path::PathBuf,
 }
 
 /// The files every succeeded job has, besides its snapshots and `weights.bin`.

@@ -84,6 +84,18 @@ impl AppState {
 
 const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 
+/// What a `--role worker` node serves: health, readiness and metrics; everything else is
+/// `404` (the API is the `api` nodes').
+pub fn worker_router(state: AppState) -> Router {
+    Router::new()
+        .route("/healthz", get(api::healthz))
+        .route("/readyz", get(api::readyz))
+        .route("/metrics", get(api::metrics))
+        .fallback(|req: Request| async move { Problem::new(StatusCode::NOT_FOUND, "not-found", format!("no route for {} {} on a worker node (--role worker serves /healthz, /readyz and /metrics)", req.method(), req.uri().path())) })
+        .with_state(state)
+        .layer(axum::middleware::map_response(problem::problemize))
+}
+
 /// The whole HTTP surface.
 pub fn router(state: AppState) -> Router {
     let uploads = Router::new()
@@ -208,6 +220,35 @@ fn check_settings(args: &ServeArgs) -> anyhow::Result<()> {
     if args.rate_limit_per_s > 0.0 && args.rate_limit_burst == 0 {
         anyhow::bail!("--rate-limit-burst must be at least 1 when --rate-limit-per-s is set");
     }
+    let lease_ok = |v: f64| v.is_finite() && (0.05..=86_400.0).contains(&v);
+    if !lease_ok(args.lease_seconds)
+        || !lease_ok(args.heartbeat_seconds)
+        || args.heartbeat_seconds >= args.lease_seconds
+    {
+        anyhow::bail!(
+            "--heartbeat-seconds ({}) must be less than --lease-seconds ({}), both in [0.05, 86400]",
+            args.heartbeat_seconds,
+            args.lease_seconds
+        );
+    }
+    if let Some(id) = &args.node_id {
+        let ok = !id.is_empty()
+            && id.len() <= 40
+            && id
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
+        if !ok {
+            anyhow::bail!("--node-id: {id:?} must be 1 to 40 letters, digits, '.', '_' or '-'");
+        }
+    }
+    let on_postgres = matches!(args.database_url, Some(db::DatabaseUrl::Postgres(_)));
+    if args.role != config::Role::All && !on_postgres {
+        anyhow::bail!(
+            "--role {}: SQLite is one node's database, so one process serves the API and runs the jobs (--role all); \
+             split roles across processes with a PostgreSQL --database-url",
+            args.role.name()
+        );
+    }
     if args.max_concurrent_uploads == 0 {
         anyhow::bail!("--max-concurrent-uploads must be at least 1");
     }
@@ -291,7 +332,18 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     // A request holds its key at most for its body's time-out and its processing after.
     let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);
     let idempotency = Arc::new(idempotency::Keys::new(db.clone(), stale));
-    let jobs = jobs::Jobs::start(db.clone(), store, args.workers, interval).await?;
+    let queue = jobs::QueueSettings {
+        node: args
+            .node_id
+            .clone()
+            .unwrap_or_else(|| uuid::Uuid::new_v4().to_string()),
+        role: args.role.name(),
+        runs_jobs: args.role.runs_jobs(),
+        lease: Duration::from_secs_f64(args.lease_seconds),
+        heartbeat: Duration::from_secs_f64(args.heartbeat_seconds),
+    };
+    tracing::info!(node = %queue.node, role = queue.role, lease_s = args.lease_seconds, heartbeat_s = args.heartbeat_seconds, "queue node");
+    let jobs = jobs::Jobs::start(db.clone(), store, args.workers, interval, queue).await?;
     idempotency.clone().spawn_pruner();
     if args.allow_private_callbacks {
         tracing::warn!("--allow-private-callbacks: webhooks may call loopback, private and link-local addresses");
@@ -338,7 +390,12 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         shutting_down.store(true, Ordering::SeqCst);
         let _ = shutdown_tx.send(true);
     };
-    http::serve_connections(listener, router(state), &args, signal).await;
+    let app = if args.role.serves_api() {
+        router(state)
+    } else {
+        worker_router(state)
+    };
+    http::serve_connections(listener, app, &args, signal).await;
     jobs.shutdown(Duration::from_secs(30)).await;
     tracing::info!("stopped");
     Ok(())

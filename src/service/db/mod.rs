@@ -10,11 +10,15 @@
 //! - [`postgres`]: `--database-url postgres://…`, the database of cluster mode (issue 11,
 //!   in progress); schema in `migrations/postgres/`.
 //!
+//! - [`queue`]: the job queue: claims with leases, the heartbeat, the fenced writes of a
+//!   running attempt ([`Fence`]), the rescuer.
+//!
 //! Callers (`api`, `jobs`, `idempotency`, `tenancy`, `retention`, `webhooks`) call
 //! `db.method(…)` and never learn which backend runs; each backend applies its own migrations
 //! when it is opened. The HTTP layer answers only after its transaction returned.
 
 mod postgres;
+mod queue;
 mod sql;
 mod sqlite;
 
@@ -188,6 +192,16 @@ pub enum DeliveryNext {
 /// Unix milliseconds now.
 pub fn now_ms() -> i64 {
     (time::OffsetDateTime::now_utc().unix_timestamp_nanos() / 1_000_000) as i64
+}
+
+/// The running attempt a write belongs to: the job, the attempt number its claim gave it
+/// (`jobs.attempts`) and the node holding its lease. Every write of a running attempt is
+/// fenced by it (see [`queue`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Fence {
+    pub job: String,
+    pub attempt: i64,
+    pub node: String,
 }
 
 /// What [`Db::insert_job`] did.
@@ -383,26 +397,125 @@ impl Db {
         on_backend!(self.list_jobs(owner, state, before, limit))
     }
 
-    /// Takes the next queued job and marks it running. Fair across owners: the turn goes to
-    /// the owner with queued jobs whose last claim is oldest (one never served first; ties to
-    /// the owner whose oldest queued job is oldest), and within that owner to its oldest
-    /// queued job. The turn is read from and written to `owner_turns` in the claim's own
-    /// transaction, so it is durable: a restart continues the rotation where it stood.
-    pub async fn claim_next(&self) -> Result<Option<JobRow>, sqlx::Error> {
-        on_backend!(self.claim_next())
+    /// Takes the next queued job and marks it running, leased to `node` for `lease_ms`
+    /// (its attempt is the row's `attempts`). Fair across owners: the turn goes to the owner
+    /// with queued jobs whose last claim is oldest (one never served first; ties to the
+    /// owner whose oldest queued job is oldest), and within that owner to its oldest queued
+    /// job. The turn is read from and written to `owner_turns` in the claim's own
+    /// transaction, so it is durable: a restart continues the rotation where it stood. On
+    /// PostgreSQL the row is taken `FOR UPDATE SKIP LOCKED`: nodes claiming at once get
+    /// different jobs (one whose owner's jobs are all being claimed takes the oldest other).
+    pub async fn claim_next(&self, node: &str, lease_ms: i64) -> Result<Option<JobRow>, sqlx::Error> {
+        on_backend!(self.claim_next(node, lease_ms))
     }
 
-    /// At start-up: every job left running by a crash goes back to the queue.
-    pub async fn requeue_interrupted(&self) -> Result<Vec<String>, sqlx::Error> {
-        on_backend!(self.requeue_interrupted())
+    /// At start-up: the jobs a stopped process left running go back to the queue, each with
+    /// `event` as its `state` event (in the same transaction); their ids and events' ids.
+    /// SQLite (one node): every running job. PostgreSQL: those whose lease ended, whose
+    /// owner is gone (no session on the server) or is `node` itself (a restart with the same
+    /// `--node-id`); other nodes' live leases stay theirs.
+    pub async fn requeue_at_start(
+        &self,
+        node: &str,
+        event: &str,
+    ) -> Result<Vec<(String, i64)>, sqlx::Error> {
+        on_backend!(self.requeue_at_start(node, event))
     }
 
-    pub async fn set_progress(&self, id: &str, progress: &str) -> Result<(), sqlx::Error> {
-        on_backend!(self.set_progress(id, progress))
+    /// The rescuer, on any node, as often as it likes (idempotent: one statement picks): the
+    /// running jobs whose lease ended, or whose owner's node is gone, go back to the queue
+    /// with `event`. Nothing on SQLite, where the one node holds every lease while it runs.
+    pub async fn rescue_expired(&self, event: &str) -> Result<Vec<(String, i64)>, sqlx::Error> {
+        on_backend!(self.rescue_expired(event))
     }
 
-    pub async fn set_resumed(&self, id: &str, epoch: i64) -> Result<(), sqlx::Error> {
-        on_backend!(self.set_resumed(id, epoch))
+    /// Extends the attempt's lease to `until` (unix ms): `Some(cancel requested)` while it
+    /// holds it, `None` once it has lost it.
+    pub async fn heartbeat(&self, f: &Fence, until: i64) -> Result<Option<bool>, sqlx::Error> {
+        on_backend!(self.heartbeat(f, until))
+    }
+
+    /// The attempt's progress; `false`: it no longer holds the job (nothing written).
+    pub async fn set_progress(&self, f: &Fence, progress: &str) -> Result<bool, sqlx::Error> {
+        on_backend!(self.set_progress(f, progress))
+    }
+
+    /// The epoch the attempt resumed from; `false`: it no longer holds the job.
+    pub async fn set_resumed(&self, f: &Fence, epoch: i64) -> Result<bool, sqlx::Error> {
+        on_backend!(self.set_resumed(f, epoch))
+    }
+
+    /// Appends an event of the attempt; `None`: it no longer holds the job (nothing
+    /// appended).
+    pub async fn append_attempt_event(
+        &self,
+        f: &Fence,
+        kind: &str,
+        data: &str,
+    ) -> Result<Option<i64>, sqlx::Error> {
+        on_backend!(self.append_attempt_event(f, kind, data))
+    }
+
+    /// Lists an artifact of the attempt (a snapshot); `false`: it no longer holds the job.
+    pub async fn insert_attempt_artifact(
+        &self,
+        f: &Fence,
+        a: &ArtifactRow,
+    ) -> Result<bool, sqlx::Error> {
+        on_backend!(self.insert_attempt_artifact(f, a))
+    }
+
+    /// Runs `work` (renaming an attempt's files into place) while the attempt's row is
+    /// locked and still its own, so that no rescue or later attempt comes in between;
+    /// `None` (and `work` not run) when the attempt no longer holds the job.
+    pub async fn with_attempt_locked<T>(
+        &self,
+        f: &Fence,
+        work: impl FnOnce() -> T,
+    ) -> Result<Option<T>, sqlx::Error> {
+        on_backend!(self.with_attempt_locked(f, work))
+    }
+
+    /// Gives the attempt's job back to the queue (a shutdown: it resumes from its
+    /// checkpoint, on any node), its lease cleared, with `event`; `None` when the attempt no
+    /// longer held it.
+    pub async fn hand_back(&self, f: &Fence, event: &str) -> Result<Option<i64>, sqlx::Error> {
+        on_backend!(self.hand_back(f, event))
+    }
+
+    /// Ends the attempt's job as [`Db::finish_job`] does from `running`, only while the
+    /// attempt holds it; `None` when it does not (nothing written).
+    pub async fn finish_attempt(
+        &self,
+        f: &Fence,
+        to: &str,
+        error: Option<&str>,
+        result: Option<&str>,
+        artifacts: &[ArtifactRow],
+        event: &str,
+    ) -> Result<Option<i64>, sqlx::Error> {
+        let fence = Some((f.attempt, f.node.as_str()));
+        on_backend!(self.finish_job(&f.job, "running", to, error, result, artifacts, event, fence))
+    }
+
+    /// Makes the node present on the database and wakes `wake` when another node queues a
+    /// job (PostgreSQL: one `LISTEN` connection named after the node, see
+    /// [`Db::rescue_expired`]); returns once present. Nothing on SQLite (one process: its
+    /// own `poke` wakes the dispatcher).
+    pub async fn listen(
+        &self,
+        node: &str,
+        wake: std::sync::Arc<tokio::sync::Notify>,
+    ) -> Result<(), sqlx::Error> {
+        match &self.0 {
+            Backend::Sqlite(_) => Ok(()),
+            Backend::Postgres(s) => postgres::listen(&s.pool, node, wake).await,
+        }
+    }
+
+    /// Whether only one node may use this database (SQLite).
+    pub fn single_node(&self) -> bool {
+        matches!(self.0, Backend::Sqlite(_))
     }
 
     /// Moves a job to a new state (only from the states listed in `from`); returns whether it moved.
@@ -532,10 +645,6 @@ impl Db {
 
     // ---- artifacts ----
 
-    pub async fn insert_artifact(&self, job_id: &str, a: &ArtifactRow) -> Result<(), sqlx::Error> {
-        on_backend!(self.insert_artifact(job_id, a))
-    }
-
     pub async fn artifact(
         &self,
         job_id: &str,
@@ -573,7 +682,7 @@ impl Db {
         artifacts: &[ArtifactRow],
         event: &str,
     ) -> Result<Option<i64>, sqlx::Error> {
-        on_backend!(self.finish_job(id, from, to, error, result, artifacts, event))
+        on_backend!(self.finish_job(id, from, to, error, result, artifacts, event, None))
     }
 
     // ---- webhook deliveries (see super::webhooks) ----

@@ -70,6 +70,66 @@ impl Dialect for Postgres {
                AND NOT EXISTS (SELECT 1 FROM jobs AS n WHERE n.init_job_id = j.id AND n.state IN ('queued', 'running')) \
              ORDER BY j.seq LIMIT $2) \
          RETURNING id";
+
+    async fn begin_locking(
+        pool: &Pool<Postgres>,
+    ) -> Result<sqlx::Transaction<'static, Postgres>, sqlx::Error> {
+        pool.begin().await
+    }
+
+    const FOR_UPDATE: &'static str = " FOR UPDATE";
+
+    const SKIP_LOCKED: &'static str = " FOR UPDATE SKIP LOCKED";
+
+    const SINGLE_NODE: bool = false;
+
+    // A node is there while its presence connection is (see `listen`); the server drops
+    // the sessions of a process that died at once (its sockets close).
+    const LEASE_OWNER_GONE: &'static str = "NOT EXISTS (SELECT 1 FROM pg_stat_activity AS a \
+         WHERE a.application_name = 'cssm-node/' || jobs.lease_owner)";
+
+    const NOTIFY_QUEUED: Option<&'static str> = Some("SELECT pg_notify('cssm_queued', '')");
+}
+
+/// The channel `NOTIFY` wakes dispatchers on when a job is queued.
+pub const QUEUED_CHANNEL: &str = "cssm_queued";
+
+/// The node's presence on the database and its wake-up: one connection named
+/// `cssm-node/<node>` (what [`Dialect::LEASE_OWNER_GONE`] looks for) that `LISTEN`s on
+/// [`QUEUED_CHANNEL`] and wakes `wake` on each notification, and after each reconnection
+/// (notifications sent meanwhile are lost: the dispatcher re-reads the queue, as its polling
+/// does anyway). Returns once the connection is up, so that the node is present before it
+/// claims anything.
+pub async fn listen(
+    pool: &Pool<Postgres>,
+    node: &str,
+    wake: std::sync::Arc<tokio::sync::Notify>,
+) -> Result<(), sqlx::Error> {
+    let opts = (*pool.connect_options())
+        .clone()
+        .application_name(&format!("cssm-node/{node}"));
+    let own = PgPoolOptions::new()
+        .max_connections(1)
+        .acquire_timeout(Duration::from_secs(5))
+        .connect_lazy_with(opts);
+    let mut listener = sqlx::postgres::PgListener::connect_with(&own).await?;
+    listener.listen(QUEUED_CHANNEL).await?;
+    tokio::spawn(async move {
+        loop {
+            match listener.try_recv().await {
+                Ok(Some(_)) => wake.notify_one(),
+                Ok(None) => {
+                    tracing::warn!("the database connection of LISTEN was lost; reconnecting");
+                    wake.notify_one();
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "LISTEN cannot reconnect yet; retrying");
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                }
+            }
+        }
+    });
+    Ok(())
 }
 
 /// What a PostgreSQL error (its SQLSTATE) means for the client: `53100` (disk full) is a

@@ -46,12 +46,39 @@ pub trait Dialect: Database {
     /// is before `$1` (RFC 3339, compared as instants, not as text) and that no queued or
     /// running job starts from, oldest first; `RETURNING id`.
     const PRUNE_FINISHED_JOBS: &'static str;
+
+    /// Starts a transaction whose rows are taken with [`Dialect::FOR_UPDATE`] /
+    /// [`Dialect::SKIP_LOCKED`]: a plain one where the backend locks rows (PostgreSQL), a
+    /// writing transaction where it has no row locks (SQLite: its one write lock).
+    fn begin_locking(
+        pool: &Pool<Self>,
+    ) -> impl Future<Output = Result<sqlx::Transaction<'static, Self>, sqlx::Error>> + Send;
+
+    /// ` FOR UPDATE` where the backend locks rows, else empty.
+    const FOR_UPDATE: &'static str;
+
+    /// ` FOR UPDATE SKIP LOCKED` where the backend locks rows, else empty.
+    const SKIP_LOCKED: &'static str;
+
+    /// Whether only one node (process) ever uses the database (SQLite: a file of one
+    /// machine). Then a job found running at start-up was the previous process's, and no
+    /// lease can end while its holder lives on.
+    const SINGLE_NODE: bool;
+
+    /// A condition on a `jobs` row (named `jobs`) that holds when its lease owner's node is
+    /// gone (no session of it on the database server), `1 = 0` where the backend cannot
+    /// tell.
+    const LEASE_OWNER_GONE: &'static str;
+
+    /// A statement that wakes the other nodes' dispatchers when it commits (PostgreSQL's
+    /// `NOTIFY`), or `None`.
+    const NOTIFY_QUEUED: Option<&'static str>;
 }
 
 /// The queries on one backend's pool.
 #[derive(Debug)]
 pub struct Sql<B: Database> {
-    pool: Pool<B>,
+    pub(super) pool: Pool<B>,
 }
 
 impl<B: Database> Clone for Sql<B> {
@@ -245,6 +272,9 @@ where
             .bind(first_event)
             .execute(&mut *tx)
             .await?;
+        if let Some(notify) = B::NOTIFY_QUEUED {
+            sqlx::query(notify).execute(&mut *tx).await?;
+        }
         tx.commit().await?;
         Ok(JobInsert::Inserted)
     }
@@ -266,64 +296,6 @@ where
         .bind(owner)
         .fetch_all(&self.pool)
         .await
-    }
-
-    pub async fn claim_next(&self) -> Result<Option<JobRow>, sqlx::Error> {
-        let mut tx = B::begin_write(&self.pool).await?;
-        let owner: Option<(String,)> = sqlx::query_as(
-            "SELECT j.owner FROM jobs AS j LEFT JOIN owner_turns AS t ON t.owner = j.owner \
-             WHERE j.state = 'queued' GROUP BY j.owner \
-             ORDER BY MAX(t.last_claim) IS NOT NULL, MAX(t.last_claim), MIN(j.seq) LIMIT 1",
-        )
-        .fetch_optional(&mut *tx)
-        .await?;
-        let Some((owner,)) = owner else {
-            return Ok(None);
-        };
-        let job: Option<JobRow> = sqlx::query_as(
-            "UPDATE jobs SET state = 'running', started_at = COALESCE(started_at, $1), attempts = attempts + 1, version = version + 1 \
-             WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND owner = $2 ORDER BY seq LIMIT 1) RETURNING *",
-        )
-        .bind(now())
-        .bind(&owner)
-        .fetch_optional(&mut *tx)
-        .await?;
-        sqlx::query(
-            "INSERT INTO owner_turns (owner, last_claim) VALUES ($1, (SELECT COALESCE(MAX(last_claim), 0) + 1 FROM owner_turns)) \
-             ON CONFLICT (owner) DO UPDATE SET last_claim = excluded.last_claim",
-        )
-        .bind(&owner)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        Ok(job)
-    }
-
-    pub async fn requeue_interrupted(&self) -> Result<Vec<String>, sqlx::Error> {
-        let rows: Vec<(String,)> = sqlx::query_as(
-            "UPDATE jobs SET state = 'queued', version = version + 1 WHERE state = 'running' RETURNING id",
-        )
-        .fetch_all(&self.pool)
-        .await?;
-        Ok(rows.into_iter().map(|r| r.0).collect())
-    }
-
-    pub async fn set_progress(&self, id: &str, progress: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE jobs SET progress = $1, version = version + 1 WHERE id = $2")
-            .bind(progress)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
-    pub async fn set_resumed(&self, id: &str, epoch: i64) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE jobs SET resumed_from_epoch = $1, version = version + 1 WHERE id = $2")
-            .bind(epoch)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
     }
 
     pub async fn transition(
@@ -556,16 +528,6 @@ where
 
     // ---- artifacts ----
 
-    pub async fn insert_artifact(&self, job_id: &str, a: &ArtifactRow) -> Result<(), sqlx::Error> {
-        Self::put_artifact(&self.pool, job_id, a).await?;
-        // A new artifact changes the job's view (its artifact list): a new ETag.
-        sqlx::query("UPDATE jobs SET version = version + 1 WHERE id = $1")
-            .bind(job_id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
     pub async fn artifact(
         &self,
         job_id: &str,
@@ -596,11 +558,14 @@ where
         result: Option<&str>,
         artifacts: &[ArtifactRow],
         event: &str,
+        fence: Option<(i64, &str)>,
     ) -> Result<Option<i64>, sqlx::Error> {
         let mut tx = B::begin_write(&self.pool).await?;
+        // With a fence, only the attempt that holds the lease may end the job.
         let done: Option<JobRow> = sqlx::query_as(
-            "UPDATE jobs SET state = $1, error = COALESCE($2, error), result = COALESCE($3, result), finished_at = $4, version = version + 1 \
-             WHERE id = $5 AND state = $6 RETURNING *",
+            "UPDATE jobs SET state = $1, error = COALESCE($2, error), result = COALESCE($3, result), finished_at = $4, version = version + 1, \
+             lease_owner = NULL, lease_expires_at = NULL \
+             WHERE id = $5 AND state = $6 AND ($7 IS NULL OR (attempts = $7 AND lease_owner = $8)) RETURNING *",
         )
         .bind(to)
         .bind(error)
@@ -608,6 +573,8 @@ where
         .bind(now())
         .bind(id)
         .bind(from)
+        .bind(fence.map(|f| f.0))
+        .bind(fence.map(|f| f.1))
         .fetch_optional(&mut *tx)
         .await?;
         let Some(job) = done else {
@@ -808,7 +775,7 @@ where
     }
 
     /// Stores (or replaces) an artifact row.
-    async fn put_artifact<'e>(
+    pub(super) async fn put_artifact<'e>(
         db: impl Executor<'e, Database = B>,
         job_id: &str,
         a: &ArtifactRow,
@@ -843,7 +810,7 @@ where
     }
 
     /// Appends an event with the job's next id (inside a writing transaction); returns it.
-    async fn put_event<'e>(
+    pub(super) async fn put_event<'e>(
         db: impl Executor<'e, Database = B>,
         job_id: &str,
         kind: &str,

@@ -79,6 +79,22 @@ impl Dialect for Sqlite {
                AND NOT EXISTS (SELECT 1 FROM jobs AS n WHERE n.init_job_id = j.id AND n.state IN ('queued', 'running')) \
              ORDER BY j.seq LIMIT $2) \
          RETURNING id";
+
+    async fn begin_locking(
+        pool: &Pool<Sqlite>,
+    ) -> Result<sqlx::Transaction<'static, Sqlite>, sqlx::Error> {
+        pool.begin_with("BEGIN IMMEDIATE").await
+    }
+
+    const FOR_UPDATE: &'static str = "";
+
+    const SKIP_LOCKED: &'static str = "";
+
+    const SINGLE_NODE: bool = true;
+
+    const LEASE_OWNER_GONE: &'static str = "1 = 0";
+
+    const NOTIFY_QUEUED: Option<&'static str> = None;
 }
 
 /// `SQLITE_FULL` (13) is a full disk; `SQLITE_READONLY` (8) and `SQLITE_CANTOPEN` (14) an

@@ -1,0 +1,374 @@
+//! Cluster mode's queue with real processes (issue 11): two `cssm serve --role api` nodes and
+//! two `--role worker` nodes on real ports, one real PostgreSQL (tests/common/postgres.rs)
+//! and one shared data folder. Short leases (3 s, heartbeat 0.5 s) so that the kills below
+//! resolve in seconds: kill -9 of the worker running a job, SIGSTOP past the lease and
+//! SIGCONT, SIGTERM, and a PostgreSQL restart mid-job.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::postgres::{self, Postgres};
+use common::*;
+use reqwest::{Client, StatusCode};
+use serde_json::{json, Value};
+
+const LEASE_S: &str = "3";
+const HEARTBEAT_S: &str = "0.5";
+
+struct Cluster {
+    apis: Vec<Server>,
+    workers: Vec<Server>,
+    url: String,
+}
+
+impl Cluster {
+    /// Two API nodes and two workers (one job at a time each) on database `url` and the
+    /// data folder `data`.
+    fn start(data: &Path, url: &str, lease_s: &str) -> Cluster {
+        let node = |role: &str, i: usize| {
+            Server::start(
+                data,
+                &[
+                    "--database-url",
+                    url,
+                    "--role",
+                    role,
+                    "--node-id",
+                    &format!("{role}-{i}"),
+                    "--workers",
+                    "1",
+                    "--lease-seconds",
+                    lease_s,
+                    "--heartbeat-seconds",
+                    HEARTBEAT_S,
+                    "--progress-interval-s",
+                    "0.1",
+                ],
+            )
+        };
+        Cluster {
+            apis: vec![node("api", 0), node("api", 1)],
+            workers: vec![node("worker", 0), node("worker", 1)],
+            url: url.to_string(),
+        }
+    }
+
+    /// The index of the worker whose log says it started attempt `attempt` of `job`.
+    fn runner(&self, job: &str, attempt: u64) -> Option<usize> {
+        let needle = format!("attempt={attempt}");
+        self.workers.iter().position(|w| {
+            w.log_text()
+                .lines()
+                .any(|l| l.contains("job started") && l.contains(job) && l.contains(&needle))
+        })
+    }
+}
+
+/// A job long enough to checkpoint a few times (no coarse stage: the job's own dome from
+/// epoch 1, so a checkpoint every epoch) and short enough to end within seconds.
+fn job_body(cloud: &Value) -> Value {
+    json!({"cloud_id": cloud["id"], "frequency": 12, "epochs": 30, "coarse_to_fine": false, "refine_iterations": 2})
+}
+
+async fn upload_and_queue(c: &Client, api: &Server) -> String {
+    let (st, cloud) = upload(c, api, IGEA).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    queue_job(c, api, job_body(&cloud)).await
+}
+
+/// Polls the job on `api` until `done` holds, at most `within`.
+async fn wait_for(
+    c: &Client,
+    api: &Server,
+    job: &str,
+    within: Duration,
+    what: &str,
+    done: impl Fn(&Value) -> bool,
+) -> Value {
+    let deadline = Instant::now() + within;
+    loop {
+        let j = get_json(c, api, &format!("/v1/jobs/{job}")).await;
+        if done(&j) {
+            return j;
+        }
+        assert!(Instant::now() < deadline, "{what}: not within {within:?}: {j}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+fn epoch(j: &Value) -> u64 {
+    j["progress"]["epoch"].as_u64().unwrap_or(0)
+}
+
+fn signal(s: &Server, sig: &str) {
+    let st = Command::new("kill")
+        .args([sig, &s.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {sig}");
+}
+
+fn counter(metrics: &str, name: &str) -> u64 {
+    metrics
+        .lines()
+        .find_map(|l| l.strip_prefix(name)?.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// The job's `state` events, with the attempt of each `running` one.
+async fn states(c: &Client, api: &Server, job: &str) -> Vec<String> {
+    read_events(c, api, job, None, usize::MAX)
+        .await
+        .iter()
+        .filter(|e| e.1 == "state")
+        .map(|e| match e.2["attempt"].as_u64() {
+            Some(a) => format!("{}({a})", e.2["state"].as_str().unwrap()),
+            None => e.2["state"].as_str().unwrap().to_string(),
+        })
+        .collect()
+}
+
+/// Every artifact the job lists is served from both API nodes with the bytes its row's
+/// hash names.
+async fn assert_artifacts_whole(c: &Client, cl: &Cluster, job: &str) {
+    let j = get_json(c, &cl.apis[0], &format!("/v1/jobs/{job}")).await;
+    let names: Vec<String> = j["artifacts"]
+        .as_object()
+        .expect("artifacts")
+        .keys()
+        .cloned()
+        .collect();
+    assert!(names.iter().any(|n| n == "mesh.glb"), "{j}");
+    for api in &cl.apis {
+        for name in &names {
+            let r = c
+                .get(api.url(&format!("/v1/jobs/{job}/{name}")))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), StatusCode::OK, "{name}");
+            let etag = r.headers()["etag"].to_str().unwrap().trim_matches('"').to_string();
+            let bytes = r.bytes().await.unwrap();
+            assert_eq!(sha_hex(&bytes), etag, "{name}: the file is not the row's");
+        }
+    }
+}
+
+/// kill -9 the worker running a job: the other worker resumes it from its checkpoint (the
+/// dead node's sessions are gone, so the rescuer does not even wait for the lease) and
+/// finishes it within lease + 10 s.
+#[tokio::test(flavor = "multi_thread")]
+async fn kill_9_of_the_running_worker_and_the_other_finishes_from_the_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres::shared().create_database();
+    let mut cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let id = upload_and_queue(&c, &cl.apis[0]).await;
+    wait_for(&c, &cl.apis[1], &id, Duration::from_secs(60), "a checkpoint", |j| {
+        j["state"] == "running" && epoch(j) >= 3
+    })
+    .await;
+    let a = cl.runner(&id, 1).expect("a worker runs it");
+    cl.workers[a].kill9();
+    let killed = Instant::now();
+    let j = wait_for(
+        &c,
+        &cl.apis[1],
+        &id,
+        Duration::from_secs(3 + 10),
+        "the other worker finishes it",
+        |j| j["state"] == "succeeded" || j["state"] == "failed",
+    )
+    .await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert!(j["resumed_from_epoch"].as_u64().unwrap() > 0, "{j}");
+    assert_eq!(j["attempts"], 2, "{j}");
+    assert_eq!(cl.runner(&id, 2), Some(1 - a));
+    eprintln!("killed → succeeded in {:?}", killed.elapsed());
+    assert_eq!(
+        states(&c, &cl.apis[0], &id).await,
+        ["queued", "running(1)", "queued", "running(2)", "succeeded"]
+    );
+    let mut total = 0;
+    for s in [&cl.apis[0], &cl.apis[1], &cl.workers[1 - a]] {
+        total += counter(&metrics(&c, s).await, "cssm_lease_rescues_total");
+    }
+    assert_eq!(total, 1, "one node rescued it, once");
+    assert_artifacts_whole(&c, &cl, &id).await;
+}
+
+/// SIGSTOP the worker running a job past its lease: the job is rescued and the other worker
+/// runs it; SIGCONT: the paused attempt finds its lease lost and stops, and nothing it wrote
+/// afterwards shows. The job succeeds once, with the replacing attempt's artifacts.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_worker_paused_past_its_lease_has_its_late_result_discarded() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres::shared().create_database();
+    let cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let id = upload_and_queue(&c, &cl.apis[0]).await;
+    wait_for(&c, &cl.apis[0], &id, Duration::from_secs(60), "a checkpoint", |j| {
+        j["state"] == "running" && epoch(j) >= 3
+    })
+    .await;
+    let a = cl.runner(&id, 1).expect("a worker runs it");
+    signal(&cl.workers[a], "-STOP");
+    let j = wait_for(
+        &c,
+        &cl.apis[1],
+        &id,
+        Duration::from_secs(3 + 10),
+        "another attempt after the lease",
+        |j| j["attempts"] == 2 && j["state"] != "queued",
+    )
+    .await;
+    assert_eq!(cl.runner(&id, 2), Some(1 - a), "{j}");
+    signal(&cl.workers[a], "-CONT");
+    let paused = &cl.workers[a];
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while counter(&metrics(&c, paused).await, "cssm_leases_lost_total") == 0 {
+        assert!(Instant::now() < deadline, "the paused worker never noticed: {}", paused.log_text());
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let j = wait_for(
+        &c,
+        &cl.apis[1],
+        &id,
+        Duration::from_secs(20),
+        "the replacing attempt finishes",
+        |j| j["state"] == "succeeded" || j["state"] == "failed",
+    )
+    .await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert_eq!(j["attempts"], 2, "{j}");
+    // The paused attempt has stopped (its worker is free again) and wrote nothing more.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !paused.log_text().contains("discarded the result of an attempt that lost its lease") {
+        assert!(Instant::now() < deadline, "{}", paused.log_text());
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let again = get_json(&c, &cl.apis[0], &format!("/v1/jobs/{id}")).await;
+    assert_eq!(again["version"], j["version"], "written after the end: {again}");
+    assert_eq!(
+        states(&c, &cl.apis[0], &id).await,
+        ["queued", "running(1)", "queued", "running(2)", "succeeded"]
+    );
+    let events = read_events(&c, &cl.apis[0], &id, None, usize::MAX).await;
+    assert_eq!(events.last().unwrap().1, "state", "nothing after the end");
+    assert_artifacts_whole(&c, &cl, &id).await;
+}
+
+/// SIGTERM on the worker running a job hands it back at once: the other worker runs it
+/// long before the (here 30 s) lease would have ended, and finishes it from the checkpoint.
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_on_a_worker_hands_its_job_to_the_other_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres::shared().create_database();
+    let mut cl = Cluster::start(dir.path(), &url, "30");
+    let c = client();
+    let id = upload_and_queue(&c, &cl.apis[0]).await;
+    wait_for(&c, &cl.apis[0], &id, Duration::from_secs(60), "a checkpoint", |j| {
+        j["state"] == "running" && epoch(j) >= 3
+    })
+    .await;
+    let a = cl.runner(&id, 1).expect("a worker runs it");
+    cl.workers[a].sigterm();
+    wait_for(
+        &c,
+        &cl.apis[1],
+        &id,
+        Duration::from_secs(5),
+        "the other worker takes it",
+        |j| j["attempts"] == 2 && j["state"] == "running",
+    )
+    .await;
+    assert!(cl.workers[a].wait_exit().success());
+    let j = wait_state(&c, &cl.apis[1], &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert!(j["resumed_from_epoch"].as_u64().unwrap() > 0, "{j}");
+    assert_eq!(cl.runner(&id, 2), Some(1 - a));
+}
+
+/// PostgreSQL restarts while a job runs and another waits: both succeed, and the API nodes
+/// answer again once it is back.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_postgresql_restart_mid_job_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let pg = Postgres::start();
+    let url = pg.create_database();
+    let cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let (st, cloud) = upload(&c, &cl.apis[0], IGEA).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    let mut body = job_body(&cloud);
+    let first = queue_job(&c, &cl.apis[0], body.clone()).await;
+    body["seed"] = json!(2);
+    let second = queue_job(&c, &cl.apis[1], body.clone()).await;
+    wait_for(&c, &cl.apis[0], &first, Duration::from_secs(60), "a checkpoint", |j| {
+        j["state"] == "running" && epoch(j) >= 3
+    })
+    .await;
+    pg.pg_ctl_stop();
+    let r = c.get(cl.apis[0].url(&format!("/v1/jobs/{first}"))).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
+    pg.pg_ctl_start();
+    for id in [&first, &second] {
+        let deadline = Instant::now() + Duration::from_secs(90);
+        let j = loop {
+            let r = c.get(cl.apis[1].url(&format!("/v1/jobs/{id}"))).send().await.unwrap();
+            if r.status() == StatusCode::OK {
+                let j: Value = r.json().await.unwrap();
+                if j["state"] == "succeeded" || j["state"] == "failed" {
+                    break j;
+                }
+            }
+            assert!(Instant::now() < deadline, "job {id} did not end");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        assert_eq!(j["state"], "succeeded", "{j}");
+        assert_artifacts_whole(&c, &cl, id).await;
+    }
+    drop(cl);
+    let _ = &pg;
+}
+
+/// A split role on SQLite is refused at start-up: SQLite is one node's.
+#[test]
+fn split_roles_on_sqlite_are_refused() {
+    for role in ["api", "worker"] {
+        let err = refused(&["--role", role]);
+        assert!(err.contains("SQLite is one node's database"), "{err}");
+    }
+    let err = refused(&["--lease-seconds", "1", "--heartbeat-seconds", "2"]);
+    assert!(err.contains("--heartbeat-seconds"), "{err}");
+    let err = refused(&["--node-id", "no spaces"]);
+    assert!(err.contains("--node-id"), "{err}");
+}
+
+/// A worker serves health, readiness and metrics (with its role and id), and nothing of
+/// the API; an API node's metrics carry its role too.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_worker_serves_only_health_and_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres::shared().create_database();
+    let cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let w = &cl.workers[0];
+    assert_eq!(c.get(w.url("/healthz")).send().await.unwrap().status(), StatusCode::OK);
+    assert_eq!(c.get(w.url("/readyz")).send().await.unwrap().status(), StatusCode::OK);
+    let m = metrics(&c, w).await;
+    assert!(m.contains("cssm_node_info{node_id=\"worker-0\",role=\"worker\"} 1"), "{m}");
+    for name in ["cssm_queue_depth", "cssm_lease_rescues_total", "cssm_heartbeat_failures_total", "cssm_leases_lost_total"] {
+        assert!(m.contains(name), "{name}: {m}");
+    }
+    let r = c.get(w.url("/v1/jobs")).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    assert_eq!(r.headers()["content-type"], "application/problem+json");
+    let m = metrics(&c, &cl.apis[1]).await;
+    assert!(m.contains("cssm_node_info{node_id=\"api-1\",role=\"api\"} 1"), "{m}");
+    assert_eq!(c.get(cl.apis[1].url("/readyz")).send().await.unwrap().status(), StatusCode::OK);
+    let _ = &cl.url;
+}
