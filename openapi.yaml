@@ -1370,7 +1370,7 @@ paths:
       operationId: readyz
       security: []
       summary: Readiness
-      description: '`200` when the database answers, the job dispatcher runs, the data folder takes a small durable write (`storage`) and the server is not shutting down; `503` (same body) otherwise.'
+      description: '`200` when the database answers, the job dispatcher runs (always true on a `--role api` node, which runs no jobs), the data folder takes a small durable write (`storage`) and the server is not shutting down; `503` (same body) otherwise.'
       responses:
         '200':
           description: Ready.
@@ -1405,7 +1405,12 @@ paths:
         Text exposition format 0.0.4: `cssm_jobs{state}` (gauge), `cssm_queue_depth` (gauge),
         `cssm_points_processed_total` (counter), `cssm_job_duration_seconds` (histogram of the
         wall time of jobs finished since the process started), `cssm_uploads_in_progress`
-        (gauge). Counts over all owners; no ids.
+        (gauge); the queue of cluster mode: `cssm_node_info{node_id, role}` (this process:
+        its `--node-id` and `--role`), `cssm_lease_rescues_total` (jobs this node's rescuer
+        returned to the queue), `cssm_heartbeat_failures_total` (heartbeats that could not
+        reach the database), `cssm_leases_lost_total` (attempts of this node stopped because
+        they lost their lease, their results discarded). Counts over all owners; no job or
+        owner ids. A `--role worker` node serves only `/healthz`, `/readyz` and `/metrics`.
       responses:
         '200':
           description: The metrics.

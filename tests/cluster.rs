@@ -94,7 +94,10 @@ async fn wait_for(
         if done(&j) {
             return j;
         }
-        assert!(Instant::now() < deadline, "{what}: not within {within:?}: {j}");
+        assert!(
+            Instant::now() < deadline,
+            "{what}: not within {within:?}: {j}"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
@@ -150,7 +153,11 @@ async fn assert_artifacts_whole(c: &Client, cl: &Cluster, job: &str) {
                 .await
                 .unwrap();
             assert_eq!(r.status(), StatusCode::OK, "{name}");
-            let etag = r.headers()["etag"].to_str().unwrap().trim_matches('"').to_string();
+            let etag = r.headers()["etag"]
+                .to_str()
+                .unwrap()
+                .trim_matches('"')
+                .to_string();
             let bytes = r.bytes().await.unwrap();
             assert_eq!(sha_hex(&bytes), etag, "{name}: the file is not the row's");
         }
@@ -167,9 +174,14 @@ async fn kill_9_of_the_running_worker_and_the_other_finishes_from_the_checkpoint
     let mut cl = Cluster::start(dir.path(), &url, LEASE_S);
     let c = client();
     let id = upload_and_queue(&c, &cl.apis[0]).await;
-    wait_for(&c, &cl.apis[1], &id, Duration::from_secs(60), "a checkpoint", |j| {
-        j["state"] == "running" && epoch(j) >= 3
-    })
+    wait_for(
+        &c,
+        &cl.apis[1],
+        &id,
+        Duration::from_secs(60),
+        "a checkpoint",
+        |j| j["state"] == "running" && epoch(j) >= 3,
+    )
     .await;
     let a = cl.runner(&id, 1).expect("a worker runs it");
     cl.workers[a].kill9();
@@ -210,9 +222,14 @@ async fn a_worker_paused_past_its_lease_has_its_late_result_discarded() {
     let cl = Cluster::start(dir.path(), &url, LEASE_S);
     let c = client();
     let id = upload_and_queue(&c, &cl.apis[0]).await;
-    wait_for(&c, &cl.apis[0], &id, Duration::from_secs(60), "a checkpoint", |j| {
-        j["state"] == "running" && epoch(j) >= 3
-    })
+    wait_for(
+        &c,
+        &cl.apis[0],
+        &id,
+        Duration::from_secs(60),
+        "a checkpoint",
+        |j| j["state"] == "running" && epoch(j) >= 3,
+    )
     .await;
     let a = cl.runner(&id, 1).expect("a worker runs it");
     signal(&cl.workers[a], "-STOP");
@@ -230,7 +247,11 @@ async fn a_worker_paused_past_its_lease_has_its_late_result_discarded() {
     let paused = &cl.workers[a];
     let deadline = Instant::now() + Duration::from_secs(10);
     while counter(&metrics(&c, paused).await, "cssm_leases_lost_total") == 0 {
-        assert!(Instant::now() < deadline, "the paused worker never noticed: {}", paused.log_text());
+        assert!(
+            Instant::now() < deadline,
+            "the paused worker never noticed: {}",
+            paused.log_text()
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let j = wait_for(
@@ -246,12 +267,18 @@ async fn a_worker_paused_past_its_lease_has_its_late_result_discarded() {
     assert_eq!(j["attempts"], 2, "{j}");
     // The paused attempt has stopped (its worker is free again) and wrote nothing more.
     let deadline = Instant::now() + Duration::from_secs(10);
-    while !paused.log_text().contains("discarded the result of an attempt that lost its lease") {
+    while !paused
+        .log_text()
+        .contains("discarded the result of an attempt that lost its lease")
+    {
         assert!(Instant::now() < deadline, "{}", paused.log_text());
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let again = get_json(&c, &cl.apis[0], &format!("/v1/jobs/{id}")).await;
-    assert_eq!(again["version"], j["version"], "written after the end: {again}");
+    assert_eq!(
+        again["version"], j["version"],
+        "written after the end: {again}"
+    );
     assert_eq!(
         states(&c, &cl.apis[0], &id).await,
         ["queued", "running(1)", "queued", "running(2)", "succeeded"]
@@ -270,9 +297,14 @@ async fn sigterm_on_a_worker_hands_its_job_to_the_other_at_once() {
     let mut cl = Cluster::start(dir.path(), &url, "30");
     let c = client();
     let id = upload_and_queue(&c, &cl.apis[0]).await;
-    wait_for(&c, &cl.apis[0], &id, Duration::from_secs(60), "a checkpoint", |j| {
-        j["state"] == "running" && epoch(j) >= 3
-    })
+    wait_for(
+        &c,
+        &cl.apis[0],
+        &id,
+        Duration::from_secs(60),
+        "a checkpoint",
+        |j| j["state"] == "running" && epoch(j) >= 3,
+    )
     .await;
     let a = cl.runner(&id, 1).expect("a worker runs it");
     cl.workers[a].sigterm();
@@ -307,18 +339,31 @@ async fn a_postgresql_restart_mid_job_loses_nothing() {
     let first = queue_job(&c, &cl.apis[0], body.clone()).await;
     body["seed"] = json!(2);
     let second = queue_job(&c, &cl.apis[1], body.clone()).await;
-    wait_for(&c, &cl.apis[0], &first, Duration::from_secs(60), "a checkpoint", |j| {
-        j["state"] == "running" && epoch(j) >= 3
-    })
+    wait_for(
+        &c,
+        &cl.apis[0],
+        &first,
+        Duration::from_secs(60),
+        "a checkpoint",
+        |j| j["state"] == "running" && epoch(j) >= 3,
+    )
     .await;
     pg.pg_ctl_stop();
-    let r = c.get(cl.apis[0].url(&format!("/v1/jobs/{first}"))).send().await.unwrap();
+    let r = c
+        .get(cl.apis[0].url(&format!("/v1/jobs/{first}")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
     pg.pg_ctl_start();
     for id in [&first, &second] {
         let deadline = Instant::now() + Duration::from_secs(90);
         let j = loop {
-            let r = c.get(cl.apis[1].url(&format!("/v1/jobs/{id}"))).send().await.unwrap();
+            let r = c
+                .get(cl.apis[1].url(&format!("/v1/jobs/{id}")))
+                .send()
+                .await
+                .unwrap();
             if r.status() == StatusCode::OK {
                 let j: Value = r.json().await.unwrap();
                 if j["state"] == "succeeded" || j["state"] == "failed" {
@@ -357,18 +402,42 @@ async fn a_worker_serves_only_health_and_metrics() {
     let cl = Cluster::start(dir.path(), &url, LEASE_S);
     let c = client();
     let w = &cl.workers[0];
-    assert_eq!(c.get(w.url("/healthz")).send().await.unwrap().status(), StatusCode::OK);
-    assert_eq!(c.get(w.url("/readyz")).send().await.unwrap().status(), StatusCode::OK);
+    assert_eq!(
+        c.get(w.url("/healthz")).send().await.unwrap().status(),
+        StatusCode::OK
+    );
+    assert_eq!(
+        c.get(w.url("/readyz")).send().await.unwrap().status(),
+        StatusCode::OK
+    );
     let m = metrics(&c, w).await;
-    assert!(m.contains("cssm_node_info{node_id=\"worker-0\",role=\"worker\"} 1"), "{m}");
-    for name in ["cssm_queue_depth", "cssm_lease_rescues_total", "cssm_heartbeat_failures_total", "cssm_leases_lost_total"] {
+    assert!(
+        m.contains("cssm_node_info{node_id=\"worker-0\",role=\"worker\"} 1"),
+        "{m}"
+    );
+    for name in [
+        "cssm_queue_depth",
+        "cssm_lease_rescues_total",
+        "cssm_heartbeat_failures_total",
+        "cssm_leases_lost_total",
+    ] {
         assert!(m.contains(name), "{name}: {m}");
     }
     let r = c.get(w.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(r.status(), StatusCode::NOT_FOUND);
     assert_eq!(r.headers()["content-type"], "application/problem+json");
     let m = metrics(&c, &cl.apis[1]).await;
-    assert!(m.contains("cssm_node_info{node_id=\"api-1\",role=\"api\"} 1"), "{m}");
-    assert_eq!(c.get(cl.apis[1].url("/readyz")).send().await.unwrap().status(), StatusCode::OK);
+    assert!(
+        m.contains("cssm_node_info{node_id=\"api-1\",role=\"api\"} 1"),
+        "{m}"
+    );
+    assert_eq!(
+        c.get(cl.apis[1].url("/readyz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        StatusCode::OK
+    );
     let _ = &cl.url;
 }

@@ -14,8 +14,16 @@
 //! one owner's burst of jobs does not starve the others and a restart keeps the rotation.
 //!
 //! Durability: every epoch the worker writes `checkpoint.bin` atomically. A job found
-//! `running` at start-up (a crash) or interrupted by a shutdown goes back to `queued` and
-//! resumes from its checkpoint, which the training makes bit-identical to an uninterrupted run.
+//! `running` at start-up (a crash; on PostgreSQL: one whose lease ended or whose node is gone)
+//! or interrupted by a shutdown goes back to `queued` and resumes from its checkpoint, which
+//! the training makes bit-identical to an uninterrupted run.
+//!
+//! Leases (cluster mode, issue 11): a claim leases the job to this node
+//! ([`QueueSettings`]); the heartbeat extends the leases of the jobs it runs; on a database
+//! many nodes share, the rescuer returns jobs whose lease ended to the queue. Every write of
+//! a running attempt is fenced by its [`Fence`]; one that matches nothing means the attempt
+//! lost the job ([`Jobs::lose`]): it stops and its result is discarded. Its files are staged
+//! and renamed into place only under the attempt's locked row ([`Jobs::place`]).
 //! A job ends in one transaction (its artifact rows, its state, its terminal event), after
 //! every artifact file is complete; files a crash left without rows are swept at start-up.
 //!
@@ -37,7 +45,7 @@ use glam::DVec3;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
-use super::db::{now_ms, ArtifactRow, CloudRow, Db, Fence, JobRow};
+use super::db::{ArtifactRow, CloudRow, Db, Fence, JobRow};
 use super::hub::{Hub, JobEvent};
 use super::problem::StorageFault;
 use super::store::Store;
@@ -269,8 +277,8 @@ impl Jobs {
                 if c.lost.load(Ordering::SeqCst) {
                     continue;
                 }
-                let until = now_ms() + self.queue.lease.as_millis() as i64;
-                match self.db.heartbeat(&c.fence, until).await {
+                let lease_ms = self.queue.lease.as_millis() as i64;
+                match self.db.heartbeat(&c.fence, lease_ms).await {
                     Ok(Some(cancel)) => {
                         if cancel {
                             c.cancel.store(true, Ordering::SeqCst);
@@ -755,12 +763,14 @@ impl Jobs {
         let mut slot = Some(staged);
         let mut backoff = Duration::from_millis(250);
         loop {
-            let placed = self.runtime.block_on(self.db.with_attempt_locked(&control.fence, || {
-                slot.take()
-                    .into_iter()
-                    .flatten()
-                    .try_for_each(|s| self.store.persist(s.tmp, &s.dest))
-            }));
+            let placed = self
+                .runtime
+                .block_on(self.db.with_attempt_locked(&control.fence, || {
+                    slot.take()
+                        .into_iter()
+                        .flatten()
+                        .try_for_each(|s| self.store.persist(s.tmp, &s.dest))
+                }));
             match placed {
                 Ok(Some(done)) => return done.map(|()| true),
                 Ok(None) => {
@@ -854,7 +864,11 @@ impl Jobs {
             let id = c.fence.job.clone();
             let terminal = matches!(
                 msg,
-                Msg::Succeeded { .. } | Msg::Failed(_) | Msg::Cancelled | Msg::Interrupted | Msg::Lost
+                Msg::Succeeded { .. }
+                    | Msg::Failed(_)
+                    | Msg::Cancelled
+                    | Msg::Interrupted
+                    | Msg::Lost
             );
             if terminal {
                 last_progress.remove(&id);
@@ -875,8 +889,7 @@ impl Jobs {
                             elapsed_s,
                         } => {
                             p["stage"] = json!("refining");
-                            p["refine"] =
-                                json!({"iteration": iteration, "iterations": iterations});
+                            p["refine"] = json!({"iteration": iteration, "iterations": iterations});
                             p["elapsed_s"] = json!(elapsed_s);
                         }
                         _ => unreachable!(),
@@ -893,7 +906,8 @@ impl Jobs {
                         self.lose(&c, "resumed");
                         continue;
                     }
-                    self.emit_attempt(&c, "resumed", json!({"epoch": epoch})).await;
+                    self.emit_attempt(&c, "resumed", json!({"epoch": epoch}))
+                        .await;
                 }
                 Msg::Snapshot { epoch, artifact } => {
                     match self.db.insert_attempt_artifact(&c.fence, &artifact).await {
@@ -926,7 +940,9 @@ impl Jobs {
                     match self.db.hand_back(&c.fence, &event).await {
                         Ok(Some(seq)) => self.publish(&id, seq, "state", &event),
                         Ok(None) => self.lose(&c, "hand back"),
-                        Err(e) => tracing::error!(job = %id, error = %e, "cannot hand the job back; its lease ends it"),
+                        Err(e) => {
+                            tracing::error!(job = %id, error = %e, "cannot hand the job back; its lease ends it")
+                        }
                     }
                     self.release(&id);
                 }

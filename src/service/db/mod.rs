@@ -397,15 +397,19 @@ impl Db {
         on_backend!(self.list_jobs(owner, state, before, limit))
     }
 
-    /// Takes the next queued job and marks it running, leased to `node` for `lease_ms`
-    /// (its attempt is the row's `attempts`). Fair across owners: the turn goes to the owner
+    /// Takes the next queued job and marks it running, leased to `node` for `lease_ms` by
+    /// the database's clock (its attempt is the row's `attempts`). Fair across owners: the turn goes to the owner
     /// with queued jobs whose last claim is oldest (one never served first; ties to the
     /// owner whose oldest queued job is oldest), and within that owner to its oldest queued
     /// job. The turn is read from and written to `owner_turns` in the claim's own
     /// transaction, so it is durable: a restart continues the rotation where it stood. On
     /// PostgreSQL the row is taken `FOR UPDATE SKIP LOCKED`: nodes claiming at once get
     /// different jobs (one whose owner's jobs are all being claimed takes the oldest other).
-    pub async fn claim_next(&self, node: &str, lease_ms: i64) -> Result<Option<JobRow>, sqlx::Error> {
+    pub async fn claim_next(
+        &self,
+        node: &str,
+        lease_ms: i64,
+    ) -> Result<Option<JobRow>, sqlx::Error> {
         on_backend!(self.claim_next(node, lease_ms))
     }
 
@@ -429,10 +433,10 @@ impl Db {
         on_backend!(self.rescue_expired(event))
     }
 
-    /// Extends the attempt's lease to `until` (unix ms): `Some(cancel requested)` while it
-    /// holds it, `None` once it has lost it.
-    pub async fn heartbeat(&self, f: &Fence, until: i64) -> Result<Option<bool>, sqlx::Error> {
-        on_backend!(self.heartbeat(f, until))
+    /// Extends the attempt's lease to `lease_ms` from now (the database's clock):
+    /// `Some(cancel requested)` while it holds it, `None` once it has lost it.
+    pub async fn heartbeat(&self, f: &Fence, lease_ms: i64) -> Result<Option<bool>, sqlx::Error> {
+        on_backend!(self.heartbeat(f, lease_ms))
     }
 
     /// The attempt's progress; `false`: it no longer holds the job (nothing written).

@@ -88,6 +88,8 @@ impl Dialect for Postgres {
     const LEASE_OWNER_GONE: &'static str = "NOT EXISTS (SELECT 1 FROM pg_stat_activity AS a \
          WHERE a.application_name = 'cssm-node/' || jobs.lease_owner)";
 
+    const NOW_MS: &'static str = "CAST(EXTRACT(EPOCH FROM clock_timestamp()) * 1000 AS BIGINT)";
+
     const NOTIFY_QUEUED: Option<&'static str> = Some("SELECT pg_notify('cssm_queued', '')");
 }
 

@@ -14,7 +14,7 @@
 use sqlx::{ColumnIndex, Decode, Encode, Executor, IntoArguments, Type};
 
 use super::sql::{Dialect, Sql};
-use super::{now, now_ms, ArtifactRow, Fence, JobRow};
+use super::{now, ArtifactRow, Fence, JobRow};
 
 impl<B> Sql<B>
 where
@@ -53,16 +53,18 @@ where
         let Some((owner,)) = owner else {
             return Ok(None);
         };
-        let set = "UPDATE jobs SET state = 'running', started_at = COALESCE(started_at, $1), attempts = attempts + 1, \
-                   version = version + 1, lease_owner = $2, lease_expires_at = $3 ";
-        let until = now_ms() + lease_ms;
+        let set = format!(
+            "UPDATE jobs SET state = 'running', started_at = COALESCE(started_at, $1), attempts = attempts + 1, \
+             version = version + 1, lease_owner = $2, lease_expires_at = {} + $3 ",
+            B::NOW_MS
+        );
         let mut job: Option<JobRow> = sqlx::query_as(&format!(
             "{set}WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND owner = $4 ORDER BY seq LIMIT 1{}) RETURNING *",
             B::SKIP_LOCKED
         ))
         .bind(now())
         .bind(node)
-        .bind(until)
+        .bind(lease_ms)
         .bind(&owner)
         .fetch_optional(&mut *tx)
         .await?;
@@ -75,7 +77,7 @@ where
             ))
             .bind(now())
             .bind(node)
-            .bind(until)
+            .bind(lease_ms)
             .fetch_optional(&mut *tx)
             .await?;
         }
@@ -92,12 +94,13 @@ where
         Ok(job)
     }
 
-    pub async fn heartbeat(&self, f: &Fence, until: i64) -> Result<Option<bool>, sqlx::Error> {
-        let row: Option<(i64,)> = sqlx::query_as(
-            "UPDATE jobs SET lease_expires_at = $1 \
+    pub async fn heartbeat(&self, f: &Fence, lease_ms: i64) -> Result<Option<bool>, sqlx::Error> {
+        let row: Option<(i64,)> = sqlx::query_as(&format!(
+            "UPDATE jobs SET lease_expires_at = {} + $1 \
              WHERE id = $2 AND state = 'running' AND attempts = $3 AND lease_owner = $4 RETURNING cancel_requested",
-        )
-        .bind(until)
+            B::NOW_MS
+        ))
+        .bind(lease_ms)
         .bind(&f.job)
         .bind(f.attempt)
         .bind(&f.node)
@@ -246,7 +249,8 @@ where
         }
         self.requeue(
             &format!(
-                "state = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < $1 OR lease_owner = $2 OR {})",
+                "state = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < {} OR lease_owner = $1 OR {})",
+                B::NOW_MS,
                 B::LEASE_OWNER_GONE
             ),
             Some(node),
@@ -261,7 +265,8 @@ where
         }
         self.requeue(
             &format!(
-                "state = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < $1 OR {})",
+                "state = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < {} OR {})",
+                B::NOW_MS,
                 B::LEASE_OWNER_GONE
             ),
             None,
@@ -270,8 +275,7 @@ where
         .await
     }
 
-    /// Returns the running jobs `condition` picks (`$1`: now in unix ms; `$2`: `node`, when
-    /// given) to the queue, each with `event` as its next `state` event, in one transaction;
+    /// Returns the running jobs `condition` picks (`$1`: `node`, when given) to the queue, each with `event` as its next `state` event, in one transaction;
     /// their ids and the events' ids. Rows another transaction holds locked (an attempt
     /// renaming its files into place) are left for the next round.
     async fn requeue(
@@ -287,9 +291,6 @@ where
             B::SKIP_LOCKED
         );
         let mut q = sqlx::query_as(&sql);
-        if condition.contains("$1") {
-            q = q.bind(now_ms());
-        }
         if let Some(node) = node {
             q = q.bind(node);
         }

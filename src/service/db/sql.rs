@@ -70,6 +70,10 @@ pub trait Dialect: Database {
     /// tell.
     const LEASE_OWNER_GONE: &'static str;
 
+    /// Now, in unix milliseconds, by the database's clock (leases are set and compared by
+    /// one clock, whatever the nodes' clocks say).
+    const NOW_MS: &'static str;
+
     /// A statement that wakes the other nodes' dispatchers when it commits (PostgreSQL's
     /// `NOTIFY`), or `None`.
     const NOTIFY_QUEUED: Option<&'static str>;

@@ -94,6 +94,8 @@ impl Dialect for Sqlite {
 
     const LEASE_OWNER_GONE: &'static str = "1 = 0";
 
+    const NOW_MS: &'static str = "CAST((julianday('now') - 2440587.5) * 86400000.0 AS INTEGER)";
+
     const NOTIFY_QUEUED: Option<&'static str> = None;
 }
 
