@@ -70,7 +70,7 @@ impl Cluster {
 /// A job long enough to checkpoint a few times (no coarse stage: the job's own dome from
 /// epoch 1, so a checkpoint every epoch) and short enough to end within seconds.
 fn job_body(cloud: &Value) -> Value {
-    json!({"cloud_id": cloud["id"], "frequency": 12, "epochs": 30, "coarse_to_fine": false, "refine_iterations": 2})
+    json!({"cloud_id": cloud["id"], "frequency": 12, "epochs": 20, "coarse_to_fine": false, "refine_iterations": 2})
 }
 
 async fn upload_and_queue(c: &Client, api: &Server) -> String {
