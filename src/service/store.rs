@@ -70,17 +70,30 @@ impl Store {
     /// exist, and inside a job's folder every file that is not one of its artifacts, except
     /// `checkpoint.bin` and the snapshots of a job that will run again (its resume lists the
     /// snapshots up to its checkpoint that lack rows) and `weights.bin` of a succeeded job
-    /// (the start of jobs with `init_job_id`). Run at start-up, before serving.
+    /// (the start of jobs with `init_job_id`). Run at start-up, before serving. With
+    /// `min_age` (a folder other nodes share), what was modified more recently stays: another
+    /// node may have just placed it, its row just after.
     pub fn sweep(
         &self,
         cloud_shas: &HashSet<String>,
         jobs: &HashMap<String, JobFiles>,
+        min_age: Option<std::time::Duration>,
     ) -> std::io::Result<Swept> {
+        let young = |entry: &std::fs::DirEntry| {
+            min_age.is_some_and(|age| {
+                entry
+                    .metadata()
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_none_or(|elapsed| elapsed < age)
+            })
+        };
         let mut swept = Swept::default();
         for entry in std::fs::read_dir(self.root.join("clouds"))? {
             let entry = entry?;
             let name = entry.file_name().to_string_lossy().into_owned();
-            if !cloud_shas.contains(&name) {
+            if !cloud_shas.contains(&name) && !young(&entry) {
                 remove_any(&entry.path())?;
                 swept.clouds += 1;
             }
@@ -89,12 +102,14 @@ impl Store {
             let entry = entry?;
             let id = entry.file_name().to_string_lossy().into_owned();
             let Some(job) = jobs.get(&id) else {
-                remove_any(&entry.path())?;
-                swept.job_dirs += 1;
+                if !young(&entry) {
+                    remove_any(&entry.path())?;
+                    swept.job_dirs += 1;
+                }
                 continue;
             };
             let keep = |rel: &str| job_keeps(job, rel);
-            swept.job_files += sweep_dir(&entry.path(), "", &keep)?;
+            swept.job_files += sweep_dir(&entry.path(), "", &keep, &young)?;
         }
         Ok(swept)
     }
@@ -162,14 +177,19 @@ pub fn job_keeps(job: &JobFiles, rel: &str) -> bool {
 
 /// Removes every file under `dir` whose path relative to the job folder `keep` rejects;
 /// returns how many.
-fn sweep_dir(dir: &Path, prefix: &str, keep: &dyn Fn(&str) -> bool) -> std::io::Result<usize> {
+fn sweep_dir(
+    dir: &Path,
+    prefix: &str,
+    keep: &dyn Fn(&str) -> bool,
+    young: &dyn Fn(&std::fs::DirEntry) -> bool,
+) -> std::io::Result<usize> {
     let mut removed = 0;
     for entry in std::fs::read_dir(dir)? {
         let entry = entry?;
         let rel = format!("{prefix}{}", entry.file_name().to_string_lossy());
         if entry.file_type()?.is_dir() {
-            removed += sweep_dir(&entry.path(), &format!("{rel}/"), keep)?;
-        } else if !keep(&rel) {
+            removed += sweep_dir(&entry.path(), &format!("{rel}/"), keep, young)?;
+        } else if !keep(&rel) && !young(&entry) {
             std::fs::remove_file(entry.path())?;
             removed += 1;
         }
@@ -252,7 +272,7 @@ mod tests {
             ),
         ]
         .into();
-        let swept = store.sweep(&shas, &jobs).unwrap();
+        let swept = store.sweep(&shas, &jobs, None).unwrap();
         assert_eq!(
             swept,
             Swept {

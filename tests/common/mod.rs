@@ -437,9 +437,18 @@ pub fn files_under(dir: &Path) -> Vec<PathBuf> {
 /// every artifact row's file has the listed size and hash. With `after_start` (right after a
 /// start, nothing running yet) also: `tmp/` is empty, and no job folder holds a file no row
 /// names, other than `checkpoint.bin` and snapshots of an unfinished job and `weights.bin`
-/// of a succeeded one. Returns what is wrong, and the listed `.glb` files.
+/// of a succeeded one (on PostgreSQL, files younger than an hour may lack rows: the sweep
+/// keeps them). Returns what is wrong, and the listed `.glb` files.
 pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String>, Vec<PathBuf>) {
     let mut problems = Vec::new();
+    let shared_db = backend::current() != backend::Backend::Sqlite;
+    let young = |f: &Path| {
+        std::fs::metadata(f)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_none_or(|e| e < Duration::from_secs(3600))
+    };
     let db = backend::open_db(data).await;
     let (shas, jobs) = db.files_in_use().await.unwrap();
     for sha in &shas {
@@ -451,7 +460,11 @@ pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String
     }
     for f in files_under(&data.join("clouds")) {
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
-        if !shas.contains(&name) {
+        // On PostgreSQL the start-up sweep keeps files younger than an hour (another node
+        // may just have written one, its row just after): a kill between file and row
+        // leaves one until a later start.
+        let kept = after_start && shared_db && young(&f);
+        if !shas.contains(&name) && !kept {
             problems.push(format!("cloud file {name} has no row"));
         }
     }
@@ -483,7 +496,8 @@ pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String
                 let allowed = job.artifacts.contains(&rel)
                     || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
                     || (rel == "weights.bin" && job.state == "succeeded");
-                if !allowed {
+                let kept = shared_db && young(&f);
+                if !allowed && !kept {
                     problems.push(format!(
                         "job {id} ({}) holds {rel}, which no row names",
                         job.state

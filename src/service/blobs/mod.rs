@@ -27,7 +27,10 @@
 //! needs the whole file); the S3 store then sends it in parts ([`s3::PART_BYTES`]).
 //!
 //! The job runner works on rayon threads: its calls (`*_blocking`) run the store's futures
-//! on the runtime's handle; they are never called from a tokio thread.
+//! on the runtime's handle; they are never called from a tokio thread. A running attempt's
+//! snapshots, artifacts and weights are staged first ([`Blobs::stage_blocking`]) and placed
+//! ([`Blobs::place`]) while the attempt's row is locked and its fence checked (cluster mode,
+//! `Jobs::place`); its checkpoints are written straight ([`Blobs::write_blocking`]).
 
 pub mod s3;
 
@@ -269,16 +272,20 @@ impl Blobs {
         }
     }
 
-    /// Removes blobs no row names (see [`Store::sweep`]); at start-up, before serving. On S3
-    /// only blobs older than [`s3::SWEEP_MIN_AGE`]: other nodes may be writing the newer
-    /// ones, whose rows come after them.
+    /// Removes blobs no row names (see [`Store::sweep`]); at start-up, before serving. On S3,
+    /// and in a folder when `shared` (a database other nodes use), only blobs older than
+    /// [`s3::SWEEP_MIN_AGE`]: other nodes may be writing the newer ones, whose rows come
+    /// after them.
     pub async fn sweep(
         &self,
         cloud_shas: &HashSet<String>,
         jobs: &HashMap<String, JobFiles>,
+        shared: bool,
     ) -> std::io::Result<Swept> {
         match &self.backend {
-            Backend::Local(store) => store.sweep(cloud_shas, jobs),
+            Backend::Local(store) => {
+                store.sweep(cloud_shas, jobs, shared.then_some(s3::SWEEP_MIN_AGE))
+            }
             Backend::S3(s3) => s3.sweep(cloud_shas, jobs).await,
         }
     }
@@ -304,6 +311,59 @@ impl Blobs {
         }
     }
 
+    /// Writes `bytes` where [`Blobs::place`] will make them the blob `key`, without making
+    /// them visible yet: the folder store writes a temporary file in its folder and syncs it;
+    /// the S3 store keeps the bytes (a put is the only way to an object). Returns them and
+    /// their SHA-256 (hex). On the job runner's threads.
+    pub fn stage_blocking(&self, key: &str, bytes: &[u8]) -> std::io::Result<(Staged, String)> {
+        let body = match &self.backend {
+            Backend::Local(store) => {
+                use std::io::Write as _;
+                let mut tmp = store.temp_file()?;
+                tmp.write_all(bytes)?;
+                tmp.as_file().sync_all()?;
+                StagedBody::File(tmp)
+            }
+            Backend::S3(_) => StagedBody::Bytes(Bytes::copy_from_slice(bytes)),
+        };
+        let staged = Staged {
+            key: key.to_string(),
+            body,
+        };
+        Ok((staged, super::store::sha256_hex(bytes)))
+    }
+
+    /// Makes staged blobs their keys, durably: folder store, a rename each (see
+    /// [`Store::persist`]); S3, their puts, concurrently. The job runner calls it while the
+    /// attempt's row is locked and still its own (`Jobs::place`), so it should be short.
+    /// A failure may leave some of them placed.
+    pub async fn place(&self, staged: Vec<Staged>) -> std::io::Result<()> {
+        match &self.backend {
+            Backend::Local(store) => {
+                // On a rayon thread (inside the job runner's `block_on`): the renames and
+                // fsyncs block it, not a tokio worker.
+                for s in staged {
+                    match s.body {
+                        StagedBody::File(tmp) => store.persist(tmp, &store.root().join(&s.key))?,
+                        StagedBody::Bytes(b) => {
+                            store.write_atomic(&store.root().join(&s.key), &b)?;
+                        }
+                    }
+                }
+                Ok(())
+            }
+            Backend::S3(s3) => {
+                let puts = staged.into_iter().map(|s| async move {
+                    match s.body {
+                        StagedBody::Bytes(b) => s3.put_bytes(&s.key, b).await,
+                        StagedBody::File(tmp) => s3.put_file(&s.key, tmp).await,
+                    }
+                });
+                futures_util::future::try_join_all(puts).await.map(drop)
+            }
+        }
+    }
+
     /// A whole blob (`NotFound` when there is none). On the job runner's threads.
     pub fn read_blocking(&self, key: &str) -> std::io::Result<Vec<u8>> {
         match &self.backend {
@@ -324,6 +384,21 @@ impl Blobs {
             }
         }
     }
+}
+
+/// A blob written but not yet at its key ([`Blobs::stage_blocking`], [`Blobs::place`]);
+/// dropped unplaced, nothing of it stays (a temporary file is removed, the sweep takes what
+/// a crash leaves in `tmp/`).
+pub struct Staged {
+    key: String,
+    body: StagedBody,
+}
+
+enum StagedBody {
+    /// A synced temporary file in the folder store's `tmp/`.
+    File(tempfile::NamedTempFile),
+    /// The bytes of an S3 object to be.
+    Bytes(Bytes),
 }
 
 /// A file as a stream of 64 KiB chunks.
