@@ -348,22 +348,6 @@ impl Jobs {
         self.notify.notify_one();
     }
 
-    /// Stores an event, then wakes the clients following the job.
-    pub async fn emit(&self, job_id: &str, kind: &str, data: Value) {
-        let data = data.to_string();
-        match self.db.append_event(job_id, kind, &data).await {
-            Ok(seq) => self.hub.publish(
-                job_id,
-                JobEvent {
-                    seq,
-                    kind: kind.to_string(),
-                    data,
-                },
-            ),
-            Err(e) => tracing::error!(job = %job_id, error = %e, "cannot store event"),
-        }
-    }
-
     /// Cancels a job: a queued one at once, a running one at its next check (≤ 1024 steps).
     /// Returns the state the job is in afterwards, or `None` if it was already finished.
     pub async fn cancel(&self, job: &JobRow) -> Result<Option<&'static str>, sqlx::Error> {

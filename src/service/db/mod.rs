@@ -626,16 +626,6 @@ impl Db {
 
     // ---- events ----
 
-    /// Appends an event; returns its id (1, 2, … per job).
-    pub async fn append_event(
-        &self,
-        job_id: &str,
-        kind: &str,
-        data: &str,
-    ) -> Result<i64, sqlx::Error> {
-        on_backend!(self.append_event(job_id, kind, data))
-    }
-
     pub async fn events_after(
         &self,
         job_id: &str,

@@ -500,22 +500,6 @@ where
 
     // ---- events ----
 
-    pub async fn append_event(
-        &self,
-        job_id: &str,
-        kind: &str,
-        data: &str,
-    ) -> Result<i64, sqlx::Error> {
-        // Its `MAX(seq) + 1` must be the job's next id, never another event's too.
-        if B::STATEMENTS_EXCLUDE_WRITERS {
-            return Self::put_event(&self.pool, job_id, kind, data).await;
-        }
-        let mut tx = B::begin_write(&self.pool).await?;
-        let seq = Self::put_event(&mut *tx, job_id, kind, data).await?;
-        tx.commit().await?;
-        Ok(seq)
-    }
-
     pub async fn events_after(
         &self,
         job_id: &str,
