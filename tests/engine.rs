@@ -135,7 +135,7 @@ fn reconstruct_reports_in_original_coordinates_and_is_deterministic() {
         .iter()
         .map(|p| *p * 50.0 + DVec3::new(100.0, 0.0, 0.0))
         .collect();
-    let mut params = Params::preset(Preset::Default);
+    let mut params = Params::sphere();
     params.frequency = 6;
     params.train.epochs = 4;
     params.refit_to_size();
@@ -201,7 +201,7 @@ fn invalid_parameters_are_rejected_before_any_work() {
         ),
     ];
     for (mutate, field) in cases {
-        let mut p = Params::preset(Preset::Default);
+        let mut p = Params::sphere();
         mutate(&mut p);
         let err = reconstruct(
             &cloud,
@@ -223,7 +223,7 @@ fn the_fitting_stage_never_makes_a_thin_legged_shape_intersect_itself() {
     let (cloud, _) =
         cssm::io::read::read_cloud_path(std::path::Path::new("../shared/data/spot-50k.ply"))
             .unwrap();
-    let mut params = Params::preset(Preset::Default);
+    let mut params = Params::sphere();
     params.frequency = 12;
     params.train.epochs = 8;
     params.refit_to_size();
@@ -297,7 +297,7 @@ fn off_ellipsoid(v: DVec3) -> f64 {
 #[test]
 fn coarse_to_fine_snapshots_progress_and_resume_hold_across_the_two_domes() {
     let cloud = ellipsoid_cloud();
-    let mut params = Params::preset(Preset::Default);
+    let mut params = Params::sphere();
     params.frequency = 6;
     params.train.epochs = 8;
     params.refit_to_size();
@@ -365,7 +365,7 @@ fn coarse_to_fine_snapshots_progress_and_resume_hold_across_the_two_domes() {
 #[test]
 fn coarse_to_fine_fits_as_closely_as_the_full_dome_alone() {
     let cloud = ellipsoid_cloud();
-    let mut params = Params::preset(Preset::Default);
+    let mut params = Params::sphere();
     params.frequency = 8;
     params.train.epochs = 10;
     params.refit_to_size();

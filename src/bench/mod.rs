@@ -55,10 +55,10 @@ pub struct BenchArgs {
     /// With --shapes: the folder with the clouds and ground-truth meshes.
     #[arg(long, default_value = "../shared/data", requires = "shapes")]
     pub data: PathBuf,
-    /// With --shapes: run `Params::wrapped` (the wrapping stage, issue 9's work in progress)
-    /// instead of the preset.
+    /// With --shapes: run the sphere schedule (`Params::sphere`: the default's without the
+    /// wrapping stage, what it runs where that stage declines) instead of the preset.
     #[arg(long, requires = "shapes")]
-    pub wrapped: bool,
+    pub sphere: bool,
     /// With --anchor: keep the decimated Poisson meshes in this folder (default: a temporary
     /// folder, removed at the end).
     #[arg(long, requires = "anchor")]

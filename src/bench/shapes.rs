@@ -239,8 +239,12 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
     for &f in &args.frequencies {
         let mut train = args.train.clone();
         train.frequency = Some(f);
-        runs_params.push(if args.wrapped {
-            engine::Params::wrapped(f)
+        runs_params.push(if args.sphere {
+            engine::Params {
+                frequency: f,
+                ..engine::Params::sphere()
+            }
+            .refitted()
         } else {
             train.to_params()?
         });
@@ -395,7 +399,7 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
         "load_average": { "start": load_start, "end": load_averages(), "units": "1, 5, 15 minutes" },
         "data": args.data.display().to_string(),
         "frequencies": args.frequencies,
-        "schedule": if args.wrapped { "wrapped" } else { "preset" },
+        "schedule": if args.sphere { "sphere" } else { "preset" },
         "params": runs_params,
         "anchor_script": args.anchor.then(|| script.display().to_string()),
         "anchor_meshes": if args.anchor_out.is_some() { json!(anchor_out) } else { Value::Null },

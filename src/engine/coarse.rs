@@ -165,7 +165,7 @@ mod tests {
     fn coarse_epochs_take_a_quarter_of_the_steps_with_alpha_raised_to_keep_the_sum() {
         let params = |spn| TrainParams {
             steps_per_neuron: spn,
-            ..crate::engine::Params::preset(crate::engine::Preset::Default).train
+            ..crate::engine::Params::sphere().train
         };
         let (f16, f8, f2) = (Dome::new(16), Dome::new(8), Dome::new(2));
         // 2562 and 642 vertices. Budget 4 per neuron: 10,248 steps a full epoch, a quarter is

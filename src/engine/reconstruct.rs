@@ -98,38 +98,49 @@ impl Params {
                 conformal_map: true,
                 coarse: None,
             },
-            // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
-            // as in the paper's hole, noise and mixed-cloud runs), its first three quarters on
-            // a coarser dome (coarse to fine), a step budget per neuron, then the fitting stage.
-            Preset::Default => Params {
-                frequency: 16,
-                train: TrainParams {
-                    sigma: (0.3, 0.03),
-                    steps_per_neuron: default_steps_per_neuron(80),
-                    ..paper_train
-                },
-                refine: RefineParams::DEFAULT,
-                wrap: None,
-                conformal_map: true,
-                coarse: CoarseStage::for_job(16, 80),
-            },
+            // The wrapping stage, then the fitting stage; where the stage declines, the
+            // sphere schedule ([`Params::sphere`]).
+            Preset::Default => Params::wrapped(16),
         }
     }
 }
 
 impl Params {
-    /// Work in progress (issue 9), not yet a preset: the wrapping stage ([`wrap`]) puts the
-    /// dome on the cloud's own closed surface, then a short, local CSSM and a shrink-wrapping
-    /// fit (vertices also pulled along their normals onto the data, folded edges left in
-    /// place: relaxing them pulls the limbs' tips in). On limbed shapes it removes the webs
-    /// between limbs and reaches most of their length, with the default's angles or better
-    /// (horse at f = 16: the worst distance to the ground truth 3.5% of the diagonal against
-    /// the default's 16%, 6% of the angles below 30° against 13%); but its mean distance on
-    /// the horse is worse than the default's, it leaves a few dozen folded edges, and on a
-    /// cloud with a hole its lattice solid is a shell (both sides of the scan get wrapped),
-    /// so the default does not use it yet.
+    /// The default's schedule from the sphere, without the wrapping stage: what the default
+    /// preset runs where that stage declines (the cloud's surface is not a closed genus-0
+    /// solid, or its map folds) and where a request changes the training schedule
+    /// ([`Overrides::resolve`]).
+    pub fn sphere() -> Params {
+        let paper_train = Params::preset(Preset::Paper).train;
+        // The paper's schedule down to a final σ of 0.03 rad (below the dome's spacing,
+        // as in the paper's hole, noise and mixed-cloud runs), its first three quarters on
+        // a coarser dome (coarse to fine), a step budget per neuron, then the fitting stage.
+        Params {
+            frequency: 16,
+            train: TrainParams {
+                sigma: (0.3, 0.03),
+                steps_per_neuron: default_steps_per_neuron(80),
+                ..paper_train
+            },
+            refine: RefineParams::DEFAULT,
+            wrap: None,
+            conformal_map: true,
+            coarse: CoarseStage::for_job(16, 80),
+        }
+    }
+
+    /// The default preset at frequency `frequency`: the wrapping stage ([`wrap`]) puts the
+    /// dome on the cloud's own closed surface, then a short, local CSSM that leaves it there
+    /// and a shrink-wrapping fit (vertices also pulled along their normals onto the data,
+    /// folded edges left in place: relaxing them pulls the limbs' tips in). On limbed shapes
+    /// it removes the webs between limbs and reaches most of their length, with better
+    /// angles than the sphere schedule (horse at f = 16: the worst distance to the ground
+    /// truth 3.5% of the diagonal against 16%, 6% of the angles below 30° against 13%); its
+    /// mean distance on the horse is worse (its legs get few vertices) and it leaves a few
+    /// dozen folded edges on thin limbs. Where the stage declines (a hole in the scan makes
+    /// the lattice solid a shell; genus ≠ 0; a folded map) the job runs [`Params::sphere`].
     pub fn wrapped(frequency: u32) -> Params {
-        let mut p = Params::preset(Preset::Default);
+        let mut p = Params::sphere();
         p.frequency = frequency;
         p.wrap = Some(WrapParams::DEFAULT);
         p.coarse = None;
@@ -151,8 +162,11 @@ impl Params {
     /// After a change of frequency or epochs, the default preset's derived parts follow the
     /// job's own: its coarse stage ([`CoarseStage::for_job`]; no stage stays no stage) and its
     /// step budget per epoch ([`default_steps_per_neuron`]; no budget, the paper's every
-    /// point, stays none).
+    /// point, stays none). The wrapping schedule has neither: its one epoch's budget is fixed.
     pub fn refit_to_size(&mut self) {
+        if self.wrap.is_some() {
+            return;
+        }
         if self.coarse.is_some() {
             self.coarse = CoarseStage::for_job(self.frequency, self.train.epochs);
         }
@@ -201,7 +215,12 @@ impl Overrides {
     /// The preset (the default one if none is named) with every given field replaced, validated.
     pub fn resolve(&self) -> Result<Params, ReconstructError> {
         let invalid = |field, message: String| ReconstructError::Invalid { field, message };
-        let mut p = Params::preset(self.preset.unwrap_or(Preset::Default));
+        let mut p = match self.preset.unwrap_or(Preset::Default) {
+            // The wrapping schedule trains for one epoch at a vanishing rate: a request that
+            // sets the training schedule means the sphere's.
+            Preset::Default if self.sets_training() => Params::sphere(),
+            preset => Params::preset(preset),
+        };
         match (self.frequency, self.target_vertices) {
             (Some(_), Some(_)) => {
                 return Err(invalid(
@@ -235,7 +254,12 @@ impl Overrides {
         if let Some(iterations) = self.refine_iterations {
             p.refine = RefineParams {
                 iterations,
-                ..RefineParams::DEFAULT
+                // The paper's preset has no fitting stage: asked for one, it gets the default's.
+                ..if p.refine.iterations > 0 {
+                    p.refine
+                } else {
+                    RefineParams::DEFAULT
+                }
             };
         }
         p.conformal_map = self.conformal_map.unwrap_or(p.conformal_map);
@@ -247,6 +271,18 @@ impl Overrides {
         }
         validate(&p)?;
         Ok(p)
+    }
+
+    /// Whether the request sets any part of the training schedule.
+    fn sets_training(&self) -> bool {
+        self.method.is_some()
+            || self.mapping.is_some()
+            || self.epochs.is_some()
+            || self.alpha.is_some()
+            || self.sigma.is_some()
+            || self.cutoff.is_some()
+            || self.snapshot_every.is_some()
+            || self.coarse_to_fine.is_some()
     }
 }
 
@@ -439,7 +475,7 @@ pub fn reconstruct(
                     fallback = Params {
                         frequency: params.frequency,
                         conformal_map: params.conformal_map,
-                        ..Params::preset(Preset::Default)
+                        ..Params::sphere()
                     }
                     .refitted();
                     &fallback
@@ -630,7 +666,7 @@ mod tests {
         assert_eq!(wrapped.wrap.as_ref().map(|w| w.surface_genus), Some(1));
         let default = run(&Params {
             frequency: 6,
-            ..Params::preset(Preset::Default)
+            ..Params::sphere()
         }
         .refitted());
         assert_eq!(wrapped.vertices, default.vertices);
@@ -665,6 +701,7 @@ mod tests {
         // Too small for a coarse dome: none, and it does not come back.
         let small = Overrides {
             frequency: Some(3),
+            epochs: Some(80),
             ..Overrides::default()
         }
         .resolve()
@@ -688,7 +725,7 @@ mod tests {
         .resolve()
         .unwrap();
         assert_eq!(off.coarse, None);
-        assert_eq!(off.train, Params::preset(Preset::Default).train);
+        assert_eq!(off.train, Params::sphere().train);
         let on = Overrides {
             preset: Some(Preset::Paper),
             coarse_to_fine: Some(true),
@@ -702,6 +739,68 @@ mod tests {
         assert_eq!(
             Overrides::default().resolve().unwrap(),
             Params::preset(Preset::Default)
+        );
+    }
+
+    #[test]
+    fn the_default_wraps_unless_the_request_sets_the_training_schedule() {
+        let resolve = |o: Overrides| o.resolve().unwrap();
+        // Size, seed, fitting iterations and the conformal map keep the wrapping schedule,
+        // its one epoch's fixed budget and its own fitting stage.
+        let sized = resolve(Overrides {
+            frequency: Some(32),
+            seed: Some(7),
+            refine_iterations: Some(10),
+            conformal_map: Some(false),
+            ..Overrides::default()
+        });
+        let wrapped = Params::wrapped(32);
+        assert_eq!(sized.wrap, wrapped.wrap);
+        assert_eq!(sized.train.steps_per_neuron, wrapped.train.steps_per_neuron);
+        assert_eq!(sized.train.epochs, 1);
+        assert_eq!(
+            sized.refine,
+            RefineParams {
+                iterations: 10,
+                ..wrapped.refine
+            }
+        );
+        // Any part of the training schedule means the sphere's.
+        let cases = [
+            Overrides {
+                method: Some(Method::Ssom),
+                ..Overrides::default()
+            },
+            Overrides {
+                epochs: Some(20),
+                ..Overrides::default()
+            },
+            Overrides {
+                sigma: Some((0.3, 0.05)),
+                ..Overrides::default()
+            },
+            Overrides {
+                snapshot_every: Some(5),
+                ..Overrides::default()
+            },
+            Overrides {
+                coarse_to_fine: Some(true),
+                ..Overrides::default()
+            },
+        ];
+        for o in cases {
+            let p = resolve(o.clone());
+            assert_eq!(p.wrap, None, "{o:?}");
+            assert_eq!(p.refine, RefineParams::DEFAULT, "{o:?}");
+        }
+        // The paper's preset never wraps.
+        assert_eq!(
+            resolve(Overrides {
+                preset: Some(Preset::Paper),
+                ..Overrides::default()
+            })
+            .wrap,
+            None
         );
     }
 }

@@ -60,6 +60,12 @@ pub struct WrapParams {
     /// `M0` itself): limbs shortened, so they get fewer, longer triangles.
     #[serde(default)]
     pub equalize_flow_step: u32,
+    /// Decline when the solid's thickest part (the largest distance from an inside lattice
+    /// point to the outside, after the erosion) is under this many cells: the flood went in
+    /// through a hole in the scan, and the "solid" is the scan's own shell, whose boundary
+    /// wraps both of its sides (igea-50k-hole: 0.75 cells; the closed shapes: 8 or more).
+    #[serde(default)]
+    pub min_thickness_cells: f64,
     /// With `equalize_flow_step` > 0: that many steps of this size instead (0 = `tau`).
     #[serde(default)]
     pub equalize_flow_tau: f64,
@@ -78,6 +84,7 @@ impl WrapParams {
         equalize_coarsest: 2,
         equalize_flow_step: 0,
         equalize_flow_tau: 0.0,
+        min_thickness_cells: 3.0,
     };
 }
 
@@ -90,6 +97,8 @@ pub struct WrapInfo {
     pub lattice: [usize; 3],
     pub surface_vertices: usize,
     pub surface_genus: i64,
+    /// The solid's thickest part in lattice cells (see [`WrapParams::min_thickness_cells`]).
+    pub thickness_cells: f64,
     pub flipped: usize,
     pub dome_flipped: usize,
 }
@@ -98,7 +107,10 @@ pub struct WrapInfo {
 /// not a sphere or cannot be mapped onto one.
 pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<DVec3>>, WrapInfo) {
     let (mesh, mut info) = closed_surface(points, params);
-    if mesh.triangles.len() < 8 || info.surface_genus != 0 {
+    if mesh.triangles.len() < 8
+        || info.surface_genus != 0
+        || info.thickness_cells < params.min_thickness_cells
+    {
         return (None, info);
     }
     // The state to place the dome on: a step of the flow itself, or of a separate flow with
@@ -154,6 +166,12 @@ pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, Wr
     let s = solid::solid(points, radius, cell);
     let depth = radius - params.erode_margin * cell;
     let s = if depth > 0.0 { s.eroded(depth) } else { s };
+    let thickness = match &s.field {
+        Some(f) => f.iter().copied().fold(0.0, f64::max),
+        None => solid::distance_to_outside(&s)
+            .into_iter()
+            .fold(0.0, f64::max),
+    };
     let mesh = isosurface::boundary(&s);
     let info = WrapInfo {
         spacing,
@@ -166,6 +184,7 @@ pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, Wr
         } else {
             mesh.genus()
         },
+        thickness_cells: thickness / cell,
         flipped: 0,
         dome_flipped: 0,
     };

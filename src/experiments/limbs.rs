@@ -1,7 +1,7 @@
 //! Section 10 of `RESULTS.md`: shapes with limbs (issue 9). The default schedule at f = 16
-//! and 32 on `horse-50k.ply` and `armadillo-50k.ply`, the paper's schedule beside it, one
-//! ablation row per stage of the default (the coarse stage, its step budget, the fitting
-//! stage), the wrapping stage that is still work in progress, and with `--anchor` Open3D's
+//! and 32 on `horse-50k.ply` and `armadillo-50k.ply`, one ablation row per stage of the
+//! default (the equal-area placement, the fitting stage), the sphere schedule (the default's
+//! fallback) and the paper's schedule beside it, and with `--anchor` Open3D's
 //! screened Poisson (depth 9, normals and orientation included) decimated by QEM to the same
 //! vertex counts, run by `tools/anchor/` in the same process and measured with the same
 //! measure against the same ground truth.
@@ -35,9 +35,6 @@ const SHAPES: [(&str, &str, &str, &str); 2] = [
         "armadillo",
     ),
 ];
-
-/// The default's step budget per epoch before the coarse stage came in.
-const OLD_STEPS_PER_NEURON: u32 = 20;
 
 const VIEWS: [View; 4] = [
     View {
@@ -73,37 +70,33 @@ struct AnchorRow {
 
 /// The runs of one shape: the default at f = 16 first, then the others.
 fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
-    let default = |f: u32| {
-        let mut p = Params::preset(Preset::Default);
-        p.frequency = f;
-        p.refit_to_size();
-        p
-    };
-    let mut no_coarse = default(16);
-    no_coarse.coarse = None;
-    let mut old_default = no_coarse.clone();
-    old_default.train.steps_per_neuron = OLD_STEPS_PER_NEURON;
-    let mut no_fit = default(16);
+    let default = Params::preset(Preset::Default);
+    let mut no_equalize = default.clone();
+    if let Some(w) = no_equalize.wrap.as_mut() {
+        w.equalize_iterations = 0;
+    }
+    let mut no_fit = default.clone();
     no_fit.refine.iterations = 0;
+    let mut sphere_no_coarse = Params::sphere();
+    sphere_no_coarse.coarse = None;
     let mut runs = vec![
-        ("default-f16", "default, f = 16".to_string(), default(16)),
-        ("default-f32", "default, f = 32".to_string(), default(32)),
+        ("default-f16", "default, f = 16".to_string(), default),
+        ("default-f32", "default, f = 32".to_string(), Params::wrapped(32)),
         (
-            "no-coarse",
-            "default f = 16 without the coarse stage".to_string(),
-            no_coarse,
-        ),
-        (
-            "no-coarse-20",
-            format!(
-                "default f = 16 without the coarse stage, {OLD_STEPS_PER_NEURON} steps per neuron per epoch (the default before)"
-            ),
-            old_default,
+            "no-equalize",
+            "default f = 16 without the equal-area placement (the conformal map's dome pulled back)"
+                .to_string(),
+            no_equalize,
         ),
         (
             "no-fit",
-            "default f = 16 without the fitting stage".to_string(),
+            "default f = 16 without the fitting stage (the placement alone)".to_string(),
             no_fit,
+        ),
+        (
+            "sphere",
+            "sphere schedule, f = 16 (the default where the wrapping stage declines)".to_string(),
+            Params::sphere(),
         ),
         (
             "paper",
@@ -112,11 +105,14 @@ fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
         ),
     ];
     if !quick {
-        runs.push((
-            "wrapped",
-            "wrapping stage, f = 16 (work in progress, not a preset)".to_string(),
-            Params::wrapped(16),
-        ));
+        runs.insert(
+            5,
+            (
+                "sphere-no-coarse",
+                "sphere schedule f = 16 without its coarse stage".to_string(),
+                sphere_no_coarse,
+            ),
+        );
     }
     runs
 }
@@ -131,10 +127,12 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
         "Issue 9: shapes with limbs and deep concavities, where an online SOM started from the \
          sphere spans a membrane (a *web*) across the gaps. Clouds `horse-50k.ply` (four legs, \
          ears, tail) and `armadillo-50k.ply` (arms held away from the body, claws, ears), each \
-         measured against its ground-truth mesh. The rows under the default take one stage \
-         away each: the coarse stage (the first 60 of 80 epochs on the f = 8 dome), then also \
-         its smaller step budget (4 points per neuron per epoch instead of {OLD_STEPS_PER_NEURON}), \
-         and the fitting stage. \"× Poisson\" is the run's wall time over Open3D's Poisson \
+         measured against its ground-truth mesh. The default is the wrapping stage (the \
+         dome placed on the cloud's own closed surface, with equal areas), one short epoch and \
+         the shrink-wrapping fit; the rows under it take one stage away each: the equal-area \
+         placement, then the fit. The sphere schedule (what the default runs where the \
+         wrapping stage declines, and the default before it) follows, with its coarse stage \
+         taken away in the full run, then the paper's schedule. \"× Poisson\" is the run's wall time over Open3D's Poisson \
          (normals, orientation and depth 9, without the decimation) on the same cloud in this \
          same run. \"Web\" is the share of the mesh's area farther than 0.5% of the diagonal \
          from every input point (the report's `fit.surface_to_cloud.far_area_share`).\n"
@@ -202,7 +200,7 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
         let mut pictures = Vec::new();
         for &i in runs.iter().filter(|&&i| {
             let id = &lab.runs[i].id;
-            ["default-f16", "default-f32", "paper", "wrapped"]
+            ["default-f16", "default-f32", "sphere", "paper"]
                 .iter()
                 .any(|s| id.ends_with(s))
         }) {
@@ -359,19 +357,35 @@ mod tests {
         let get = |id: &str| &runs.iter().find(|r| r.0 == id).unwrap().2;
         let default = get("default-f16");
         assert_eq!(default, &Params::preset(Preset::Default));
-        let no_coarse = get("no-coarse");
-        assert!(default.coarse.is_some() && no_coarse.coarse.is_none());
+        assert!(default.wrap.is_some());
+        let no_eq = get("no-equalize");
+        assert_eq!(no_eq.wrap.map(|w| w.equalize_iterations), Some(0));
         assert_eq!(
             Params {
-                coarse: default.coarse,
-                ..no_coarse.clone()
+                wrap: default.wrap,
+                ..no_eq.clone()
             },
             *default
         );
-        let old = get("no-coarse-20");
-        assert_eq!(old.train.steps_per_neuron, OLD_STEPS_PER_NEURON);
-        assert_eq!(get("no-fit").refine.iterations, 0);
+        let no_fit = get("no-fit");
+        assert_eq!(no_fit.refine.iterations, 0);
+        assert_eq!(
+            Params {
+                refine: default.refine,
+                ..no_fit.clone()
+            },
+            *default
+        );
         assert_eq!(get("default-f32").frequency, 32);
+        assert_eq!(get("sphere"), &Params::sphere());
+        let no_coarse = get("sphere-no-coarse");
+        assert_eq!(
+            Params {
+                coarse: Params::sphere().coarse,
+                ..no_coarse.clone()
+            },
+            Params::sphere()
+        );
         assert_eq!(get("paper"), &Params::preset(Preset::Paper));
     }
 }

@@ -605,8 +605,10 @@ fn paper_params(method: Method, frequency: u32, epochs: u32, sigma: (f64, f64)) 
     p
 }
 
+/// The sphere schedule ([`Params::sphere`], the default's before the wrapping stage and its
+/// fallback): sections 1–7 compare CSSM and SSOM on it.
 fn default_params(method: Method) -> Params {
-    let mut p = Params::preset(Preset::Default);
+    let mut p = Params::sphere();
     p.train.method = method;
     p
 }
