@@ -4,8 +4,8 @@
 //!
 //! `cargo run --release --example shape_lab -- CLOUD GROUND_TRUTH [FREQUENCY] [OUT.png] [paper]`
 //!
-//! `LAB_WRAP=1` runs `Params::wrapped` (the wrapping stage, work in progress) instead of the
-//! preset; the other `LAB_*` variables (see below) override single parameters.
+//! `LAB_SPHERE=1` runs the sphere schedule (`Params::sphere`, the default's fallback) instead
+//! of the preset; the other `LAB_*` variables (see below) override single parameters.
 //!
 //! Prints one JSON line: time, the fit against the ground truth (pooled mean, max, both
 //! sides, % of the diagonal), angle quality and topology.
@@ -35,12 +35,16 @@ fn main() {
     let gt = read::read_mesh(&std::fs::read(&gt_path).expect("gt"), None).expect("gt mesh");
     let mut params = Params::preset(preset);
     params.frequency = f;
-    if std::env::var("LAB_WRAP").as_deref() == Ok("1") {
-        params = Params::wrapped(f);
+    if std::env::var("LAB_SPHERE").as_deref() == Ok("1") {
+        params = Params {
+            frequency: f,
+            ..Params::sphere()
+        }
+        .refitted();
     }
     // Experiment knobs, each overriding one parameter: LAB_EPOCHS, LAB_SIGMA=a:b,
-    // LAB_ALPHA=a:b, LAB_REFINE (iterations), LAB_ATTRACT, LAB_SMOOTH=a:b; LAB_WRAP=0 turns
-    // the wrapping stage off, and with it on: LAB_EQ (equalizer iterations per level), LAB_EQC
+    // LAB_ALPHA=a:b, LAB_REFINE (iterations), LAB_ATTRACT, LAB_SMOOTH=a:b; with the wrapping
+    // stage on: LAB_EQ (equalizer iterations per level), LAB_EQC
     // (its coarsest frequency), LAB_RADIUS (spacings), LAB_RCELLS, LAB_ERODE, LAB_ROUND,
     // LAB_CELLS.
     knob("LAB_EPOCHS", &mut params.train.epochs);
@@ -51,9 +55,6 @@ fn main() {
     knob("LAB_RPN", &mut params.refine.points_per_neuron);
     knob("LAB_ATTRACT", &mut params.refine.attract);
     knob_pair("LAB_SMOOTH", &mut params.refine.smoothing);
-    if std::env::var("LAB_WRAP").as_deref() == Ok("0") {
-        params.wrap = None;
-    }
     if let Some(w) = params.wrap.as_mut() {
         knob("LAB_EQ", &mut w.equalize_iterations);
         knob("LAB_RADIUS", &mut w.radius_spacings);

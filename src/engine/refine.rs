@@ -285,10 +285,24 @@ fn walk_to_closest(
                 ((q - p).length_squared(), q)
             };
             let (mut best_t, (mut best_d, mut best_q)) = (t0, closest(t0));
+            // Each triangle is tested once a round (a triangle in the fans of two of the
+            // current one's vertices is skipped at the second), and not again in the round
+            // after: that round's current triangle shares a vertex with this one, and every
+            // triangle on this one's vertices was tested here. Skipping cannot change the
+            // answer: a skipped triangle lost to a best that has only improved since.
+            let mut before: Option<[u32; 3]> = None;
             for _ in 0..64 {
                 let current = best_t;
-                for &v in &tris[current as usize] {
+                let around = tris[current as usize];
+                for (k, &v) in around.iter().enumerate() {
                     for &t in &dome.fans[v as usize] {
+                        let tri = tris[t as usize];
+                        if t == current
+                            || around[..k].iter().any(|u| tri.contains(u))
+                            || before.is_some_and(|b| b.iter().any(|u| tri.contains(u)))
+                        {
+                            continue;
+                        }
                         let (d, q) = closest(t);
                         if d < best_d || (d == best_d && t < best_t) {
                             (best_t, best_d, best_q) = (t, d, q);
@@ -298,6 +312,7 @@ fn walk_to_closest(
                 if best_t == current {
                     break;
                 }
+                before = Some(around);
             }
             (best_t, best_q)
         })
