@@ -551,3 +551,89 @@ fn a_mesh_input_is_sampled_by_area_and_reported_against_its_surface() {
     );
     assert!(mean > 0.0 && mean < 0.03 && mean <= max, "{fit}");
 }
+
+/// `deploy/compose.yaml` cannot rot: it is YAML with the cluster's parts (PostgreSQL, MinIO,
+/// two API nodes, two workers, the balancer with its configuration), and every `--flag` and
+/// `CSSM_*` variable it gives cssm is one `cssm serve --help` lists; its `AWS_*` variables
+/// are ones the README's "Blob store" names; the balancer does not buffer event streams.
+#[test]
+fn deploy_compose_uses_only_settings_cssm_serve_knows() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("deploy/compose.yaml")).unwrap();
+    let mut compose: yaml_serde::Value = yaml_serde::from_str(&text).expect("compose.yaml is YAML");
+    compose.apply_merge().expect("its merge keys resolve");
+    let help = String::from_utf8(ok(&["serve", "--help"]).stdout).unwrap();
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let blob_store = readme
+        .split("### Blob store")
+        .nth(1)
+        .and_then(|s| s.split("\n### ").next())
+        .expect("README has a Blob store section");
+    let services = compose["services"].as_mapping().expect("services");
+    let mut roles = Vec::new();
+    for (name, service) in services {
+        let name = name.as_str().unwrap();
+        if service["image"].as_str() != Some("cssm:local") {
+            continue;
+        }
+        assert_eq!(service["build"]["dockerfile"], "Dockerfile", "{name}");
+        let context = root
+            .join("deploy")
+            .join(service["build"]["context"].as_str().unwrap());
+        assert!(context.join("Dockerfile").is_file(), "{name}: no Dockerfile");
+        let args: Vec<&str> = service["command"]
+            .as_sequence()
+            .unwrap_or_else(|| panic!("{name}: command as a list"))
+            .iter()
+            .map(|a| a.as_str().expect("arguments as strings"))
+            .collect();
+        assert_eq!(args[0], "serve", "{name}");
+        for flag in args.iter().filter(|a| a.starts_with("--")) {
+            let flag = flag.split('=').next().unwrap();
+            assert!(
+                help.contains(&format!("{flag} ")) || help.contains(&format!("{flag}\n")),
+                "{name}: cssm serve has no {flag}"
+            );
+        }
+        let role = args.windows(2).find(|w| w[0] == "--role").map(|w| w[1]);
+        roles.push(role.expect("each node names its role").to_string());
+        assert!(args.contains(&"--node-id"), "{name}: a node id of its own");
+        let env = service["environment"].as_mapping().expect("environment");
+        for key in env.keys().map(|k| k.as_str().unwrap()) {
+            if key.starts_with("CSSM_") {
+                assert!(
+                    help.contains(&format!("[env: {key}]"))
+                        || help.contains(&format!("[env: {key}=")),
+                    "{name}: cssm serve reads no {key}"
+                );
+            } else {
+                assert!(key.starts_with("AWS_"), "{name}: {key}");
+                assert!(
+                    blob_store.contains(&format!("`{key}")),
+                    "{name}: the README's Blob store does not name {key}"
+                );
+            }
+        }
+        for key in ["CSSM_DATABASE_URL", "CSSM_BLOB_STORE", "AWS_ENDPOINT_URL"] {
+            assert!(env.contains_key(key), "{name}: no {key}");
+        }
+        assert!(env["CSSM_DATABASE_URL"]
+            .as_str()
+            .unwrap()
+            .starts_with("postgres://"));
+        assert!(env["CSSM_BLOB_STORE"].as_str().unwrap().starts_with("s3://"));
+    }
+    roles.sort();
+    assert_eq!(roles, ["api", "api", "worker", "worker"]);
+    for part in ["postgres", "minio", "bucket", "lb"] {
+        assert!(services.contains_key(part), "no {part}");
+    }
+    let lb = &services["lb"];
+    assert!(lb["image"].as_str().unwrap().starts_with("nginx"));
+    let conf = lb["volumes"][0].as_str().unwrap().split(':').next().unwrap();
+    let conf = std::fs::read_to_string(root.join("deploy").join(conf)).unwrap();
+    assert!(conf.contains("proxy_buffering off;"), "{conf}");
+    for api in ["api-1:8080", "api-2:8080"] {
+        assert!(conf.contains(api), "the balancer does not reach {api}");
+    }
+}

@@ -3,16 +3,22 @@
 //! and one shared data folder, or (the kill -9 test again) S3 (moto, tests/common/s3.rs) with
 //! a data folder of each node's own. Short leases (3 s, heartbeat 0.5 s) so that the kills below
 //! resolve in seconds: kill -9 of the worker running a job, SIGSTOP past the lease and
-//! SIGCONT, SIGTERM, and a PostgreSQL restart mid-job.
+//! SIGCONT, SIGTERM, and a PostgreSQL restart mid-job. Event streams across nodes: a
+//! follower on an API node sees a worker's events live, in order, without a gap, and
+//! followers of an API node killed with -9 resume on the other with `Last-Event-ID` and miss
+//! nothing.
 
 mod common;
 
 use std::path::Path;
 use std::process::Command;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use common::postgres::{self, Postgres};
 use common::*;
+use eventsource_stream::Eventsource;
+use futures_util::StreamExt;
 use reqwest::{Client, StatusCode};
 use serde_json::{json, Value};
 
@@ -507,4 +513,218 @@ async fn a_worker_serves_only_health_and_metrics() {
         StatusCode::OK
     );
     let _ = &cl.url;
+}
+
+/// One event as a follower received it.
+#[derive(Debug, Clone)]
+struct Got {
+    seq: u64,
+    kind: String,
+    data: Value,
+    at: Instant,
+}
+
+impl Got {
+    fn is_terminal(&self) -> bool {
+        self.kind == "state"
+            && matches!(
+                self.data["state"].as_str(),
+                Some("succeeded" | "failed" | "cancelled")
+            )
+    }
+}
+
+/// What one follower has received so far (shared with the task that reads its stream).
+type Seen = Arc<Mutex<Vec<Got>>>;
+
+/// Reads `job`'s event stream on `api` from `last` (sent as `Last-Event-ID`) as a browser
+/// would, pushing each event into `seen` as it arrives, until the stream ends or breaks.
+/// Returns whether it ended after the terminal event.
+async fn follow(c: Client, api: String, job: String, last: Option<u64>, seen: Seen) -> bool {
+    let mut req = c.get(format!("{api}/v1/jobs/{job}/events"));
+    if let Some(id) = last {
+        req = req.header("Last-Event-ID", id.to_string());
+    }
+    let Ok(resp) = req.send().await else {
+        return false;
+    };
+    assert_eq!(resp.status(), StatusCode::OK);
+    let mut stream = resp.bytes_stream().eventsource();
+    while let Some(ev) = stream.next().await {
+        let Ok(ev) = ev else {
+            return false; // the node went away mid-stream
+        };
+        let got = Got {
+            seq: ev.id.parse().expect("numeric event ids"),
+            kind: ev.event.clone(),
+            data: serde_json::from_str(&ev.data).expect("JSON data"),
+            at: Instant::now(),
+        };
+        let terminal = got.is_terminal();
+        seen.lock().unwrap().push(got);
+        if terminal {
+            return true;
+        }
+    }
+    false
+}
+
+/// Starts [`follow`] on a task of its own.
+fn spawn_follower(
+    c: &Client,
+    api: &Server,
+    job: &str,
+    last: Option<u64>,
+) -> (Seen, tokio::task::JoinHandle<bool>) {
+    let seen = Seen::default();
+    let task = tokio::spawn(follow(
+        c.clone(),
+        api.base.clone(),
+        job.to_string(),
+        last,
+        seen.clone(),
+    ));
+    (seen, task)
+}
+
+/// The job's whole stream as stored, read after its end.
+async fn table(c: &Client, api: &Server, job: &str) -> Vec<(u64, String, Value)> {
+    read_events(c, api, job, None, usize::MAX)
+        .await
+        .into_iter()
+        .map(|(id, kind, data)| (id.parse().unwrap(), kind, data))
+        .collect()
+}
+
+/// `got` is exactly the stored events after `last`, in order, ending with the terminal one.
+fn assert_every_event_once(got: &[Got], last: u64, stored: &[(u64, String, Value)], who: &str) {
+    let ids: Vec<u64> = got.iter().map(|g| g.seq).collect();
+    let want: Vec<u64> = stored.iter().map(|e| e.0).filter(|&s| s > last).collect();
+    assert_eq!(ids, want, "{who}: not every event after {last} once, in order");
+    for (g, e) in got.iter().zip(stored.iter().filter(|e| e.0 > last)) {
+        assert_eq!((&g.kind, &g.data), (&e.1, &e.2), "{who}: event {}", g.seq);
+    }
+    assert!(
+        got.last().is_some_and(Got::is_terminal),
+        "{who}: it does not end with the terminal event"
+    );
+}
+
+/// Waits until `done` holds for every follower's events, at most `within`.
+async fn wait_followers(seen: &[Seen], within: Duration, what: &str, done: impl Fn(&[Got]) -> bool) {
+    let deadline = Instant::now() + within;
+    while !seen.iter().all(|s| done(&s.lock().unwrap())) {
+        assert!(Instant::now() < deadline, "{what}: not within {within:?}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+fn progress_epoch(got: &[Got]) -> u64 {
+    got.iter()
+        .filter(|g| g.kind == "progress")
+        .filter_map(|g| g.data["epoch"].as_u64())
+        .max()
+        .unwrap_or(0)
+}
+
+/// A follower on an API node of a job that a worker (another process) runs gets the job's
+/// events live, in order, each once, from its `Last-Event-ID` to the terminal state: the
+/// worker's announcement (`NOTIFY`) makes the follower's node read the rows from the table.
+/// Live, not by the follower's safety poll (5 s without anything): once it caught up with the
+/// stored events, none of the progress events that follow (every 0.1 s) comes more than
+/// 2.5 s after the previous one.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_follower_on_another_api_node_sees_the_workers_events_live_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres::shared().create_database();
+    let cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let id = upload_and_queue(&c, &cl.apis[1]).await;
+    // From the start on the node that queued it, and on the other.
+    let (from_start, a) = spawn_follower(&c, &cl.apis[0], &id, None);
+    let (on_queuing_node, b) = spawn_follower(&c, &cl.apis[1], &id, None);
+    wait_for(
+        &c,
+        &cl.apis[0],
+        &id,
+        Duration::from_secs(60),
+        "a few epochs",
+        |j| j["state"] == "running" && epoch(j) >= 2,
+    )
+    .await;
+    // Mid-run, from a `Last-Event-ID`: the stored events first, then live ones.
+    let (mid_run, m) = spawn_follower(&c, &cl.apis[0], &id, Some(2));
+    for task in [a, b, m] {
+        assert!(task.await.unwrap(), "a stream broke");
+    }
+    let stored = table(&c, &cl.apis[0], &id).await;
+    assert_eq!(stored.last().unwrap().2["state"], "succeeded", "{stored:?}");
+    for (seen, last, who) in [
+        (&from_start, 0, "api-0 from the start"),
+        (&on_queuing_node, 0, "api-1 from the start"),
+        (&mid_run, 2, "api-0 from Last-Event-ID 2"),
+    ] {
+        assert_every_event_once(&seen.lock().unwrap(), last, &stored, who);
+    }
+    let mid_run = mid_run.lock().unwrap().clone();
+    let last_progress = mid_run
+        .iter()
+        .rposition(|g| g.kind == "progress")
+        .expect("progress after the join");
+    let gaps: Vec<Duration> = mid_run[..=last_progress]
+        .windows(2)
+        .map(|w| w[1].at - w[0].at)
+        .collect();
+    let worst = gaps.iter().max().copied().unwrap_or_default();
+    assert!(
+        worst < Duration::from_millis(2500),
+        "an event came {worst:?} after the previous one: not live ({} events)",
+        mid_run.len()
+    );
+}
+
+/// kill -9 of the API node several clients follow a job on, mid-job: each reconnects to the
+/// other node with the id of the last event it got as `Last-Event-ID`, and what it got from
+/// the two nodes together is every stored event exactly once, in order, ending with the
+/// terminal one.
+#[tokio::test(flavor = "multi_thread")]
+async fn followers_of_a_killed_api_node_resume_on_the_other_and_miss_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres::shared().create_database();
+    let mut cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let id = upload_and_queue(&c, &cl.apis[1]).await;
+    let starts = [None, None, Some(1), Some(2)];
+    let followers: Vec<(Seen, tokio::task::JoinHandle<bool>)> = starts
+        .iter()
+        .map(|&last| spawn_follower(&c, &cl.apis[0], &id, last))
+        .collect();
+    let seen: Vec<Seen> = followers.iter().map(|f| f.0.clone()).collect();
+    wait_followers(&seen, Duration::from_secs(60), "epoch 3 at every follower", |g| {
+        progress_epoch(g) >= 3
+    })
+    .await;
+    cl.apis[0].kill9();
+    let j = get_json(&c, &cl.apis[1], &format!("/v1/jobs/{id}")).await;
+    assert_eq!(j["state"], "running", "the job ended before the kill: {j}");
+    let mut resumed = Vec::new();
+    for ((seen, task), start) in followers.into_iter().zip(starts) {
+        assert!(!task.await.unwrap(), "a stream of the killed node ended cleanly");
+        let last = seen.lock().unwrap().last().map(|g| g.seq).or(start);
+        resumed.push((seen, start, spawn_follower(&c, &cl.apis[1], &id, last)));
+    }
+    let stored_after = |seen: &Seen| seen.lock().unwrap().clone();
+    let mut all = Vec::new();
+    for (before, start, (after, task)) in resumed {
+        assert!(task.await.unwrap(), "a resumed stream broke");
+        let mut got = stored_after(&before);
+        assert!(!got.is_empty() && !got.last().unwrap().is_terminal());
+        got.extend(stored_after(&after));
+        all.push((got, start.unwrap_or(0)));
+    }
+    let stored = table(&c, &cl.apis[1], &id).await;
+    assert_eq!(stored.last().unwrap().2["state"], "succeeded", "{stored:?}");
+    for (i, (got, start)) in all.iter().enumerate() {
+        assert_every_event_once(got, *start, &stored, &format!("follower {i}"));
+    }
 }

@@ -11,10 +11,12 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
+use tokio::sync::broadcast::error::RecvError;
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::auth::Owner;
 use super::db::{now, JobInsert, JobRow};
+use super::hub::{JobEvent, Live};
 use super::idempotency::{fingerprint_request, Answer, Begin, Endpoint, Fingerprint, Guard};
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, parse_sampling, store_cloud, CloudView, Sampling};
@@ -938,8 +940,17 @@ pub async fn job_events(
     Ok(sse.into_response())
 }
 
+/// How long a follower on a cluster node waits for its job's next event before it reads the
+/// table anyway: a safety net under the relay ([`super::relay`]), for an announcement lost
+/// in a way the listener could not notice. Not on SQLite, where this process publishes every
+/// event it stores.
+pub const SAFETY_POLL: Duration = Duration::from_secs(5);
+
 /// Sends a job's events after `last` to `tx` until the terminal one, the client leaving, or
-/// the server shutting down.
+/// the server shutting down: the stored ones first, then what the hub hands on; whenever
+/// the hub cannot vouch that nothing fell between (an id gap, a lag, [`Live::Reread`], a
+/// closed channel, [`SAFETY_POLL`] without anything), the table again. So the client gets
+/// every event once, in id order, whichever node stored it.
 async fn follow(
     jobs: &super::jobs::Jobs,
     id: &str,
@@ -947,68 +958,69 @@ async fn follow(
     tx: tokio::sync::mpsc::Sender<Result<SseEvent, Infallible>>,
     shutdown: &mut tokio::sync::watch::Receiver<bool>,
 ) {
-    {
-        let mut live = jobs.hub.subscribe(id);
-        let mut sent = last;
-        let to_sse = |seq: i64, kind: &str, data: &str| {
-            SseEvent::default()
-                .id(seq.to_string())
-                .event(kind)
-                .data(data)
-        };
-        // Backlog from the database, then live; on lag, back to the database.
-        let mut from_db = true;
-        loop {
-            if from_db {
-                let rows = match jobs.db.events_after(id, sent).await {
-                    Ok(r) => r,
-                    Err(_) => return,
-                };
-                for r in rows {
-                    let terminal = super::hub::JobEvent {
-                        seq: r.seq,
-                        kind: r.kind.clone(),
-                        data: r.data.clone(),
+    let mut live = jobs.hub.subscribe(id);
+    let mut sent = last;
+    let to_sse = |seq: i64, kind: &str, data: &str| {
+        SseEvent::default()
+            .id(seq.to_string())
+            .event(kind)
+            .data(data)
+    };
+    let poll = !jobs.db.single_node();
+    // Backlog from the database, then live; on a gap or lag, back to the database.
+    let mut from_db = true;
+    loop {
+        if from_db {
+            let rows = match jobs.db.events_after(id, sent).await {
+                Ok(r) => r,
+                Err(_) => return,
+            };
+            for r in rows {
+                let terminal = JobEvent {
+                    seq: r.seq,
+                    kind: r.kind.clone(),
+                    data: r.data.clone(),
+                }
+                .is_terminal();
+                if tx.send(Ok(to_sse(r.seq, &r.kind, &r.data))).await.is_err() {
+                    return;
+                }
+                sent = r.seq;
+                if terminal {
+                    return;
+                }
+            }
+            from_db = false;
+        }
+        tokio::select! {
+            ev = live.recv() => match ev {
+                Ok(Live::Event(ev)) => {
+                    if ev.seq <= sent {
+                        continue;
                     }
-                    .is_terminal();
-                    if tx.send(Ok(to_sse(r.seq, &r.kind, &r.data))).await.is_err() {
+                    if ev.seq > sent + 1 {
+                        from_db = true; // a gap: read it from the database
+                        continue;
+                    }
+                    let terminal = ev.is_terminal();
+                    if tx.send(Ok(to_sse(ev.seq, &ev.kind, &ev.data))).await.is_err() {
                         return;
                     }
-                    sent = r.seq;
+                    sent = ev.seq;
                     if terminal {
                         return;
                     }
                 }
-                from_db = false;
-            }
-            tokio::select! {
-                ev = live.recv() => match ev {
-                    Ok(ev) => {
-                        if ev.seq <= sent {
-                            continue;
-                        }
-                        if ev.seq > sent + 1 {
-                            from_db = true; // a gap: read it from the database
-                            continue;
-                        }
-                        let terminal = ev.is_terminal();
-                        if tx.send(Ok(to_sse(ev.seq, &ev.kind, &ev.data))).await.is_err() {
-                            return;
-                        }
-                        sent = ev.seq;
-                        if terminal {
-                            return;
-                        }
-                    }
-                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => from_db = true,
-                    Err(tokio::sync::broadcast::error::RecvError::Closed) => {
-                        // The job finished (its channel closed): the rest is in the database.
-                        from_db = true;
-                        live = jobs.hub.subscribe(id);
-                    }
-                },
-                _ = shutdown.changed() => return,
-            }
+                Ok(Live::Reread) | Err(RecvError::Lagged(_)) => from_db = true,
+                Err(RecvError::Closed) => {
+                    // The job finished (its channel closed): the rest is in the database.
+                    from_db = true;
+                    live = jobs.hub.subscribe(id);
+                }
+            },
+            // An async block, so that on SQLite (`poll` false) no timer is even made.
+            _ = async { tokio::time::sleep(SAFETY_POLL).await }, if poll => from_db = true,
+            _ = shutdown.changed() => return,
         }
     }
 }

@@ -28,6 +28,9 @@
 //! artifacts and weights are staged ([`Blobs::stage_blocking`]) and put at their keys only
 //! under the attempt's locked row ([`Jobs::place`]), so a late attempt never overwrites the
 //! blobs of the attempt that replaced it.
+//! The node's one listener ([`Db::listen`], PostgreSQL only) wakes the dispatcher when any
+//! node queues a job, and hands every node's stored events to [`Relay`] for this node's
+//! event streams.
 //! A job ends in one transaction (its artifact rows, its state, its terminal event), after
 //! every artifact file is complete; files a crash left without rows are swept at start-up.
 //!
@@ -49,9 +52,10 @@ use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
 use super::blobs::{cloud_key, job_key, Blobs, Staged};
-use super::db::{ArtifactRow, CloudRow, Db, Fence, JobRow};
+use super::db::{ArtifactRow, Channels, CloudRow, Db, Fence, Hear, Heard, JobRow};
 use super::hub::{Hub, JobEvent};
 use super::problem::StorageFault;
+use super::relay::Relay;
 use crate::engine::reconstruct::{Event, Params, ReconstructError, Start};
 use crate::engine::train::{Checkpoint, TrainError};
 use crate::io::{read, write};
@@ -106,6 +110,8 @@ pub struct QueueSettings {
     pub role: &'static str,
     /// Whether this node runs jobs (roles `all` and `worker`).
     pub runs_jobs: bool,
+    /// Whether this node serves the API and its event streams (roles `all` and `api`).
+    pub serves_api: bool,
     /// How long a claim or heartbeat holds a job.
     pub lease: Duration,
     /// How often the leases of the jobs it runs are extended.
@@ -118,6 +124,7 @@ impl Default for QueueSettings {
             node: uuid::Uuid::new_v4().to_string(),
             role: "all",
             runs_jobs: true,
+            serves_api: true,
             lease: Duration::from_secs(30),
             heartbeat: Duration::from_secs(5),
         }
@@ -214,11 +221,11 @@ impl Jobs {
             jobs.publish(&id, seq, "state", &event);
         }
         tokio::spawn(Jobs::sink(jobs.clone(), rx));
+        // Present (and listening) before the first claim and the first follower.
+        jobs.db
+            .listen(&jobs.queue.node, jobs.channels(), jobs.hear())
+            .await?;
         if jobs.queue.runs_jobs {
-            // Present (and listening) before the first claim.
-            jobs.db
-                .listen(&jobs.queue.node, jobs.notify.clone())
-                .await?;
             tokio::spawn(Jobs::dispatch(jobs.clone()));
             tokio::spawn(Jobs::heartbeat(jobs.clone()));
         }
@@ -226,6 +233,31 @@ impl Jobs {
             tokio::spawn(Jobs::rescuer(jobs.clone()));
         }
         Ok(jobs)
+    }
+
+    /// What this node's listener listens for: queued jobs where it runs jobs, stored
+    /// events where it serves event streams.
+    fn channels(&self) -> Channels {
+        Channels {
+            queued: self.queue.runs_jobs,
+            events: self.queue.serves_api,
+        }
+    }
+
+    /// What the listener's notifications do: a queued job wakes the dispatcher, another
+    /// node's event reaches this node's followers through the relay (read from the table),
+    /// and after a reconnection both look again.
+    fn hear(&self) -> Hear {
+        let wake = self.notify.clone();
+        let relay = Relay::new(self.db.clone(), self.hub.clone());
+        Arc::new(move |heard: Heard<'_>| match heard {
+            Heard::Queued => wake.notify_one(),
+            Heard::Event { job, seq } => relay.heard(job, seq),
+            Heard::Reconnected => {
+                wake.notify_one();
+                relay.reconnected();
+            }
+        })
     }
 
     fn publish(&self, job_id: &str, seq: i64, kind: &str, data: &str) {

@@ -1,7 +1,8 @@
 //! The reconstruction service (SPEC §7): REST over HTTP/1.1 (axum on tokio), jobs on a rayon
 //! pool ([`jobs`]), state in SQLite or PostgreSQL through sqlx ([`db`], one boundary over
 //! both; schemas in `migrations/sqlite/` and `migrations/postgres/`), blobs in the data folder
-//! ([`store`]), live progress over server-sent events ([`hub`]), errors as problem+json
+//! ([`store`]), live progress over server-sent events ([`hub`]; from other nodes through
+//! [`relay`]), errors as problem+json
 //! ([`problem`]), and a web page over that API ([`web`]).
 //!
 //! What a caller may rely on: an upload that got its `201` and a job that got its `202` are in
@@ -32,6 +33,7 @@ pub mod limits;
 pub mod problem;
 pub mod problem_types;
 pub mod ratelimit;
+pub mod relay;
 pub mod retention;
 pub mod store;
 pub mod tenancy;
@@ -340,6 +342,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
             .unwrap_or_else(|| uuid::Uuid::new_v4().to_string()),
         role: args.role.name(),
         runs_jobs: args.role.runs_jobs(),
+        serves_api: args.role.serves_api(),
         lease: Duration::from_secs_f64(args.lease_seconds),
         heartbeat: Duration::from_secs_f64(args.heartbeat_seconds),
     };

@@ -7,8 +7,8 @@
 //!   over the driver; placeholders `$1`, `$2`, … which both drivers take).
 //! - [`sqlite`]: the embedded default, `<data-dir>/cssm.sqlite` (WAL, `synchronous = FULL`,
 //!   so a transaction that returned is on disk); schema in `migrations/sqlite/`.
-//! - [`postgres`]: `--database-url postgres://…`, the database of cluster mode (issue 11,
-//!   in progress); schema in `migrations/postgres/`.
+//! - [`postgres`]: `--database-url postgres://…`, the database of cluster mode (issue 11);
+//!   schema in `migrations/postgres/`; the nodes' `LISTEN` / `NOTIFY`.
 //!
 //! - [`queue`]: the job queue: claims with leases, the heartbeat, the fenced writes of a
 //!   running attempt ([`Fence`]), the rescuer.
@@ -65,6 +65,32 @@ impl std::fmt::Debug for DatabaseUrl {
             DatabaseUrl::Postgres(_) => f.write_str("postgres://[redacted]"),
         }
     }
+}
+
+/// What a node's listener hears ([`Db::listen`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Heard<'a> {
+    /// A job was queued (or returned to the queue).
+    Queued,
+    /// Event `seq` of `job` was stored, by any node (it names the row; the data is read
+    /// from the table).
+    Event { job: &'a str, seq: i64 },
+    /// The listener lost its connection and listens again: what was announced meanwhile
+    /// is not heard, so whatever depends on it reads the table again.
+    Reconnected,
+}
+
+/// Who hears the listener: called on its task for each notification, so it must not
+/// block (it may spawn).
+pub type Hear = std::sync::Arc<dyn Fn(Heard<'_>) + Send + Sync>;
+
+/// The channels a node listens on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Channels {
+    /// Jobs queued (a node that runs jobs).
+    pub queued: bool,
+    /// Job events stored (a node that serves the API: its SSE followers).
+    pub events: bool,
 }
 
 /// The handle on the database: cheap to clone (a pool inside), the same methods whichever
@@ -502,18 +528,20 @@ impl Db {
         on_backend!(self.finish_job(&f.job, "running", to, error, result, artifacts, event, fence))
     }
 
-    /// Makes the node present on the database and wakes `wake` when another node queues a
-    /// job (PostgreSQL: one `LISTEN` connection named after the node, see
-    /// [`Db::rescue_expired`]); returns once present. Nothing on SQLite (one process: its
-    /// own `poke` wakes the dispatcher).
+    /// Makes the node present on the database and starts its one listener, which tells
+    /// `hear` when any node queues a job or stores a job event (the channels `channels`
+    /// names; PostgreSQL: one `LISTEN` connection named after the node, see
+    /// [`Db::rescue_expired`]); returns once it listens. Nothing on SQLite (one process: it
+    /// wakes its own dispatcher and publishes its own events).
     pub async fn listen(
         &self,
         node: &str,
-        wake: std::sync::Arc<tokio::sync::Notify>,
+        channels: Channels,
+        hear: Hear,
     ) -> Result<(), sqlx::Error> {
         match &self.0 {
             Backend::Sqlite(_) => Ok(()),
-            Backend::Postgres(s) => postgres::listen(&s.pool, node, wake).await,
+            Backend::Postgres(s) => postgres::listen(&s.pool, node, channels, hear).await,
         }
     }
 

@@ -1,4 +1,4 @@
-//! The cluster mode's backend (issue 11, in progress): PostgreSQL at `--database-url
+//! The cluster mode's backend (issue 11): PostgreSQL at `--database-url
 //! postgres://…`; schema in `migrations/postgres/` (the same tables, columns and constraints
 //! as `migrations/sqlite/` after its last migration; integers are `BIGINT`, times the same
 //! RFC 3339 text or unix numbers, the recorded answer's body `BYTEA`).
@@ -6,9 +6,12 @@
 //! Writing transactions take one transaction-scoped advisory lock ([`WRITER_LOCK`]) before
 //! their first statement, so they run one at a time, exactly as SQLite's `BEGIN IMMEDIATE`
 //! ones do: the counts, the `MAX + 1` sequence numbers and the fair-turn claim give the same
-//! answers on both backends. Many workers on one database (the issue's item 3) will claim
-//! with `FOR UPDATE SKIP LOCKED` and leases instead; this is the single-node queue on
-//! PostgreSQL.
+//! answers on both backends; the queue's claim alone takes rows `FOR UPDATE SKIP LOCKED`
+//! (`queue.rs`), so workers on many nodes claim at once.
+//!
+//! Nodes hear each other through `NOTIFY`, sent on commit only: `cssm_queued` when a job is
+//! queued, `cssm_events` with `<job id>:<seq>` for every stored job event. Each node has one
+//! listening connection ([`listen`]), which is also its presence.
 
 use std::str::FromStr;
 use std::time::Duration;
@@ -17,6 +20,7 @@ use sqlx::postgres::{PgConnectOptions, PgDatabaseError, PgPoolOptions};
 use sqlx::{Pool, Postgres};
 
 use super::sql::{Dialect, Sql};
+use super::{Channels, Hear, Heard};
 use crate::service::problem::StorageFault;
 
 /// The advisory lock key of writing transactions (`cssm` and `write` in ASCII).
@@ -91,21 +95,30 @@ impl Dialect for Postgres {
     const NOW_MS: &'static str = "CAST(EXTRACT(EPOCH FROM clock_timestamp()) * 1000 AS BIGINT)";
 
     const NOTIFY_QUEUED: Option<&'static str> = Some("SELECT pg_notify('cssm_queued', '')");
+
+    const NOTIFY_EVENT: Option<&'static str> = Some("SELECT pg_notify('cssm_events', $1)");
 }
 
 /// The channel `NOTIFY` wakes dispatchers on when a job is queued.
 pub const QUEUED_CHANNEL: &str = "cssm_queued";
 
-/// The node's presence on the database and its wake-up: one connection named
-/// `cssm-node/<node>` (what [`Dialect::LEASE_OWNER_GONE`] looks for) that `LISTEN`s on
-/// [`QUEUED_CHANNEL`] and wakes `wake` on each notification, and after each reconnection
-/// (notifications sent meanwhile are lost: the dispatcher re-reads the queue, as its polling
-/// does anyway). Returns once the connection is up, so that the node is present before it
-/// claims anything.
+/// The channel every stored job event is announced on, as `<job id>:<seq>`
+/// ([`Dialect::NOTIFY_EVENT`]).
+pub const EVENTS_CHANNEL: &str = "cssm_events";
+
+/// The node's presence on the database and its one listener: one connection named
+/// `cssm-node/<node>` (what [`Dialect::LEASE_OWNER_GONE`] looks for) that `LISTEN`s on the
+/// channels `channels` names ([`QUEUED_CHANNEL`] for a node that runs jobs,
+/// [`EVENTS_CHANNEL`] for one that serves the API) and tells `hear` what it hears. A
+/// connection that was lost is made again and listens again before `hear` gets
+/// [`Heard::Reconnected`] (notifications sent meanwhile are lost: the listener re-reads
+/// what they were about). Returns once the connection listens, so that the node is present
+/// before it claims anything and hears every event stored after.
 pub async fn listen(
     pool: &Pool<Postgres>,
     node: &str,
-    wake: std::sync::Arc<tokio::sync::Notify>,
+    channels: Channels,
+    hear: Hear,
 ) -> Result<(), sqlx::Error> {
     let opts = (*pool.connect_options())
         .clone()
@@ -114,24 +127,71 @@ pub async fn listen(
         .max_connections(1)
         .acquire_timeout(Duration::from_secs(5))
         .connect_lazy_with(opts);
-    let mut listener = sqlx::postgres::PgListener::connect_with(&own).await?;
-    listener.listen(QUEUED_CHANNEL).await?;
+    let names: Vec<&'static str> = [
+        (channels.queued, QUEUED_CHANNEL),
+        (channels.events, EVENTS_CHANNEL),
+    ]
+    .into_iter()
+    .filter_map(|(on, name)| on.then_some(name))
+    .collect();
+    let mut listener = subscribe(&own, &names).await?;
     tokio::spawn(async move {
         loop {
             match listener.try_recv().await {
-                Ok(Some(_)) => wake.notify_one(),
+                Ok(Some(n)) => {
+                    if let Some(heard) = heard(n.channel(), n.payload()) {
+                        hear(heard);
+                    }
+                }
                 Ok(None) => {
-                    tracing::warn!("the database connection of LISTEN was lost; reconnecting");
-                    wake.notify_one();
+                    // sqlx made the connection again and listens again before it says so.
+                    tracing::warn!("the database connection of LISTEN was lost; listening again");
+                    hear(Heard::Reconnected);
                 }
                 Err(e) => {
                     tracing::warn!(error = %e, "LISTEN cannot reconnect yet; retrying");
-                    tokio::time::sleep(Duration::from_millis(500)).await;
+                    // A new listener on the same (one-connection) pool: it listens again
+                    // before the re-reads start, so nothing falls between them.
+                    drop(listener);
+                    listener = loop {
+                        tokio::time::sleep(Duration::from_millis(500)).await;
+                        match subscribe(&own, &names).await {
+                            Ok(l) => break l,
+                            Err(e) => tracing::warn!(error = %e, "LISTEN cannot reconnect yet; retrying"),
+                        }
+                    };
+                    hear(Heard::Reconnected);
                 }
             }
         }
     });
     Ok(())
+}
+
+/// A listener on `own`'s connection, listening on `channels`.
+async fn subscribe(
+    own: &Pool<Postgres>,
+    channels: &[&str],
+) -> Result<sqlx::postgres::PgListener, sqlx::Error> {
+    let mut listener = sqlx::postgres::PgListener::connect_with(own).await?;
+    listener.listen_all(channels.iter().copied()).await?;
+    Ok(listener)
+}
+
+/// What a notification on `channel` with `payload` says; `None` for one this node does not
+/// know (a payload it cannot read).
+fn heard<'a>(channel: &str, payload: &'a str) -> Option<Heard<'a>> {
+    match channel {
+        QUEUED_CHANNEL => Some(Heard::Queued),
+        EVENTS_CHANNEL => {
+            let (job, seq) = payload.rsplit_once(':')?;
+            Some(Heard::Event {
+                job,
+                seq: seq.parse().ok()?,
+            })
+        }
+        _ => None,
+    }
 }
 
 /// What a PostgreSQL error (its SQLSTATE) means for the client: `53100` (disk full) is a
@@ -146,5 +206,22 @@ pub fn fault(e: &PgDatabaseError) -> Option<StorageFault> {
         "57P01" | "57P02" | "57P03" | "25006" => Some(StorageFault::Unavailable),
         _ if code.starts_with("53") || code.starts_with("08") => Some(StorageFault::Unavailable),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn notifications_name_the_job_and_the_event_id() {
+        assert!(matches!(heard(QUEUED_CHANNEL, ""), Some(Heard::Queued)));
+        match heard(EVENTS_CHANNEL, "4f2c-9a:17") {
+            Some(Heard::Event { job, seq }) => assert_eq!((job, seq), ("4f2c-9a", 17)),
+            _ => panic!("not an event"),
+        }
+        assert!(heard(EVENTS_CHANNEL, "no-seq").is_none());
+        assert!(heard(EVENTS_CHANNEL, "job:x").is_none());
+        assert!(heard("other", "a:1").is_none());
     }
 }

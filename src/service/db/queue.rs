@@ -154,12 +154,16 @@ where
         .bind(data)
         .bind(f.attempt)
         .bind(&f.node);
-        // Its `MAX(seq) + 1` must be the job's next id, never another event's too.
-        let row: Option<(i64,)> = if B::STATEMENTS_EXCLUDE_WRITERS {
+        // Its `MAX(seq) + 1` must be the job's next id, never another event's too; where
+        // events are announced, the announcement commits with the row.
+        let row: Option<(i64,)> = if B::STATEMENTS_EXCLUDE_WRITERS && B::NOTIFY_EVENT.is_none() {
             insert.fetch_optional(&self.pool).await?
         } else {
             let mut tx = B::begin_write(&self.pool).await?;
             let row = insert.fetch_optional(&mut *tx).await?;
+            if let Some((seq,)) = row {
+                Self::notify_event(&mut *tx, &f.job, seq).await?;
+            }
             tx.commit().await?;
             row
         };

@@ -77,6 +77,11 @@ pub trait Dialect: Database {
     /// A statement that wakes the other nodes' dispatchers when it commits (PostgreSQL's
     /// `NOTIFY`), or `None`.
     const NOTIFY_QUEUED: Option<&'static str>;
+
+    /// A statement that tells every node's listener, when its transaction commits, that
+    /// the event `$1` (`<job id>:<seq>`) is stored (PostgreSQL's `NOTIFY cssm_events`), or
+    /// `None` where one process holds the database (it publishes its events itself).
+    const NOTIFY_EVENT: Option<&'static str>;
 }
 
 /// The queries on one backend's pool.
@@ -276,6 +281,7 @@ where
             .bind(first_event)
             .execute(&mut *tx)
             .await?;
+        Self::notify_event(&mut *tx, &row.id, 1).await?;
         if let Some(notify) = B::NOTIFY_QUEUED {
             sqlx::query(notify).execute(&mut *tx).await?;
         }
@@ -797,9 +803,10 @@ where
             .await
     }
 
-    /// Appends an event with the job's next id (inside a writing transaction); returns it.
-    pub(super) async fn put_event<'e>(
-        db: impl Executor<'e, Database = B>,
+    /// Appends an event with the job's next id (inside a writing transaction, which
+    /// announces it when it commits: [`Sql::notify_event`]); returns it.
+    pub(super) async fn put_event(
+        conn: &mut B::Connection,
         job_id: &str,
         kind: &str,
         data: &str,
@@ -811,8 +818,26 @@ where
         .bind(job_id)
         .bind(kind)
         .bind(data)
-        .fetch_one(db)
+        .fetch_one(&mut *conn)
         .await?;
+        Self::notify_event(conn, job_id, seq).await?;
         Ok(seq)
+    }
+
+    /// Announces event `seq` of `job_id` to every node's listener when the transaction on
+    /// `conn` commits ([`Dialect::NOTIFY_EVENT`]; nothing on SQLite). The payload names the
+    /// row, never its data: listeners read the row from the table.
+    pub(super) async fn notify_event(
+        conn: &mut B::Connection,
+        job_id: &str,
+        seq: i64,
+    ) -> Result<(), sqlx::Error> {
+        if let Some(notify) = B::NOTIFY_EVENT {
+            sqlx::query(notify)
+                .bind(format!("{job_id}:{seq}"))
+                .execute(conn)
+                .await?;
+        }
+        Ok(())
     }
 }

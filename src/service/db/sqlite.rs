@@ -97,6 +97,8 @@ impl Dialect for Sqlite {
     const NOW_MS: &'static str = "CAST((julianday('now') - 2440587.5) * 86400000.0 AS INTEGER)";
 
     const NOTIFY_QUEUED: Option<&'static str> = None;
+
+    const NOTIFY_EVENT: Option<&'static str> = None;
 }
 
 /// `SQLITE_FULL` (13) is a full disk; `SQLITE_READONLY` (8) and `SQLITE_CANTOPEN` (14) an

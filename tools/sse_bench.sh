@@ -1,0 +1,111 @@
+#!/usr/bin/env bash
+# SSE fan-out (issue 11's benchmark; figures for the note, not a test): N followers (default
+# 1000) on one job's event stream, in two setups:
+#   1. cluster mode: two --role api nodes (the followers spread over both) and one --role
+#      worker on a PostgreSQL started here in a temporary folder (initdb, pg_ctl; fsync on):
+#      every event reaches the followers through NOTIFY, the node's relay and the table;
+#   2. the single-node default: one `cssm serve` on SQLite, all N followers on it.
+# The job: f = 12, 30 epochs on igea-50k, a progress event every 0.05 s. Each row's insert
+# time is recorded for the measure only (a column with a clock default on PostgreSQL, a
+# trigger on SQLite, both added to this run's throwaway database); a delivery's latency is
+# its arrival at the follower minus its row's insert, counted over the events stored after
+# the follower's stream opened. Followers: tools/sse_followers.py (asyncio, one process).
+# Usage: tools/sse_bench.sh [N]. Needs target/release/cssm (or $CSSM), python3, sqlite3 and
+# PostgreSQL's server programs (tools/postgres/ensure.sh). Prints one JSON line per setup.
+set -euo pipefail
+N=${1:-1000}
+here=$(cd "$(dirname "$0")/.." && pwd)
+CSSM=${CSSM:-${CARGO_TARGET_DIR:-$here/target}/release/cssm}
+CLOUD=${CLOUD:-$here/../shared/data/igea-50k.ply}
+[ -x "$CSSM" ] || { echo "no $CSSM: cargo build --release first" >&2; exit 1; }
+pgbin=$("$here/tools/postgres/ensure.sh")
+ulimit -n "$(ulimit -Hn)"
+tmp=$(mktemp -d)
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+  if [ -f "$tmp/pg/PG_VERSION" ]; then
+    run_pg "$pgbin/pg_ctl" -D "$tmp/pg" -m immediate stop >/dev/null 2>&1 || true
+  fi
+  rm -rf "$tmp"
+}
+trap cleanup EXIT
+run_pg() { if [ "$(id -u)" -eq 0 ]; then runuser -u postgres -- "$@"; else "$@"; fi; }
+free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+json_field() { python3 -c "import json,sys; print(json.load(sys.stdin)[\"$1\"])"; }
+
+# Starts `cssm serve ARGS…` on a free port, waits for /readyz; sets $base.
+start() {
+  local port log
+  port=$(free_port)
+  log="$tmp/node-$port.log"
+  CSSM_LOG=warn "$CSSM" serve --addr "127.0.0.1:$port" "$@" 2>"$log" &
+  pids+=($!)
+  for _ in $(seq 300); do
+    curl -sf "http://127.0.0.1:$port/readyz" >/dev/null 2>&1 && { base="http://127.0.0.1:$port"; return; }
+    sleep 0.1
+  done
+  echo "a node did not start: $(cat "$log")" >&2
+  exit 1
+}
+
+# Uploads the cloud to $1, queues the job, follows it with N followers over the bases $2…
+# until it ends; sets $job.
+run() {
+  local api=$1 cloud
+  shift
+  cloud=$(curl -sf -X POST --data-binary @"$CLOUD" -H 'Content-Type: application/octet-stream' \
+    "$api/v1/clouds" | json_field id)
+  job=$(curl -sf -X POST -H 'Content-Type: application/json' \
+    -d "{\"cloud_id\": \"$cloud\", \"frequency\": 12, \"epochs\": 30, \"coarse_to_fine\": false, \"refine_iterations\": 2}" \
+    "$api/v1/jobs" | json_field id)
+  python3 "$here/tools/sse_followers.py" follow "$job" "$N" "$tmp/run.json" "$@"
+}
+
+report() {
+  local label=$1
+  python3 "$here/tools/sse_followers.py" report "$tmp/run.json" "$tmp/appended.tsv" \
+    "$label (load average before: $load0)"
+}
+
+settings=(--progress-interval-s 0.05 --queue-capacity 1000 --max-queued-per-owner 0)
+
+# 1. PostgreSQL, two API nodes, one worker.
+mkdir -p "$tmp/pg"
+[ "$(id -u)" -eq 0 ] && chown postgres:postgres "$tmp" "$tmp/pg"
+run_pg "$pgbin/initdb" -A trust -U cssm -E UTF8 -D "$tmp/pg" >/dev/null
+pgport=$(free_port)
+run_pg "$pgbin/pg_ctl" -D "$tmp/pg" -o "-p $pgport -k $tmp -c listen_addresses=127.0.0.1 -c max_connections=200" -w -l "$tmp/pg.log" start >/dev/null
+psql_() { run_pg "$pgbin/psql" "postgres://cssm@127.0.0.1:$pgport/$1" -Atqc "$2"; }
+psql_ postgres "CREATE DATABASE bench" >/dev/null
+db="postgres://cssm@127.0.0.1:$pgport/bench"
+mkdir -p "$tmp/shared"
+start --role api --node-id api-0 --database-url "$db" --data-dir "$tmp/shared" "${settings[@]}"
+api0=$base
+start --role api --node-id api-1 --database-url "$db" --data-dir "$tmp/shared" "${settings[@]}"
+api1=$base
+start --role worker --node-id worker-0 --database-url "$db" --data-dir "$tmp/shared" --workers 1 "${settings[@]}"
+psql_ bench "ALTER TABLE job_events ADD COLUMN bench_appended_at double precision DEFAULT extract(epoch FROM clock_timestamp())" >/dev/null
+load0=$(cut -d' ' -f1 /proc/loadavg)
+run "$api0" "$api0" "$api1"
+psql_ bench "SELECT seq || chr(9) || bench_appended_at FROM job_events WHERE job_id = '$job' ORDER BY seq" > "$tmp/appended.tsv"
+report "postgres, 2 api nodes + 1 worker, followers split over both api nodes"
+for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+wait "${pids[@]}" 2>/dev/null || true
+pids=()
+
+# 2. The single-node default: SQLite in the data folder, the API and the worker in one process.
+mkdir -p "$tmp/single"
+start --data-dir "$tmp/single" --workers 1 "${settings[@]}"
+sqlite3 "$tmp/single/cssm.sqlite" "PRAGMA busy_timeout = 5000;
+  ALTER TABLE job_events ADD COLUMN bench_appended_at REAL;
+  CREATE TRIGGER bench_appended AFTER INSERT ON job_events BEGIN
+    UPDATE job_events SET bench_appended_at = (julianday('now') - 2440587.5) * 86400.0
+     WHERE job_id = NEW.job_id AND seq = NEW.seq;
+  END;" >/dev/null
+load0=$(cut -d' ' -f1 /proc/loadavg)
+run "$base" "$base"
+sqlite3 -separator $'\t' "$tmp/single/cssm.sqlite" "SELECT seq, bench_appended_at FROM job_events WHERE job_id = '$job' ORDER BY seq" > "$tmp/appended.tsv"
+report "sqlite, one node (the default), every follower on it"
+echo "{\"cpu\": \"$(lscpu | sed -n 's/^Model name: *//p' | head -1)\", \"cores\": $(nproc), \"load_1m_after\": $(cut -d' ' -f1 /proc/loadavg)}"
