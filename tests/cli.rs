@@ -580,7 +580,10 @@ fn deploy_compose_uses_only_settings_cssm_serve_knows() {
         let context = root
             .join("deploy")
             .join(service["build"]["context"].as_str().unwrap());
-        assert!(context.join("Dockerfile").is_file(), "{name}: no Dockerfile");
+        assert!(
+            context.join("Dockerfile").is_file(),
+            "{name}: no Dockerfile"
+        );
         let args: Vec<&str> = service["command"]
             .as_sequence()
             .unwrap_or_else(|| panic!("{name}: command as a list"))
@@ -621,7 +624,10 @@ fn deploy_compose_uses_only_settings_cssm_serve_knows() {
             .as_str()
             .unwrap()
             .starts_with("postgres://"));
-        assert!(env["CSSM_BLOB_STORE"].as_str().unwrap().starts_with("s3://"));
+        assert!(env["CSSM_BLOB_STORE"]
+            .as_str()
+            .unwrap()
+            .starts_with("s3://"));
     }
     roles.sort();
     assert_eq!(roles, ["api", "api", "worker", "worker"]);
@@ -630,7 +636,12 @@ fn deploy_compose_uses_only_settings_cssm_serve_knows() {
     }
     let lb = &services["lb"];
     assert!(lb["image"].as_str().unwrap().starts_with("nginx"));
-    let conf = lb["volumes"][0].as_str().unwrap().split(':').next().unwrap();
+    let conf = lb["volumes"][0]
+        .as_str()
+        .unwrap()
+        .split(':')
+        .next()
+        .unwrap();
     let conf = std::fs::read_to_string(root.join("deploy").join(conf)).unwrap();
     assert!(conf.contains("proxy_buffering off;"), "{conf}");
     for api in ["api-1:8080", "api-2:8080"] {

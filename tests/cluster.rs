@@ -600,7 +600,10 @@ async fn table(c: &Client, api: &Server, job: &str) -> Vec<(u64, String, Value)>
 fn assert_every_event_once(got: &[Got], last: u64, stored: &[(u64, String, Value)], who: &str) {
     let ids: Vec<u64> = got.iter().map(|g| g.seq).collect();
     let want: Vec<u64> = stored.iter().map(|e| e.0).filter(|&s| s > last).collect();
-    assert_eq!(ids, want, "{who}: not every event after {last} once, in order");
+    assert_eq!(
+        ids, want,
+        "{who}: not every event after {last} once, in order"
+    );
     for (g, e) in got.iter().zip(stored.iter().filter(|e| e.0 > last)) {
         assert_eq!((&g.kind, &g.data), (&e.1, &e.2), "{who}: event {}", g.seq);
     }
@@ -611,7 +614,12 @@ fn assert_every_event_once(got: &[Got], last: u64, stored: &[(u64, String, Value
 }
 
 /// Waits until `done` holds for every follower's events, at most `within`.
-async fn wait_followers(seen: &[Seen], within: Duration, what: &str, done: impl Fn(&[Got]) -> bool) {
+async fn wait_followers(
+    seen: &[Seen],
+    within: Duration,
+    what: &str,
+    done: impl Fn(&[Got]) -> bool,
+) {
     let deadline = Instant::now() + within;
     while !seen.iter().all(|s| done(&s.lock().unwrap())) {
         assert!(Instant::now() < deadline, "{what}: not within {within:?}");
@@ -676,6 +684,10 @@ async fn a_follower_on_another_api_node_sees_the_workers_events_live_in_order() 
         .map(|w| w[1].at - w[0].at)
         .collect();
     let worst = gaps.iter().max().copied().unwrap_or_default();
+    eprintln!(
+        "{} events from Last-Event-ID 2, the longest wait {worst:?}",
+        mid_run.len()
+    );
     assert!(
         worst < Duration::from_millis(2500),
         "an event came {worst:?} after the previous one: not live ({} events)",
@@ -700,16 +712,22 @@ async fn followers_of_a_killed_api_node_resume_on_the_other_and_miss_nothing() {
         .map(|&last| spawn_follower(&c, &cl.apis[0], &id, last))
         .collect();
     let seen: Vec<Seen> = followers.iter().map(|f| f.0.clone()).collect();
-    wait_followers(&seen, Duration::from_secs(60), "epoch 3 at every follower", |g| {
-        progress_epoch(g) >= 3
-    })
+    wait_followers(
+        &seen,
+        Duration::from_secs(60),
+        "epoch 3 at every follower",
+        |g| progress_epoch(g) >= 3,
+    )
     .await;
     cl.apis[0].kill9();
     let j = get_json(&c, &cl.apis[1], &format!("/v1/jobs/{id}")).await;
     assert_eq!(j["state"], "running", "the job ended before the kill: {j}");
     let mut resumed = Vec::new();
     for ((seen, task), start) in followers.into_iter().zip(starts) {
-        assert!(!task.await.unwrap(), "a stream of the killed node ended cleanly");
+        assert!(
+            !task.await.unwrap(),
+            "a stream of the killed node ended cleanly"
+        );
         let last = seen.lock().unwrap().last().map(|g| g.seq).or(start);
         resumed.push((seen, start, spawn_follower(&c, &cl.apis[1], &id, last)));
     }

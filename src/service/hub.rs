@@ -61,7 +61,10 @@ struct Channel {
 enum Relay {
     Idle,
     /// A read runs from after `floor`; `heard` is the highest id announced since it began.
-    Reading { floor: i64, heard: i64 },
+    Reading {
+        floor: i64,
+        heard: i64,
+    },
 }
 
 #[derive(Default)]
@@ -212,7 +215,11 @@ mod tests {
         assert_eq!(hub.read_done("j"), None);
         assert_eq!(hub.heard("j", 5), Some(4));
         hub.reread("j");
-        assert_eq!(hub.heard("j", 5), Some(4), "a failed read leaves no read running");
+        assert_eq!(
+            hub.heard("j", 5),
+            Some(4),
+            "a failed read leaves no read running"
+        );
     }
 
     #[test]

@@ -157,7 +157,9 @@ pub async fn listen(
                         tokio::time::sleep(Duration::from_millis(500)).await;
                         match subscribe(&own, &names).await {
                             Ok(l) => break l,
-                            Err(e) => tracing::warn!(error = %e, "LISTEN cannot reconnect yet; retrying"),
+                            Err(e) => {
+                                tracing::warn!(error = %e, "LISTEN cannot reconnect yet; retrying")
+                            }
                         }
                     };
                     hear(Heard::Reconnected);
