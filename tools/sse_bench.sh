@@ -5,11 +5,14 @@
 #      worker on a PostgreSQL started here in a temporary folder (initdb, pg_ctl; fsync on):
 #      every event reaches the followers through NOTIFY, the node's relay and the table;
 #   2. the single-node default: one `cssm serve` on SQLite, all N followers on it.
-# The job: f = 12, 30 epochs on igea-50k, a progress event every 0.05 s. Each row's insert
+# The job: f = 12, 60 epochs on igea-50k, a progress event every 0.05 s, queued behind one
+# that keeps the one worker busy while the followers connect. Each row's insert
 # time is recorded for the measure only (a column with a clock default on PostgreSQL, a
 # trigger on SQLite, both added to this run's throwaway database); a delivery's latency is
 # its arrival at the follower minus its row's insert, counted over the events stored after
-# the follower's stream opened. Followers: tools/sse_followers.py (asyncio, one process).
+# the follower's stream opened. Followers: tools/sse_followers.py (asyncio, in
+# $FOLLOWER_PROCESSES processes, default 2; its CPU time is reported: on a small machine the
+# clients share the cores with the servers).
 # Usage: tools/sse_bench.sh [N]. Needs target/release/cssm (or $CSSM), python3, sqlite3 and
 # PostgreSQL's server programs (tools/postgres/ensure.sh). Prints one JSON line per setup.
 set -euo pipefail
@@ -50,15 +53,19 @@ start() {
   exit 1
 }
 
-# Uploads the cloud to $1, queues the job, follows it with N followers over the bases $2…
-# until it ends; sets $job.
+# Uploads the cloud to $1 and queues two jobs: one that keeps the one worker busy while the
+# N followers connect (over the bases $2…) to the second, the measured one, which they
+# follow until it ends; sets $job.
 run() {
   local api=$1 cloud
   shift
   cloud=$(curl -sf -X POST --data-binary @"$CLOUD" -H 'Content-Type: application/octet-stream' \
     "$api/v1/clouds" | json_field id)
+  curl -sf -o /dev/null -X POST -H 'Content-Type: application/json' \
+    -d "{\"cloud_id\": \"$cloud\", \"frequency\": 12, \"epochs\": 40, \"coarse_to_fine\": false, \"refine_iterations\": 0, \"seed\": 2}" \
+    "$api/v1/jobs"
   job=$(curl -sf -X POST -H 'Content-Type: application/json' \
-    -d "{\"cloud_id\": \"$cloud\", \"frequency\": 12, \"epochs\": 30, \"coarse_to_fine\": false, \"refine_iterations\": 2}" \
+    -d "{\"cloud_id\": \"$cloud\", \"frequency\": 12, \"epochs\": 60, \"coarse_to_fine\": false, \"refine_iterations\": 2}" \
     "$api/v1/jobs" | json_field id)
   python3 "$here/tools/sse_followers.py" follow "$job" "$N" "$tmp/run.json" "$@"
 }

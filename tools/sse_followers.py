@@ -3,7 +3,8 @@
 
   sse_followers.py follow JOB N OUT BASE [BASE...]
       opens N streams of GET /v1/jobs/JOB/events, spread round robin over the BASE URLs
-      (http://host:port), reads each until the job's terminal event, and writes OUT (JSON):
+      (http://host:port) and over $FOLLOWER_PROCESSES processes (default 2), reads each
+      until the job's terminal event, and writes OUT (JSON):
       for each follower its base, when its stream opened and, per event, the id and the
       time it arrived (unix seconds, time.time()).
   sse_followers.py report OUT APPENDED LABEL
@@ -19,6 +20,9 @@ A plain HTTP/1.1 client on asyncio streams (chunked transfer coding, the SSE fie
 
 import asyncio
 import json
+import multiprocessing
+import os
+import resource
 import sys
 import time
 from urllib.parse import urlsplit
@@ -34,35 +38,36 @@ async def follow(base, job, out):
         "Accept: text/event-stream\r\n\r\n".encode()
     )
     await writer.drain()
-    status = await reader.readline()
-    if b" 200 " not in status:
-        raise RuntimeError(f"{base}: {status!r}")
-    chunked = False
-    while True:
-        line = await reader.readline()
-        if line in (b"\r\n", b""):
-            break
-        if line.lower().startswith(b"transfer-encoding:") and b"chunked" in line.lower():
-            chunked = True
+    head = await reader.readuntil(b"\r\n\r\n")
+    if b" 200 " not in head.split(b"\r\n", 1)[0]:
+        raise RuntimeError(f"{base}: {head[:80]!r}")
+    chunked = b"transfer-encoding: chunked" in head.lower()
     out["opened"] = time.time()
-    text = b""
+    raw = b""  # bytes as they came (chunk framing included)
+    text = b""  # the event stream itself
     event = {}
-    while True:
-        if chunked:
-            size = await reader.readline()
-            if not size:
-                break
-            n = int(size.split(b";")[0].strip() or b"0", 16)
-            if n == 0:
-                break
-            data = await reader.readexactly(n + 2)
-            text += data[:-2]
-        else:
-            data = await reader.read(65536)
-            if not data:
-                break
-            text += data
+    ended = False
+    while not ended:
+        data = await reader.read(1 << 16)
+        if not data:
+            break
         now = time.time()
+        if chunked:
+            raw += data
+            while True:
+                end = raw.find(b"\r\n")
+                if end < 0:
+                    break
+                n = int(raw[:end].split(b";")[0] or b"0", 16)
+                if n == 0:
+                    ended = True  # the last chunk: what came before it is still to read
+                    break
+                if len(raw) < end + 2 + n + 2:
+                    break
+                text += raw[end + 2 : end + 2 + n]
+                raw = raw[end + 2 + n + 2 :]
+        else:
+            text += data
         while b"\n" in text:
             line, text = text.split(b"\n", 1)
             line = line.rstrip(b"\r").decode()
@@ -83,11 +88,7 @@ async def follow(base, job, out):
     writer.close()
 
 
-async def follow_all(job, n, bases, path):
-    followers = [
-        {"base": bases[i % len(bases)], "opened": None, "events": [], "terminal": False}
-        for i in range(n)
-    ]
+async def follow_some(job, followers):
     # Connections opened 100 at a time, so that the listen queues do not overflow.
     tasks = []
     for i, f in enumerate(followers):
@@ -95,9 +96,37 @@ async def follow_all(job, n, bases, path):
         if i % 100 == 99:
             await asyncio.sleep(0.01)
     results = await asyncio.gather(*tasks, return_exceptions=True)
-    errors = [repr(r) for r in results if isinstance(r, Exception)]
+    return [repr(r) for r in results if isinstance(r, Exception)]
+
+
+def follow_part(job, followers, path):
+    errors = asyncio.run(follow_some(job, followers))
+    cpu = resource.getrusage(resource.RUSAGE_SELF)
     with open(path, "w") as fh:
-        json.dump({"followers": followers, "errors": errors}, fh)
+        json.dump({"followers": followers, "errors": errors, "cpu_s": cpu.ru_utime + cpu.ru_stime}, fh)
+
+
+def follow_all(job, n, bases, path, processes):
+    followers = [
+        {"base": bases[i % len(bases)], "opened": None, "events": [], "terminal": False}
+        for i in range(n)
+    ]
+    parts = [followers[p::processes] for p in range(processes)]
+    procs = []
+    for p, part in enumerate(parts):
+        proc = multiprocessing.Process(target=follow_part, args=(job, part, f"{path}.{p}"))
+        proc.start()
+        procs.append(proc)
+    merged = {"followers": [], "errors": [], "client_cpu_s": 0.0}
+    for p, proc in enumerate(procs):
+        proc.join()
+        with open(f"{path}.{p}") as fh:
+            part = json.load(fh)
+        merged["followers"] += part["followers"]
+        merged["errors"] += part["errors"]
+        merged["client_cpu_s"] += part["cpu_s"]
+    with open(path, "w") as fh:
+        json.dump(merged, fh)
 
 
 def pct(sorted_values, p):
@@ -143,6 +172,7 @@ def report(path, appended_path, label):
         "latency_ms": {"p50": ms(pct(latencies, 50)), "p99": ms(pct(latencies, 99)), "max": ms(latencies[-1] if latencies else None)},
         "deliveries_per_s": round(live / span, 1) if span else None,
         "followers_with_a_gap": gaps,
+        "client_cpu_s": round(run["client_cpu_s"], 1),
         "errors": run["errors"][:5],
     }))
 
@@ -150,7 +180,7 @@ def report(path, appended_path, label):
 def main():
     if sys.argv[1] == "follow":
         job, n, out, bases = sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5:]
-        asyncio.run(follow_all(job, n, bases, out))
+        follow_all(job, n, bases, out, int(os.environ.get("FOLLOWER_PROCESSES", "2")))
     elif sys.argv[1] == "report":
         report(sys.argv[2], sys.argv[3], sys.argv[4])
     else:
