@@ -6,7 +6,7 @@
 //! SIGCONT, SIGTERM, and a PostgreSQL restart mid-job. Event streams across nodes: a
 //! follower on an API node sees a worker's events live, in order, without a gap, and
 //! followers of an API node killed with -9 resume on the other with `Last-Event-ID` and miss
-//! nothing.
+//! nothing, and a node whose listening connection is cut listens again and misses nothing.
 
 mod common;
 
@@ -745,4 +745,49 @@ async fn followers_of_a_killed_api_node_resume_on_the_other_and_miss_nothing() {
     for (i, (got, start)) in all.iter().enumerate() {
         assert_every_event_once(got, *start, &stored, &format!("follower {i}"));
     }
+}
+
+/// The listening connection of the API node a client follows a job on is cut mid-job
+/// (`pg_terminate_backend`): the node makes it again, listens again, its followers re-read
+/// the table, and the client still gets every event once, in order, live (no wait as long
+/// as the safety poll's).
+#[tokio::test(flavor = "multi_thread")]
+async fn a_cut_listener_connection_listens_again_and_its_followers_miss_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let pg = postgres::shared();
+    let url = pg.create_database();
+    let db = url.rsplit('/').next().unwrap();
+    let cl = Cluster::start(dir.path(), &url, LEASE_S);
+    let c = client();
+    let id = upload_and_queue(&c, &cl.apis[1]).await;
+    let (seen, task) = spawn_follower(&c, &cl.apis[0], &id, None);
+    wait_followers(
+        std::slice::from_ref(&seen),
+        Duration::from_secs(60),
+        "epoch 3",
+        |g| progress_epoch(g) >= 3,
+    )
+    .await;
+    let cut = pg.psql(&format!(
+        "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity \
+         WHERE datname = '{db}' AND application_name = 'cssm-node/api-0'"
+    ));
+    assert_eq!(cut, "1", "api-0 has one listening connection");
+    assert!(task.await.unwrap(), "the stream broke");
+    assert!(
+        cl.apis[0].log_text().contains("listening again"),
+        "{}",
+        cl.apis[0].log_text()
+    );
+    let stored = table(&c, &cl.apis[0], &id).await;
+    let got = seen.lock().unwrap().clone();
+    assert_every_event_once(&got, 0, &stored, "the follower on api-0");
+    let last_progress = got.iter().rposition(|g| g.kind == "progress").unwrap();
+    let first_progress = got.iter().position(|g| g.kind == "progress").unwrap();
+    let worst = got[first_progress..=last_progress]
+        .windows(2)
+        .map(|w| w[1].at - w[0].at)
+        .max()
+        .unwrap_or_default();
+    assert!(worst < Duration::from_millis(2500), "a wait of {worst:?}");
 }
