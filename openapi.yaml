@@ -2125,7 +2125,16 @@ components:
       type: string
       enum: [conformal, barycentric]
     Preset:
-      description: '`paper`: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage; `default`: the same down to σ 0.03, then 30 fitting iterations.'
+      description: |
+        `paper`: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage. `default`: the
+        wrapping stage (`params.wrap`: the dome placed on the cloud's own closed surface, with
+        about equal areas, so that limbs and concavities are followed instead of spanned by a
+        web), one short epoch, then 60 shrink-wrapping fitting iterations. Where the wrapping
+        stage declines (the cloud's surface is not a closed genus-0 solid, or the scan has a hole
+        that makes its lattice solid a shell), and when the request sets any part of the training
+        schedule (`epochs`, `alpha`, `sigma`, `cutoff`, `snapshot_every`, `coarse_to_fine`,
+        `method` `ssom` or `mapping` `barycentric`), the default runs its sphere schedule instead:
+        the paper's down to σ 0.03, coarse to fine, then 30 fitting iterations.
       type: string
       enum: [paper, default]
     JobState:
@@ -2135,7 +2144,8 @@ components:
     JobRequest:
       description: |
         Parameters of a job. Every field may be left out (or `null`); what is left out comes
-        from the `preset`. Unknown fields are an error.
+        from the `preset` (on the `default` preset, a field of the training schedule selects its
+        sphere schedule: see `Preset`). Unknown fields are an error.
       type: object
       additionalProperties: false
       properties:
@@ -2264,8 +2274,8 @@ components:
             snapshot_every: {type: integer, minimum: 0}
             steps_per_neuron:
               description: |
-                Each epoch visits at most this many points per neuron (the default schedule:
-                320 over the run, so 4 in each of its 80 epochs, 10,248 points at f = 16; 20
+                Each epoch visits at most this many points per neuron (the default's wrapping
+                schedule: 20 in its one epoch; its sphere schedule: 320 over the run, so 4 in each of its 80 epochs, 10,248 points at f = 16; 20
                 when a job asks for 16 epochs; a cloud no larger than that is visited whole).
                 Absent (every point, every epoch) for the `paper` preset.
               type: integer
@@ -2278,6 +2288,13 @@ components:
             iterations: {type: integer, minimum: 0, maximum: 1000}
             step: {type: number, minimum: 0, maximum: 1}
             smoothing: {$ref: '#/components/schemas/Pair'}
+            attract:
+              description: "Shrink-wrapping, the fraction of the way each vertex moves along its normal to its nearest input point (the wrapping schedule's 0.5). Absent when 0."
+              type: number
+              minimum: 0
+            keep_creases:
+              description: "Present (and `true`) when folded edges are left where the data holds them instead of relaxed (the wrapping schedule: relaxing them pulls limbs' tips up the limbs)."
+              type: boolean
             points_per_neuron:
               description: |
                 The fitting stage fits at most this many points per neuron, a seeded sample of
@@ -2288,6 +2305,32 @@ components:
         conformal_map:
           description: Present (and `false`) only when the job turned the conformal map off.
           type: boolean
+        wrap:
+          description: |
+            The wrapping stage (the default preset): the solid the cloud bounds on a lattice
+            (`max_cells` along the longest side; points within `radius_spacings` sample spacings,
+            at least `radius_cells` cells, are near; the outside is flooded from the border, then
+            eroded back), its boundary mapped onto the sphere by conformalized mean-curvature flow
+            (at most `flow_steps` steps of `tau`), the dome placed on it coarse to fine with about
+            equal areas (`equalize_iterations` per level from frequency `equalize_coarsest`), and
+            neuron i started at its place on that surface. The stage declines (and the job runs
+            the default's sphere schedule) when that surface is not genus 0, its map folds, or the
+            solid is thinner than `min_thickness_cells`. Absent when the job does not wrap.
+          type: object
+          additionalProperties: true
+          properties:
+            radius_spacings: {type: number}
+            radius_cells: {type: number}
+            erode_margin: {type: number}
+            max_cells: {type: integer, minimum: 0}
+            flow_steps: {type: integer, minimum: 0}
+            tau: {type: number}
+            roundness: {type: number}
+            equalize_iterations: {type: integer, minimum: 0}
+            equalize_coarsest: {type: integer, minimum: 0}
+            equalize_flow_step: {type: integer, minimum: 0}
+            equalize_flow_tau: {type: number}
+            min_thickness_cells: {type: number}
         coarse:
           description: |
             Coarse to fine: the schedule's first `epochs` run on a dome of this lower
@@ -2435,6 +2478,9 @@ components:
           description: The mesh's genus (always 0 for a closed result; a sphere's mesh).
           type: [integer, 'null']
         self_intersecting_pairs: {type: integer, minimum: 0}
+        wrapped:
+          description: Whether the job started from the wrapping stage's placement (`false` where it declined or did not run; absent on jobs finished before it existed). `report.json`'s `wrap` says why.
+          type: boolean
         input_surface:
           description: Only for a cloud sampled from an uploaded mesh.
           allOf: [{$ref: '#/components/schemas/SurfaceFit'}]
@@ -2782,7 +2828,39 @@ components:
       required: [params, paper, distortion, angles, fit, topology, cloud_topology, conformal_map, warnings, timing, input, normalization, generator]
       additionalProperties: false
       properties:
-        params: {$ref: '#/components/schemas/Params'}
+        params:
+          description: "The parameters that ran. Where the default's wrapping stage declined, its sphere schedule (no `wrap`)."
+          allOf:
+            - $ref: '#/components/schemas/Params'
+        wrap:
+          description: |
+            What the wrapping stage found (`null` when the job did not wrap; absent in reports
+            made before it existed). `used`: the job started from its placement; `false` means
+            it declined and the sphere schedule ran: `surface_genus` is not 0, `flipped` > 0
+            (its sphere map folds), or `thickness_cells` is under the parameters'
+            `min_thickness_cells` (a hole in the scan let the flood inside). `spacing`, `radius`
+            and `cell` are in normalized units; `lattice` is the lattice's size and
+            `surface_vertices` the closed surface's vertex count.
+          oneOf:
+            - type: 'null'
+            - type: object
+              required: [used, spacing, radius, cell, lattice, surface_vertices, surface_genus, thickness_cells, flipped, dome_flipped]
+              additionalProperties: false
+              properties:
+                used: {type: boolean}
+                spacing: {type: number, minimum: 0}
+                radius: {type: number, minimum: 0}
+                cell: {type: number, minimum: 0}
+                lattice:
+                  type: array
+                  minItems: 3
+                  maxItems: 3
+                  items: {type: integer, minimum: 0}
+                surface_vertices: {type: integer, minimum: 0}
+                surface_genus: {type: integer}
+                thickness_cells: {type: number, minimum: 0}
+                flipped: {type: integer, minimum: 0}
+                dome_flipped: {type: integer, minimum: 0}
         paper:
           type: object
           required: [Q_total, K_total, E_total, alpha, sigma, outside_fan_share, units]

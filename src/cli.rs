@@ -309,7 +309,7 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         b.finish_and_clear();
     }
 
-    let extras = report::mesh_extras(&params, &rec);
+    let extras = report::mesh_extras(&rec);
     let mesh = report::export_mesh(&rec, extras);
     write_atomically(&args.output, &mesh_bytes(format, &mesh)?)?;
 
@@ -361,7 +361,7 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         }),
     };
     if let Some(path) = &args.report {
-        let json = report::report_json(&params, &input, &rec);
+        let json = report::report_json(&input, &rec);
         write_atomically(path, serde_json::to_string_pretty(&json)?.as_bytes())?;
         let title = format!(
             "{} — {:?}, f = {}, {} epochs",

@@ -10,7 +10,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 
 use crate::engine::dome::Dome;
-use crate::engine::{Params, Reconstruction};
+use crate::engine::Reconstruction;
 use crate::io::write::ExportMesh;
 
 /// What the input was, for the report's `input` object.
@@ -30,10 +30,13 @@ pub struct InputInfo {
 }
 
 /// The report as JSON.
-pub fn report_json(params: &Params, input: &InputInfo, rec: &Reconstruction) -> Value {
+/// Its `params` are those that ran (`rec.params`: the sphere schedule where the wrapping stage
+/// declined); `wrap` is what that stage found (`null` where it did not run).
+pub fn report_json(input: &InputInfo, rec: &Reconstruction) -> Value {
     let m = &rec.measures;
     json!({
-        "params": params,
+        "params": rec.params,
+        "wrap": rec.wrap,
         "paper": m.paper,
         "distortion": m.distortion,
         "angles": m.angles,
@@ -50,11 +53,12 @@ pub fn report_json(params: &Params, input: &InputInfo, rec: &Reconstruction) -> 
 }
 
 /// The short summary that goes into a mesh's `extras`.
-pub fn mesh_extras(params: &Params, rec: &Reconstruction) -> Value {
+pub fn mesh_extras(rec: &Reconstruction) -> Value {
     let m = &rec.measures;
     json!({
-        "params": params,
+        "params": rec.params,
         "summary": {
+            "wrapped": rec.wrap.as_ref().is_some_and(|w| w.used),
             "Q_total": m.paper.Q_total,
             "K_total": m.paper.K_total,
             "E_total": m.paper.E_total,

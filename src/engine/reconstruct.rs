@@ -273,10 +273,11 @@ impl Overrides {
         Ok(p)
     }
 
-    /// Whether the request sets any part of the training schedule.
+    /// Whether the request sets any part of the training schedule (naming the default's own
+    /// method, CSSM, or its mapping does not: a form that always sends them keeps the default).
     fn sets_training(&self) -> bool {
-        self.method.is_some()
-            || self.mapping.is_some()
+        self.method.is_some_and(|m| m != Method::Cssm)
+            || self.mapping.is_some_and(|m| m != Mapping::Conformal)
             || self.epochs.is_some()
             || self.alpha.is_some()
             || self.sigma.is_some()
@@ -364,7 +365,11 @@ pub struct Reconstruction {
     pub log_m: Vec<f64>,
     pub measures: Measures,
     pub timing: Timing,
-    /// What the wrapping stage found (`None` when it did not run).
+    /// The parameters that ran: the job's, or where the wrapping stage declined, the sphere
+    /// schedule it fell back to.
+    pub params: Params,
+    /// What the wrapping stage found (`None` when it did not run; `used` says whether the
+    /// run started from its placement).
     pub wrap: Option<WrapInfo>,
     /// The mesh's own conformal sphere map (report in `measures.conformal_map`).
     pub conformal: Option<ConformalMap>,
@@ -464,7 +469,8 @@ pub fn reconstruct(
     let fallback;
     let params = match (&start, &params.wrap) {
         (Start::Sphere, Some(wp)) => {
-            let (w, info) = wrap::wrap(&dome, &points.to_vec(), wp);
+            let (w, mut info) = wrap::wrap(&dome, &points.to_vec(), wp);
+            info.used = w.is_some();
             wrap_info = Some(info);
             match w {
                 Some(w) => {
@@ -614,6 +620,7 @@ pub fn reconstruct(
         warnings::detect(&measures.fit, &measures.topology, &measures.cloud_topology);
     let measures_s = t_measure.elapsed().as_secs_f64();
     Ok(Reconstruction {
+        params: params.clone(),
         dome,
         normalization,
         vertices,
@@ -745,10 +752,13 @@ mod tests {
     #[test]
     fn the_default_wraps_unless_the_request_sets_the_training_schedule() {
         let resolve = |o: Overrides| o.resolve().unwrap();
-        // Size, seed, fitting iterations and the conformal map keep the wrapping schedule,
+        // Size, seed, fitting iterations, the conformal map and naming the default's own
+        // method and mapping keep the wrapping schedule,
         // its one epoch's fixed budget and its own fitting stage.
         let sized = resolve(Overrides {
             frequency: Some(32),
+            method: Some(Method::Cssm),
+            mapping: Some(Mapping::Conformal),
             seed: Some(7),
             refine_iterations: Some(10),
             conformal_map: Some(false),
@@ -769,6 +779,10 @@ mod tests {
         let cases = [
             Overrides {
                 method: Some(Method::Ssom),
+                ..Overrides::default()
+            },
+            Overrides {
+                mapping: Some(Mapping::Barycentric),
                 ..Overrides::default()
             },
             Overrides {

@@ -91,6 +91,9 @@ impl WrapParams {
 /// What the stage found, for reports and the caller's fallback.
 #[derive(Debug, Clone, Serialize)]
 pub struct WrapInfo {
+    /// Whether the job started from the stage's placement (set by the caller: `false` when
+    /// the stage declined and the job ran the sphere schedule instead).
+    pub used: bool,
     pub spacing: f64,
     pub radius: f64,
     pub cell: f64,
@@ -174,6 +177,7 @@ pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, Wr
     };
     let mesh = isosurface::boundary(&s);
     let info = WrapInfo {
+        used: false,
         spacing,
         radius,
         cell,

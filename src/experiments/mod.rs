@@ -832,8 +832,9 @@ fn section_igea(
     let _ = writeln!(
         doc,
         "CSSM and SSOM on `{}` ({} points) with the paper's schedule (α {a}, σ {s}, seed {}), \
-         at f = {} ({} epochs) and f = {} ({} epochs), then the project's default schedule \
-         (σ ending at {}, then {} iterations of the fitting stage). Ground truth: `igea.ply`.\n",
+         at f = {} ({} epochs) and f = {} ({} epochs), then the default's sphere schedule \
+         (σ ending at {}, then {} iterations of the fitting stage; what the default preset runs \
+         where its wrapping stage declines, and the default before it). Ground truth: `igea.ply`.\n",
         r.cloud,
         r.points,
         r.params.train.seed,
@@ -1174,7 +1175,8 @@ fn section_hole(lab: &mut Lab, doc: &mut String, defaults: &[usize]) -> Result<(
         "`igea-50k-hole.ply` lacks {removed} of the cloud's points around the right cheek. \
          The hole region is the part of the ground truth nearest to those points ({in_region} \
          of its {} vertices). Two runs: the paper's (f = {}, {} vertices, α {a}, σ {s}, {} \
-         epochs) and the project's default; and, for reference, the default run on the \
+         epochs) and the default's sphere schedule (the cloud has a hole, so the default's \
+         wrapping stage declines); and, for reference, that schedule on the \
          complete cloud (section 1) measured in the same region.\n",
         gt.points.len(),
         r.params.frequency,
@@ -1442,7 +1444,7 @@ fn section_beyond(lab: &mut Lab, doc: &mut String) -> Result<()> {
     }
     let _ = writeln!(
         doc,
-        "The project's default schedule on `rocker-arm-50k.ply` (a part with a through-hole: \
+        "The default's sphere schedule on `rocker-arm-50k.ply` (a part with a through-hole: \
          no map from the sphere onto it is conformal) and on `bunny-50k.ply` (a scan with \
          holes in its base). The mesh is a deformed sphere, so it is always closed and of genus \
          0; what a job's report says about such an input is below: the distortion, the folds \
@@ -1608,8 +1610,9 @@ fn footer(lab: &Lab) -> String {
          the CSSM-vs-SSOM ordering are comparable with its tables, not the digits.\n\
          - **Schedules.** Where the paper gives no epoch count (hole, mixed, noise) 80 epochs \
          are used, as in its Table 1 run; where it gives a constant α, α is constant. The \
-         project's default schedule (σ to a smaller final value, then a fitting stage) is \
-         reported beside the paper's and is what the service runs unless told otherwise.\n\
+         default's sphere schedule (σ to a smaller final value, then a fitting stage) is \
+         reported beside the paper's; the service's default starts from the wrapping stage \
+         (section 10) and falls back to it.\n\
          - **Ground truth.** The paper shows pictures; the distances to the ground-truth \
          meshes here are this project's addition.\n\n",
     );

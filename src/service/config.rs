@@ -17,7 +17,7 @@ pub struct ServeArgs {
     #[arg(long, env = "CSSM_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
     /// The database: `sqlite://PATH` or `postgres://USER:PASSWORD@HOST:PORT/DATABASE`
-    /// (cluster mode, in progress). Unset: SQLite in `<data-dir>/cssm.sqlite`. Never shown in
+    /// (cluster mode). Unset: SQLite in `<data-dir>/cssm.sqlite`. Never shown in
     /// logs (a URL may carry a password).
     #[arg(long, env = "CSSM_DATABASE_URL", hide_env_values = true)]
     pub database_url: Option<super::db::DatabaseUrl>,

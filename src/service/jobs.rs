@@ -709,7 +709,7 @@ impl Jobs {
                 match self.write_artifacts(control, &params, job, &cloud, &rec, surface_fit) {
                     Ok(None) => self.stopped(control),
                     Ok(Some(artifacts)) => {
-                        let mut summary = report::mesh_extras(&params, &rec)["summary"].clone();
+                        let mut summary = report::mesh_extras(&rec)["summary"].clone();
                         summary["timing"] = json!(rec.timing);
                         if let Some(f) = surface_fit {
                             summary["input_surface"] = json!(f);
@@ -829,7 +829,7 @@ impl Jobs {
         rec: &crate::engine::Reconstruction,
         surface_fit: Option<crate::engine::measures::SurfaceFit>,
     ) -> anyhow::Result<Option<Vec<ArtifactRow>>> {
-        let extras = report::mesh_extras(params, rec);
+        let extras = report::mesh_extras(rec);
         let mesh = report::export_mesh(rec, extras);
         let mut glb = Vec::new();
         write::write_glb(&mesh, &mut glb)?;
@@ -852,7 +852,7 @@ impl Jobs {
                 .and_then(|m| serde_json::from_str(m).ok()),
             surface_fit,
         };
-        let report_json = serde_json::to_vec_pretty(&report::report_json(params, &input, rec))?;
+        let report_json = serde_json::to_vec_pretty(&report::report_json(&input, rec))?;
         let svg = report::report_svg(
             &format!(
                 "job {} — {:?}, f = {}",
