@@ -2275,7 +2275,7 @@ components:
             steps_per_neuron:
               description: |
                 Each epoch visits at most this many points per neuron (the default's wrapping
-                schedule: 20 in its one epoch; its sphere schedule: 320 over the run, so 4 in each of its 80 epochs, 10,248 points at f = 16; 20
+                schedule: 2 in its one epoch; its sphere schedule: 320 over the run, so 4 in each of its 80 epochs, 10,248 points at f = 16; 20
                 when a job asks for 16 epochs; a cloud no larger than that is visited whole).
                 Absent (every point, every epoch) for the `paper` preset.
               type: integer
@@ -2298,8 +2298,8 @@ components:
             points_per_neuron:
               description: |
                 The fitting stage fits at most this many points per neuron, a seeded sample of
-                the cloud (the default schedule: 40, so 102,480 at f = 16). Absent when it fits
-                every point.
+                the cloud (the default's wrapping schedule: 10, so 25,620 at f = 16; its sphere
+                schedule: 40, so 102,480). Absent when it fits every point.
               type: integer
               minimum: 1
         conformal_map:

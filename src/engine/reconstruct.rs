@@ -144,13 +144,19 @@ impl Params {
         p.frequency = frequency;
         p.wrap = Some(WrapParams::DEFAULT);
         p.coarse = None;
+        // One epoch at a vanishing rate: it leaves the placement where it is and gives the
+        // paper's measures their log M; 2 points per neuron are enough for that (20 cost the
+        // horse at f = 32 a tenth of its job in updates of σ-wide neighbourhoods).
         p.train.epochs = 1;
-        p.train.steps_per_neuron = 20;
+        p.train.steps_per_neuron = 2;
         p.train.alpha = (1e-6, 1e-6);
+        // A sample of 10 points per neuron: at f = 16 the stage takes half the time (horse,
+        // spot, armadillo: 1.6 s → 0.9 s) for 0.5–1% more mean distance to the ground truth.
         p.refine = RefineParams {
             iterations: 60,
             smoothing: (0.3, 0.05),
             attract: 0.5,
+            points_per_neuron: 10,
             keep_creases: true,
             ..RefineParams::DEFAULT
         };

@@ -34,6 +34,7 @@ use super::fan::{closest_point_on_triangle, project_barycentric};
 use super::measures::{closest_on_mesh, cloud_tree, self_intersecting_pairs, self_intersections};
 use super::normalize::Points;
 use super::normals::vertex_normals;
+use rstar::RTree;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RefineParams {
@@ -182,7 +183,12 @@ pub fn refine<P: Points + ?Sized>(
             }
         }
         if !params.keep_creases {
-            relieve_creases(dome, weights);
+            relieve_creases(dome, weights, None);
+        } else if let Some(tree) = &cloud_tree {
+            // Kept creases are the data's (a limb's tip); a fold whose vertex is off the data
+            // is a spike, and goes (at f = 32: armadillo 167 folded edges → 136, mean distance
+            // to the ground truth 0.127% → 0.111%; horse 93 → 70, 0.107% → 0.092%).
+            relieve_creases(dome, weights, Some(tree));
         }
         if (it + 1) % CHECK_EVERY == 0 || it + 1 == params.iterations {
             let mut pairs = self_intersections(weights, tris);
@@ -321,8 +327,12 @@ fn walk_to_closest(
 
 /// Smooths the four vertices around every edge whose two triangles' normals point more than
 /// 90° apart. The data can pull a mesh into a V-groove sharper than its resolution can hold
-/// (a lip line, a nostril); left alone, such a groove ends as a folded edge.
-fn relieve_creases(dome: &Dome, weights: &mut [DVec3]) {
+/// (a lip line, a nostril); left alone, such a groove ends as a folded edge. With `off_data`,
+/// only those of the four farther from every point of the tree than a quarter of their mean
+/// ring edge: a crease on the data (a thin limb's tip) stays, a spike off it goes (a fifth
+/// of the edge already retracts the horse's legs: worst distance 12% at f = 16; half of it
+/// leaves more spikes: armadillo at f = 32, 145 folded edges against 136).
+fn relieve_creases(dome: &Dome, weights: &mut [DVec3], off_data: Option<&RTree<[f64; 3]>>) {
     let tris = &dome.triangles;
     let normals: Vec<DVec3> = tris
         .iter()
@@ -340,6 +350,17 @@ fn relieve_creases(dome: &Dome, weights: &mut [DVec3]) {
                 for &i in tris[t0].iter().chain(&tris[t1]) {
                     sharp[i as usize] = true;
                 }
+            }
+        }
+    }
+    if let Some(tree) = off_data {
+        for (v, s) in sharp.iter_mut().enumerate() {
+            if *s {
+                let w = weights[v];
+                let near = tree
+                    .nearest_neighbor(&w.to_array())
+                    .map_or(f64::INFINITY, |q| (DVec3::from_array(*q) - w).length());
+                *s = near > 0.75 * reach(&dome.ring[v], weights, v);
             }
         }
     }
@@ -424,6 +445,50 @@ mod tests {
             (relieved[7] - start[7]).length() > 0.1,
             "the folded vertex was not relaxed: {:?}",
             relieved[7]
+        );
+    }
+
+    #[test]
+    fn with_the_shrink_wrap_a_kept_crease_on_the_data_stays_and_a_spike_off_it_goes() {
+        let dome = Dome::new(4);
+        let mut start = dome.positions.clone();
+        start[7] = -0.2 * start[7];
+        let run = |points: &[DVec3]| {
+            let mut w = start.clone();
+            let params = RefineParams {
+                iterations: 1,
+                step: 1.0,
+                smoothing: (0.0, 0.0),
+                // Only to give the stage its tree of the points.
+                attract: 1e-9,
+                points_per_neuron: 0,
+                keep_creases: true,
+            };
+            refine(
+                &dome,
+                points,
+                &mut w,
+                &params,
+                &AtomicBool::new(false),
+                |_| {},
+            );
+            w
+        };
+        // The folded vertex is a point of the data: a crease the data holds.
+        let on_data = run(&start);
+        assert!((on_data[7] - start[7]).length() < 1e-6, "{:?}", on_data[7]);
+        // No point near it: a spike, relaxed toward its ring (about 0.6 from where it was).
+        let without: Vec<DVec3> = start
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i != 7)
+            .map(|(_, p)| *p)
+            .collect();
+        let off_data = run(&without);
+        assert!(
+            (off_data[7] - start[7]).length() > 0.3,
+            "the spike was not relaxed: {:?}",
+            off_data[7]
         );
     }
 
