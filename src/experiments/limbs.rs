@@ -222,7 +222,9 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
         doc,
         "Machine: {} ({} hardware threads; {}); 1-minute load average {} before these runs and \
          {} after. The times (and so the ratios) move with the load; Open3D uses both hardware \
-         threads in its normal estimation and Poisson solve, our training one.\n",
+         threads in its normal estimation and Poisson solve; the default's fitting stage, \
+         equal-area placement, flow solve and measures use both, the sphere schedule's and the \
+         paper's training one.\n",
         cpu["cpu"].as_str().unwrap_or("an unknown CPU"),
         cpu["threads"],
         crate::bench::shapes::extension_list(&cpu),
