@@ -7,7 +7,8 @@
 //! JSON bodies (and every server-sent event's data) validate against the documented schema
 //! (JSON Schema 2020-12, `$ref`s resolved into `components`), and the documented headers are
 //! there and match their schemas. At the end, every documented (operation, status) must have
-//! been seen, except the few listed in `NOT_EXERCISED`.
+//! been seen, except the few listed in `NOT_EXERCISED`. It runs on each backend: SQLite and a
+//! folder, PostgreSQL and a folder, PostgreSQL and S3 (moto).
 //!
 //! Two more tests need no server: the router's routes (read from `src/service/mod.rs`) and
 //! the document's paths are the same set, and the document's examples validate against
@@ -537,7 +538,7 @@ fn fill(path: &str, job: &str, cloud: &str) -> String {
 
 // ---------------------------------------------------------------- tests
 
-on_both_backends!(the_running_server_matches_openapi_yaml);
+on_all_backends!(the_running_server_matches_openapi_yaml);
 async fn the_running_server_matches_openapi_yaml() {
     let began = Instant::now();
     let k = Contract::load();
