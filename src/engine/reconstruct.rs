@@ -475,7 +475,11 @@ pub fn reconstruct(
     let fallback;
     let params = match (&start, &params.wrap) {
         (Start::Sphere, Some(wp)) => {
-            let (w, mut info) = wrap::wrap(&dome, &points.to_vec(), wp);
+            // The stage reads a seeded sample of at most `wrap::MAX_POINTS` points (every
+            // point of a smaller cloud), so a large cloud is not held twice.
+            let sample = refine::fitted_sample(&points, wrap::MAX_POINTS, 1);
+            let (w, mut info) = wrap::wrap(&dome, &sample, wp);
+            drop(sample);
             info.used = w.is_some();
             wrap_info = Some(info);
             match w {

@@ -30,6 +30,12 @@ use super::solid;
 use super::sphere_flow;
 use super::surface_equalize::{equal_area_images, EqualizeParams, SurfaceMap};
 
+/// The most points the stage reads (`reconstruct` gives it a seeded sample of a larger
+/// cloud): at the default 96 lattice cells along the longest side a closed surface crosses
+/// some 10⁵ cells, so 200,000 points still put one within the near radius of every boundary
+/// cell, and the stage's copy of them stays under 5 MB whatever the cloud's size.
+pub const MAX_POINTS: usize = 200_000;
+
 /// Parameters of the wrapping stage.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WrapParams {
