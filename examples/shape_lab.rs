@@ -36,11 +36,7 @@ fn main() {
     let mut params = Params::preset(preset);
     params.frequency = f;
     if std::env::var("LAB_SPHERE").as_deref() == Ok("1") {
-        params = Params {
-            frequency: f,
-            ..Params::sphere()
-        }
-        .refitted();
+        params = Params::sphere_at(f);
     }
     // Experiment knobs, each overriding one parameter: LAB_EPOCHS, LAB_SIGMA=a:b,
     // LAB_ALPHA=a:b, LAB_REFINE (iterations), LAB_ATTRACT, LAB_SMOOTH=a:b; with the wrapping

@@ -11,41 +11,12 @@ set -euo pipefail
 N=${1:-200}
 here=$(cd "$(dirname "$0")/.." && pwd)
 CSSM=${CSSM:-${CARGO_TARGET_DIR:-$here/target}/release/cssm}
-[ -x "$CSSM" ] || { echo "no $CSSM: cargo build --release first" >&2; exit 1; }
-pgbin=$("$here/tools/postgres/ensure.sh")
-tmp=$(mktemp -d)
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-  wait 2>/dev/null || true
-  if [ -f "$tmp/pg/PG_VERSION" ]; then
-    run_pg "$pgbin/pg_ctl" -D "$tmp/pg" -m immediate stop >/dev/null 2>&1 || true
-  fi
-  rm -rf "$tmp"
-}
-trap cleanup EXIT
-run_pg() { if [ "$(id -u)" -eq 0 ]; then runuser -u postgres -- "$@"; else "$@"; fi; }
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+. "$here/tools/bench_nodes.sh"
 
 # A 500-point cloud on the unit sphere (a golden spiral: deterministic).
 awk 'BEGIN { n = 500; pi = 3.141592653589793; g = pi * (3 - sqrt(5));
   for (i = 0; i < n; i++) { y = 1 - 2 * (i + 0.5) / n; r = sqrt(1 - y * y); t = g * i;
     printf "%.6f %.6f %.6f\n", r * cos(t), y, r * sin(t) } }' > "$tmp/cloud.xyz"
-
-# Starts `cssm serve ARGS…` on a free port, waits for /readyz; sets $base.
-start() {
-  local port log
-  port=$(free_port)
-  log="$tmp/node-$port.log"
-  CSSM_LOG=warn "$CSSM" serve --addr "127.0.0.1:$port" "$@" 2>"$log" &
-  pids+=($!)
-  for _ in $(seq 300); do
-    curl -sf "http://127.0.0.1:$port/readyz" >/dev/null 2>&1 && { base="http://127.0.0.1:$port"; return; }
-    sleep 0.1
-  done
-  echo "a node did not start: $(cat "$log")" >&2
-  exit 1
-}
 
 # Submits N jobs to $1, 8 at a time; waits until $2 (a node's /metrics) counts N succeeded.
 run() {
@@ -68,13 +39,7 @@ run() {
 limits=(--queue-capacity 100000 --max-queued-per-owner 0 --progress-interval-s 1)
 
 # 1. PostgreSQL, one API node, four workers.
-mkdir -p "$tmp/pg"
-[ "$(id -u)" -eq 0 ] && chown postgres:postgres "$tmp" "$tmp/pg"
-run_pg "$pgbin/initdb" -A trust -U cssm -E UTF8 -D "$tmp/pg" >/dev/null
-pgport=$(free_port)
-run_pg "$pgbin/pg_ctl" -D "$tmp/pg" -o "-p $pgport -k $tmp -c listen_addresses=127.0.0.1 -c max_connections=200" -w -l "$tmp/pg.log" start >/dev/null
-run_pg "$pgbin/psql" "postgres://cssm@127.0.0.1:$pgport/postgres" -Atqc "CREATE DATABASE bench" >/dev/null
-db="postgres://cssm@127.0.0.1:$pgport/bench"
+start_postgres
 mkdir -p "$tmp/shared"
 start --role api --database-url "$db" --data-dir "$tmp/shared" "${limits[@]}"
 api=$base
@@ -82,9 +47,7 @@ for _ in 1 2 3 4; do
   start --role worker --database-url "$db" --data-dir "$tmp/shared" --workers 1 "${limits[@]}"
 done
 run "$api" "$api" "postgres, 1 api node + 4 workers (--workers 1 each)"
-for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-wait "${pids[@]}" 2>/dev/null || true
-pids=()
+stop_nodes
 
 # 2. The single-node default: SQLite in the data folder, four workers in one process.
 mkdir -p "$tmp/single"

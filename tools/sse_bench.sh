@@ -20,38 +20,9 @@ N=${1:-1000}
 here=$(cd "$(dirname "$0")/.." && pwd)
 CSSM=${CSSM:-${CARGO_TARGET_DIR:-$here/target}/release/cssm}
 CLOUD=${CLOUD:-$here/../shared/data/igea-50k.ply}
-[ -x "$CSSM" ] || { echo "no $CSSM: cargo build --release first" >&2; exit 1; }
-pgbin=$("$here/tools/postgres/ensure.sh")
+. "$here/tools/bench_nodes.sh"
 ulimit -n "$(ulimit -Hn)"
-tmp=$(mktemp -d)
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-  wait 2>/dev/null || true
-  if [ -f "$tmp/pg/PG_VERSION" ]; then
-    run_pg "$pgbin/pg_ctl" -D "$tmp/pg" -m immediate stop >/dev/null 2>&1 || true
-  fi
-  rm -rf "$tmp"
-}
-trap cleanup EXIT
-run_pg() { if [ "$(id -u)" -eq 0 ]; then runuser -u postgres -- "$@"; else "$@"; fi; }
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 json_field() { python3 -c "import json,sys; print(json.load(sys.stdin)[\"$1\"])"; }
-
-# Starts `cssm serve ARGS…` on a free port, waits for /readyz; sets $base.
-start() {
-  local port log
-  port=$(free_port)
-  log="$tmp/node-$port.log"
-  CSSM_LOG=warn "$CSSM" serve --addr "127.0.0.1:$port" "$@" 2>"$log" &
-  pids+=($!)
-  for _ in $(seq 300); do
-    curl -sf "http://127.0.0.1:$port/readyz" >/dev/null 2>&1 && { base="http://127.0.0.1:$port"; return; }
-    sleep 0.1
-  done
-  echo "a node did not start: $(cat "$log")" >&2
-  exit 1
-}
 
 # Uploads the cloud to $1 and queues two jobs: one that keeps the one worker busy while the
 # N followers connect (over the bases $2…) to the second, the measured one, which they
@@ -79,14 +50,7 @@ report() {
 settings=(--progress-interval-s 0.05 --queue-capacity 1000 --max-queued-per-owner 0)
 
 # 1. PostgreSQL, two API nodes, one worker.
-mkdir -p "$tmp/pg"
-[ "$(id -u)" -eq 0 ] && chown postgres:postgres "$tmp" "$tmp/pg"
-run_pg "$pgbin/initdb" -A trust -U cssm -E UTF8 -D "$tmp/pg" >/dev/null
-pgport=$(free_port)
-run_pg "$pgbin/pg_ctl" -D "$tmp/pg" -o "-p $pgport -k $tmp -c listen_addresses=127.0.0.1 -c max_connections=200" -w -l "$tmp/pg.log" start >/dev/null
-psql_() { run_pg "$pgbin/psql" "postgres://cssm@127.0.0.1:$pgport/$1" -Atqc "$2"; }
-psql_ postgres "CREATE DATABASE bench" >/dev/null
-db="postgres://cssm@127.0.0.1:$pgport/bench"
+start_postgres
 mkdir -p "$tmp/shared"
 start --role api --node-id api-0 --database-url "$db" --data-dir "$tmp/shared" "${settings[@]}"
 api0=$base
@@ -98,9 +62,7 @@ load0=$(cut -d' ' -f1 /proc/loadavg)
 run "$api0" "$api0" "$api1"
 psql_ bench "SELECT seq || chr(9) || bench_appended_at FROM job_events WHERE job_id = '$job' ORDER BY seq" > "$tmp/appended.tsv"
 report "postgres, 2 api nodes + 1 worker, followers split over both api nodes"
-for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-wait "${pids[@]}" 2>/dev/null || true
-pids=()
+stop_nodes
 
 # 2. The single-node default: SQLite in the data folder, the API and the worker in one process.
 mkdir -p "$tmp/single"

@@ -240,11 +240,7 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
         let mut train = args.train.clone();
         train.frequency = Some(f);
         runs_params.push(if args.sphere {
-            engine::Params {
-                frequency: f,
-                ..engine::Params::sphere()
-            }
-            .refitted()
+            engine::Params::sphere_at(f)
         } else {
             train.to_params()?
         });

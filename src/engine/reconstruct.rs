@@ -129,6 +129,16 @@ impl Params {
         }
     }
 
+    /// [`Params::sphere`] at frequency `frequency`, its coarse stage and step budget refitted
+    /// to that size ([`Params::refit_to_size`]).
+    pub fn sphere_at(frequency: u32) -> Params {
+        Params {
+            frequency,
+            ..Params::sphere()
+        }
+        .refitted()
+    }
+
     /// The default preset at frequency `frequency`: the wrapping stage ([`wrap`]) puts the
     /// dome on the cloud's own closed surface, then a short, local CSSM that leaves it there
     /// and a shrink-wrapping fit (vertices also pulled along their normals onto the data,
@@ -489,11 +499,9 @@ pub fn reconstruct(
                 }
                 None => {
                     fallback = Params {
-                        frequency: params.frequency,
                         conformal_map: params.conformal_map,
-                        ..Params::sphere()
-                    }
-                    .refitted();
+                        ..Params::sphere_at(params.frequency)
+                    };
                     &fallback
                 }
             }
@@ -681,11 +689,7 @@ mod tests {
         };
         let wrapped = run(&Params::wrapped(6));
         assert_eq!(wrapped.wrap.as_ref().map(|w| w.surface_genus), Some(1));
-        let default = run(&Params {
-            frequency: 6,
-            ..Params::sphere()
-        }
-        .refitted());
+        let default = run(&Params::sphere_at(6));
         assert_eq!(wrapped.vertices, default.vertices);
     }
 

@@ -61,7 +61,9 @@ pub struct RefineParams {
     /// wrapping stage's) the folds sit at the limbs' tips, and relaxing them there pulls each
     /// tip up its limb by about 1% of the diagonal per iteration (horse at f = 16: the worst
     /// distance to the ground truth 3.5% of the diagonal with the creases kept, 16% with them
-    /// relieved). Not serialized when false (the presets' value).
+    /// relieved). With the shrink-wrap term on (`attract` > 0), the folds it finds off the
+    /// data (spikes) are still relieved ([`relieve_creases`]). Not serialized when false (the
+    /// sphere schedule's value).
     #[serde(default, skip_serializing_if = "is_false")]
     pub keep_creases: bool,
 }

@@ -66,15 +66,15 @@ pub struct WrapParams {
     /// `M0` itself): limbs shortened, so they get fewer, longer triangles.
     #[serde(default)]
     pub equalize_flow_step: u32,
-    /// Decline when the solid's thickest part (the largest distance from an inside lattice
-    /// point to the outside, after the erosion) is under this many cells: the flood went in
-    /// through a hole in the scan, and the "solid" is the scan's own shell, whose boundary
-    /// wraps both of its sides (igea-50k-hole: 0.75 cells; the closed shapes: 8 or more).
-    #[serde(default)]
-    pub min_thickness_cells: f64,
     /// With `equalize_flow_step` > 0: that many steps of this size instead (0 = `tau`).
     #[serde(default)]
     pub equalize_flow_tau: f64,
+    /// Decline when the solid's thickest part (the largest distance from an inside lattice
+    /// point to the outside, after the erosion) is under this many cells: the flood went in
+    /// through a hole in the scan, and the "solid" is the scan's own shell, whose boundary
+    /// wraps both of its sides (igea-50k-hole: 1.6 cells; the closed clouds of `shared/data`: 13 to 31).
+    #[serde(default)]
+    pub min_thickness_cells: f64,
 }
 
 impl WrapParams {

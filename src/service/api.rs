@@ -975,17 +975,16 @@ async fn follow(
                 Ok(r) => r,
                 Err(_) => return,
             };
-            for r in rows {
-                let terminal = JobEvent {
-                    seq: r.seq,
-                    kind: r.kind.clone(),
-                    data: r.data.clone(),
-                }
-                .is_terminal();
-                if tx.send(Ok(to_sse(r.seq, &r.kind, &r.data))).await.is_err() {
+            for ev in rows.into_iter().map(JobEvent::from) {
+                let terminal = ev.is_terminal();
+                if tx
+                    .send(Ok(to_sse(ev.seq, &ev.kind, &ev.data)))
+                    .await
+                    .is_err()
+                {
                     return;
                 }
-                sent = r.seq;
+                sent = ev.seq;
                 if terminal {
                     return;
                 }

@@ -23,6 +23,16 @@ pub struct JobEvent {
     pub data: String,
 }
 
+impl From<super::db::EventRow> for JobEvent {
+    fn from(r: super::db::EventRow) -> JobEvent {
+        JobEvent {
+            seq: r.seq,
+            kind: r.kind,
+            data: r.data,
+        }
+    }
+}
+
 impl JobEvent {
     /// The last event a job emits: a `state` event naming a terminal state.
     pub fn is_terminal(&self) -> bool {

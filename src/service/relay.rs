@@ -47,14 +47,7 @@ impl Relay {
             match self.db.events_after(&job, after).await {
                 Ok(rows) => {
                     for r in rows {
-                        self.hub.publish(
-                            &job,
-                            JobEvent {
-                                seq: r.seq,
-                                kind: r.kind,
-                                data: r.data,
-                            },
-                        );
+                        self.hub.publish(&job, JobEvent::from(r));
                     }
                 }
                 Err(e) => {
