@@ -3,7 +3,8 @@
 //! a `500` and after a slow receiver's time-out (each attempt in `/deliveries`), the SSRF
 //! refusals without `--allow-private-callbacks` (at creation, and again at the attempt after
 //! a restart without the flag), a delivery that survives kill -9 while its receiver is down,
-//! per-key secrets and another key's `404`.
+//! per-key secrets and another key's `404`, and a second node on PostgreSQL that leaves the
+//! first's attempt in flight alone.
 
 mod common;
 
@@ -638,4 +639,45 @@ async fn secrets_are_per_key_and_deliveries_are_the_owners_alone() {
     // Secrets never reach the log.
     let log = s.log_text();
     assert!(!log.contains(&secret(KEY)[6..]) && !log.contains(&secret(KEY_B)[6..]));
+}
+
+/// On a shared database a node that starts ends its own delivery leases only: while one
+/// node's attempt waits on a slow receiver, a second node starting on the same database
+/// must not take the delivery and post it again.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_node_starting_on_postgresql_does_not_repeat_another_nodes_attempt_in_flight() {
+    backend::run(backend::Backend::Postgres, async {
+        let (recv, url) = Receiver::start(&[Reply::Slow(Duration::from_secs(6))]).await;
+        let dir = tempfile::tempdir().unwrap();
+        let (first, second) = (dir.path().join("a"), dir.path().join("b"));
+        let secret = secret(KEY);
+        let node = |data: &std::path::Path| {
+            let args = [
+                "--workers",
+                "1",
+                "--allow-private-callbacks",
+                "--webhook-timeout-s",
+                "10",
+            ];
+            Server::start_env(data, &args, &[("CSSM_WEBHOOK_SECRET", secret.as_str())])
+        };
+        let a = node(&first);
+        let c = client();
+        let job = tiny_job(&c, &a, 51, &url).await;
+        // The attempt is in flight once the receiver holds it.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while recv.hits().is_empty() {
+            assert!(Instant::now() < deadline, "no attempt reached the receiver");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        backend::share(&first, &second);
+        let b = node(&second);
+        let d = wait_delivery(&c, &b, &job, state_is("delivered")).await;
+        // Long enough for the second node's loop to have looked at least once more.
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        assert_eq!(recv.hits().len(), 1, "posted twice: {d}");
+        assert_eq!(d["attempts"].as_array().unwrap().len(), 1, "{d}");
+        drop((a, b));
+    })
+    .await
 }

@@ -335,11 +335,12 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     // A request holds its key at most for its body's time-out and its processing after.
     let stale = Duration::from_secs_f64(args.body_timeout_s) + Duration::from_secs(300);
     let idempotency = Arc::new(idempotency::Keys::new(db.clone(), stale));
+    let node = args
+        .node_id
+        .clone()
+        .unwrap_or_else(|| uuid::Uuid::new_v4().to_string());
     let queue = jobs::QueueSettings {
-        node: args
-            .node_id
-            .clone()
-            .unwrap_or_else(|| uuid::Uuid::new_v4().to_string()),
+        node: node.clone(),
         role: args.role.name(),
         runs_jobs: args.role.runs_jobs(),
         serves_api: args.role.serves_api(),
@@ -358,6 +359,7 @@ pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
             timeout: Duration::from_secs_f64(args.webhook_timeout_s),
             retry_base: Duration::from_secs_f64(args.webhook_retry_base_s),
             allow_private: args.allow_private_callbacks,
+            node,
         },
         secrets,
         jobs.deliveries_due.clone(),

@@ -710,19 +710,23 @@ impl Db {
     // ---- webhook deliveries (see super::webhooks) ----
 
     /// Takes up to `limit` pending deliveries due at `now` that no attempt holds, and holds
-    /// them until `lease_until` (an attempt a crash cut off is retried after that).
+    /// them for `node` until `lease_until` (an attempt a crash cut off is retried after that).
     pub async fn claim_due_deliveries(
         &self,
         now: i64,
         lease_until: i64,
         limit: i64,
+        node: &str,
     ) -> Result<Vec<DeliveryRow>, sqlx::Error> {
-        on_backend!(self.claim_due_deliveries(now, lease_until, limit))
+        on_backend!(self.claim_due_deliveries(now, lease_until, limit, node))
     }
 
-    /// At start-up: the leases of attempts a stopped process had in flight end now.
-    pub async fn release_delivery_leases(&self) -> Result<u64, sqlx::Error> {
-        on_backend!(self.release_delivery_leases())
+    /// At start-up: the leases of attempts that a stopped process had in flight end now. On
+    /// SQLite that process was this one's predecessor, so every lease ends; on a shared
+    /// database only `node`'s (a node restarted with the same `--node-id`): other nodes'
+    /// attempts may be in flight, and a stopped node's leases end by themselves.
+    pub async fn release_delivery_leases(&self, node: &str) -> Result<u64, sqlx::Error> {
+        on_backend!(self.release_delivery_leases(node))
     }
 
     /// When the next pending delivery is due (or its lease ends), if any is pending.

@@ -608,10 +608,11 @@ where
         now: i64,
         lease_until: i64,
         limit: i64,
+        node: &str,
     ) -> Result<Vec<DeliveryRow>, sqlx::Error> {
         // The rows it picks are leased before anyone else picks.
         let claim = sqlx::query_as(
-            "UPDATE webhook_deliveries SET lease_until = $2 WHERE id IN ( \
+            "UPDATE webhook_deliveries SET lease_until = $2, lease_owner = $4 WHERE id IN ( \
                  SELECT id FROM webhook_deliveries \
                  WHERE state = 'pending' AND next_attempt_at <= $1 AND (lease_until IS NULL OR lease_until <= $1) \
                  ORDER BY next_attempt_at LIMIT $3) \
@@ -619,7 +620,8 @@ where
         )
         .bind(now)
         .bind(lease_until)
-        .bind(limit);
+        .bind(limit)
+        .bind(node);
         if B::STATEMENTS_EXCLUDE_WRITERS {
             return claim.fetch_all(&self.pool).await;
         }
@@ -629,12 +631,18 @@ where
         Ok(rows)
     }
 
-    pub async fn release_delivery_leases(&self) -> Result<u64, sqlx::Error> {
-        let done = sqlx::query(
-            "UPDATE webhook_deliveries SET lease_until = NULL WHERE lease_until IS NOT NULL",
-        )
-        .execute(&self.pool)
-        .await?;
+    pub async fn release_delivery_leases(&self, node: &str) -> Result<u64, sqlx::Error> {
+        let release = "UPDATE webhook_deliveries SET lease_until = NULL, lease_owner = NULL";
+        let done = if B::SINGLE_NODE {
+            sqlx::query(&format!("{release} WHERE lease_until IS NOT NULL"))
+                .execute(&self.pool)
+                .await?
+        } else {
+            sqlx::query(&format!("{release} WHERE lease_owner = $1"))
+                .bind(node)
+                .execute(&self.pool)
+                .await?
+        };
         Ok(B::rows_affected(&done))
     }
 
@@ -676,7 +684,7 @@ where
             DeliveryNext::RetryAt(t) => ("pending", Some(t), None),
         };
         sqlx::query(
-            "UPDATE webhook_deliveries SET state = $1, next_attempt_at = $2, finished_at = $3, lease_until = NULL, attempts = $4 \
+            "UPDATE webhook_deliveries SET state = $1, next_attempt_at = $2, finished_at = $3, lease_until = NULL, lease_owner = NULL, attempts = $4 \
              WHERE id = $5",
         )
         .bind(state)

@@ -53,8 +53,8 @@ pub async fn run(hooks: Arc<Webhooks>) {
     // An attempt holds its row for its time-out and a margin; after a crash, the row is due
     // again when that has passed.
     let lease = hooks.settings.timeout + Duration::from_secs(30);
-    // Leases left by an earlier process are void: its attempts died with it.
-    if let Err(e) = hooks.db.release_delivery_leases().await {
+    // Leases an earlier process of this node left are void: its attempts died with it.
+    if let Err(e) = hooks.db.release_delivery_leases(&hooks.settings.node).await {
         tracing::warn!(error = %e, "cannot release webhook delivery leases");
     }
     loop {
@@ -63,7 +63,12 @@ pub async fn run(hooks: Arc<Webhooks>) {
         if free > 0 {
             match hooks
                 .db
-                .claim_due_deliveries(now, now + lease.as_millis() as i64, free.min(BATCH))
+                .claim_due_deliveries(
+                    now,
+                    now + lease.as_millis() as i64,
+                    free.min(BATCH),
+                    &hooks.settings.node,
+                )
                 .await
             {
                 Ok(due) => {

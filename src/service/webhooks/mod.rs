@@ -13,7 +13,9 @@
 //! What a caller may rely on:
 //! - A delivery is stored in the transaction that records the job's terminal state, so a job
 //!   that finished is never without its webhook, across kill -9 too; an attempt cut off by a
-//!   crash is retried after its lease.
+//!   crash is retried after its lease, or at once when its node starts again (on SQLite, the
+//!   one node; on PostgreSQL, a node with the same `--node-id`: a node never ends another
+//!   node's leases, whose attempts may be in flight).
 //! - Every attempt of a delivery sends the same body and the same `webhook-id`; the
 //!   `webhook-timestamp` and `webhook-signature` are those of the attempt.
 //! - `2xx` is delivered. Anything else (another status, a time-out, a refused or unreachable
@@ -57,6 +59,8 @@ pub struct Settings {
     /// The first retry's delay; it doubles per attempt.
     pub retry_base: Duration,
     pub allow_private: bool,
+    /// This node's id: the attempts it has in flight hold their rows in its name.
+    pub node: String,
 }
 
 /// Webhook signing keys: the server's default (`--webhook-secret`) and per API key (owner).
