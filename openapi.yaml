@@ -2381,7 +2381,8 @@ components:
         parameters were at fault and 500 when the server was; 507 (type
         `insufficient-storage`) when a snapshot or a result could not be written for lack of
         space, 503 (type `storage-unavailable`) when the data folder could not be written at
-        all. A job never succeeds without all its artifacts: it fails, its unlisted files are
+        all, or the blob store did not answer the job's read of its cloud for 10 minutes (a
+        shorter outage only delays the job). A job never succeeds without all its artifacts: it fails, its unlisted files are
         removed, and the same job can be submitted again once space returns.
       type: object
       required: [type, title, status, detail]

@@ -2,8 +2,9 @@
 //! `tools/s3/`) and PostgreSQL: a job resumes on another machine (a fresh data folder) from
 //! the checkpoint it left in S3, a large cloud goes up in parts and a job reads it back,
 //! `/readyz` checks the store and its outage answers `503`s, the start-up sweep leaves young
-//! objects alone, a local blob folder apart from the data folder, and refused settings. The
-//! service suite's flows on S3 are in `tests/service.rs` (`on_all_backends!`).
+//! objects alone, a job waits out an outage of the store and succeeds, a local blob folder
+//! apart from the data folder, and refused settings. The service suite's flows on S3 are in
+//! `tests/service.rs` (`on_all_backends!`).
 
 mod common;
 
@@ -251,4 +252,93 @@ fn other_blob_stores_stop_the_server_at_start_up() {
         let e = refused(&["--blob-store", url]);
         assert!(e.contains("--blob-store"), "{url}: {e}");
     }
+}
+
+/// A TCP proxy to `upstream` that the test can cut: while cut it closes the connections it
+/// has open and every one it accepts (the store is unreachable, as in an outage).
+struct CutProxy {
+    port: u16,
+    up: tokio::sync::watch::Sender<bool>,
+}
+
+impl CutProxy {
+    async fn start(upstream: u16) -> CutProxy {
+        let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let port = l.local_addr().unwrap().port();
+        let (up, watch) = tokio::sync::watch::channel(true);
+        tokio::spawn(async move {
+            while let Ok((mut inbound, _)) = l.accept().await {
+                let mut cut = watch.clone();
+                if !*cut.borrow() {
+                    continue; // dropped: closed at once
+                }
+                tokio::spawn(async move {
+                    let Ok(mut out) = tokio::net::TcpStream::connect(("127.0.0.1", upstream)).await
+                    else {
+                        return;
+                    };
+                    tokio::select! {
+                        _ = tokio::io::copy_bidirectional(&mut inbound, &mut out) => {}
+                        _ = cut.wait_for(|up| !*up) => {}
+                    }
+                });
+            }
+        });
+        CutProxy { port, up }
+    }
+
+    fn set_up(&self, up: bool) {
+        self.up.send_replace(up);
+    }
+}
+
+/// A job accepted before the blob store went down waits for it instead of failing: the cloud
+/// cannot be read while the store is cut off, and once it answers again the job reads it and
+/// succeeds (its results go to the same store).
+#[tokio::test(flavor = "multi_thread")]
+async fn a_job_waits_out_a_blob_store_outage_and_succeeds() {
+    let s3 = common::s3::OwnS3::start(common::postgres::free_port());
+    let proxy = CutProxy::start(s3.server.port).await;
+    let dir = tempfile::tempdir().unwrap();
+    let store = s3.server.fresh_store();
+    let mut env = s3.server.env();
+    for (k, v) in env.iter_mut() {
+        if k == "AWS_ENDPOINT_URL" {
+            *v = format!("http://127.0.0.1:{}", proxy.port);
+        }
+    }
+    let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    let s = Server::start_env(dir.path(), &["--blob-store", &store], &env);
+    let c = client();
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 3)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+
+    proxy.set_up(false);
+    let job = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 2, "epochs": 1, "refine_iterations": 0}),
+    )
+    .await;
+    wait_state(&c, &s, &job, &["running", "failed"]).await;
+    // Several of the job's tries (1 s, 2 s, …) fail while the store is cut off.
+    let cut_until = Instant::now() + Duration::from_secs(4);
+    while Instant::now() < cut_until {
+        let (st, _, j) = send_json(c.get(s.url(&format!("/v1/jobs/{job}")))).await;
+        assert_eq!(st, StatusCode::OK);
+        assert_eq!(j["state"], "running", "the outage failed the job: {j}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(
+        s.log_text().contains("the job waits for its cloud"),
+        "the job never tried the store"
+    );
+    proxy.set_up(true);
+    let j = wait_state(&c, &s, &job, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let keys = s3.server.keys(&store);
+    assert!(
+        keys.iter().any(|k| k.starts_with(&format!("jobs/{job}/"))),
+        "no results in the store: {keys:?}"
+    );
 }

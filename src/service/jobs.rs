@@ -552,13 +552,20 @@ impl Jobs {
                 )
             }
         };
-        let bytes = match self.blobs.read_blocking(&cloud_key(&cloud.sha256)) {
+        let bytes = match self.read_cloud_waiting(&cloud, control) {
             Ok(b) => b,
-            // A remote store that cannot be reached now is the server's fault, not the cloud's.
-            Err(e) if e.kind() == std::io::ErrorKind::NotConnected => {
-                return fail("storage-unavailable", format!("cannot read the cloud: {e}"))
+            Err(CloudRead::Stopped) => return self.stopped(control),
+            // A remote store that cannot be reached is the server's fault, not the cloud's.
+            Err(CloudRead::Unreachable(e)) => {
+                return fail(
+                    "storage-unavailable",
+                    format!(
+                        "cannot read the cloud: the blob store did not answer for {} s: {e}",
+                        STORE_OUTAGE_WAIT.as_secs()
+                    ),
+                )
             }
-            Err(e) => return fail("unreadable-cloud", e.to_string()),
+            Err(CloudRead::Unreadable(e)) => return fail("unreadable-cloud", e.to_string()),
         };
         let (points, surface) = match cloud_points(&bytes, &cloud) {
             Ok(p) => p,
@@ -739,6 +746,45 @@ impl Jobs {
             }
             Err(ReconstructError::Train(TrainError::Cancelled)) => Msg::Cancelled,
             Err(e) => fail("invalid-job", e.to_string()),
+        }
+    }
+
+    /// The cloud's bytes. While a remote blob store cannot be reached the attempt waits and
+    /// tries again (1 s, doubling to 30 s, for [`STORE_OUTAGE_WAIT`]), holding its lease: an
+    /// outage of the store does not fail the jobs that were accepted before it. A cancel, a
+    /// shutdown or a lost lease ends the wait.
+    fn read_cloud_waiting(
+        &self,
+        cloud: &CloudRow,
+        control: &Control,
+    ) -> Result<Vec<u8>, CloudRead> {
+        let key = cloud_key(&cloud.sha256);
+        let give_up = Instant::now() + STORE_OUTAGE_WAIT;
+        let mut backoff = Duration::from_secs(1);
+        loop {
+            let e = match self.blobs.read_blocking(&key) {
+                Ok(b) => return Ok(b),
+                Err(e) if e.kind() != std::io::ErrorKind::NotConnected => {
+                    return Err(CloudRead::Unreadable(e))
+                }
+                Err(e) => e,
+            };
+            let now = Instant::now();
+            if now >= give_up {
+                return Err(CloudRead::Unreachable(e));
+            }
+            let wait = backoff.min(give_up - now);
+            tracing::warn!(job = %control.fence.job, error = %e, retry_in_s = wait.as_secs_f64(), "the blob store does not answer; the job waits for its cloud");
+            let until = Instant::now() + wait;
+            while Instant::now() < until {
+                if control.cancel.load(Ordering::SeqCst) || control.lost.load(Ordering::SeqCst) {
+                    return Err(CloudRead::Stopped);
+                }
+                std::thread::sleep(
+                    Duration::from_millis(100).min(until.saturating_duration_since(Instant::now())),
+                );
+            }
+            backoff = (backoff * 2).min(Duration::from_secs(30));
         }
     }
 
@@ -1077,6 +1123,20 @@ impl Jobs {
 }
 
 /// The files every succeeded job has, besides its snapshots and `weights.bin`.
+/// How long a job waits for an unreachable blob store to give it its cloud before it fails
+/// with `503 storage-unavailable` (see [`Jobs::read_cloud_waiting`]).
+pub const STORE_OUTAGE_WAIT: Duration = Duration::from_secs(600);
+
+/// Why [`Jobs::read_cloud_waiting`] has no bytes.
+enum CloudRead {
+    /// The store did not answer for [`STORE_OUTAGE_WAIT`].
+    Unreachable(std::io::Error),
+    /// The store answered: the object is missing or cannot be read.
+    Unreadable(std::io::Error),
+    /// Cancelled, shutting down, or the lease was lost while waiting.
+    Stopped,
+}
+
 const ARTIFACT_FILES: [&str; 5] = [
     "mesh.glb",
     "mesh.ply",
