@@ -342,3 +342,54 @@ async fn a_job_waits_out_a_blob_store_outage_and_succeeds() {
         "no results in the store: {keys:?}"
     );
 }
+
+/// At start-up a bucket the store says does not exist stops the server with its name; a store
+/// that cannot be reached does not: the node starts, `/readyz` says `"storage": false`, and
+/// once the store answers the node is ready, without a restart.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_missing_bucket_stops_the_server_and_an_unreachable_store_does_not() {
+    let s3 = common::s3::OwnS3::start(common::postgres::free_port());
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_cssm"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(dir.path())
+        .args(["--blob-store", "s3://no-such-bucket/p"])
+        .envs(s3.server.env())
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "started without its bucket");
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("the bucket \"no-such-bucket\" does not exist"),
+        "{e}"
+    );
+
+    let proxy = CutProxy::start(s3.server.port).await;
+    proxy.set_up(false);
+    let mut env = s3.server.env();
+    for (k, v) in env.iter_mut() {
+        if k == "AWS_ENDPOINT_URL" {
+            *v = format!("http://127.0.0.1:{}", proxy.port);
+        }
+    }
+    let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    let store = s3.server.fresh_store();
+    let s = Server::start_env(dir.path(), &["--blob-store", &store], &env);
+    let c = client();
+    let (st, body) = ready(&c, &s).await;
+    assert_eq!(st, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert_eq!(body["storage"], false, "{body}");
+    proxy.set_up(true);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (st, body) = ready(&c, &s).await;
+        if st == StatusCode::OK {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never ready: {body}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 4)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+}

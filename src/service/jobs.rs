@@ -190,7 +190,16 @@ impl Jobs {
             .thread_name(|i| format!("cssm-worker-{i}"))
             .build()?;
         let (shas, files) = db.files_in_use().await?;
-        let swept = blobs.sweep(&shas, &files, !db.single_node()).await?;
+        // A store that cannot be reached now does not stop the node (`/readyz` says so until
+        // it answers; the sweep waits for a later start); one that refuses the bucket does.
+        let swept = match blobs.sweep(&shas, &files, !db.single_node()).await {
+            Ok(s) => s,
+            Err(e) if e.kind() == std::io::ErrorKind::NotConnected => {
+                tracing::warn!(error = %e, blob_store = blobs.kind(), "the blob store cannot be reached; starting without the sweep");
+                Default::default()
+            }
+            Err(e) => anyhow::bail!("the blob store cannot be used: {e}"),
+        };
         if swept != Default::default() {
             tracing::warn!(
                 ?swept,

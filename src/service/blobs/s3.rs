@@ -232,7 +232,7 @@ impl S3 {
         let mut doomed = Vec::new();
         let mut dirs = HashSet::new();
         while let Some(meta) = listing.next().await {
-            let meta = meta.map_err(io)?;
+            let meta = meta.map_err(|e| self.refusal(e))?;
             if meta.last_modified.timestamp() > cutoff {
                 continue;
             }
@@ -270,6 +270,24 @@ impl S3 {
             }
         }
         Ok(swept)
+    }
+}
+
+impl S3 {
+    /// A listing's error, where the store answered that the bucket is missing or closed to
+    /// these credentials: `NotFound` or `PermissionDenied` naming the bucket (the operator's
+    /// to fix, so the server does not start); else as [`io`].
+    fn refusal(&self, e: object_store::Error) -> std::io::Error {
+        use std::io::ErrorKind;
+        let text = e.to_string();
+        let (kind, what) = if text.contains("NoSuchBucket") {
+            (ErrorKind::NotFound, "does not exist")
+        } else if text.contains("AccessDenied") || text.contains("InvalidAccessKeyId") {
+            (ErrorKind::PermissionDenied, "refuses these credentials")
+        } else {
+            return io(e);
+        };
+        std::io::Error::new(kind, format!("the bucket {:?} {what}", self.bucket))
     }
 }
 
