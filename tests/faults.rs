@@ -4,10 +4,15 @@
 //! (a small tmpfs, or a file-size limit set on the server process with `prlimit`), the folder
 //! really is read-only or gone, and the process really dies.
 //!
-//! After every fault the invariants are checked from outside and on disk: every upload that
-//! got `201`/`200` is there with the same SHA-256, every job that got `202` reaches a terminal
-//! state, every listed artifact is whole (size and hash as listed, each `.glb` through the
-//! Khronos validator), and no file exists that no row names.
+//! After every fault the invariants are checked from outside and in the blob store: every
+//! upload that got `201`/`200` is there with the same SHA-256, every job that got `202` reaches
+//! a terminal state, every listed artifact is whole (size and hash as listed, each `.glb`
+//! through the Khronos validator), and no file exists that no row names.
+//!
+//! Each test runs on SQLite + folder and PostgreSQL + folder; the kill -9 tests and those whose
+//! fault hits the uploads' way through the data folder also on PostgreSQL + S3 (moto), where
+//! the check lists and reads the bucket ([`common::blobs::BlobView`]). The tests of a job's
+//! results on a full or read-only local disk do not apply there (each says why).
 
 mod common;
 
@@ -17,6 +22,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use common::blobs::BlobView;
 use common::*;
 use reqwest::{header, Client, StatusCode};
 use serde_json::{json, Value};
@@ -199,7 +205,9 @@ fn small_job(cloud: &str) -> Value {
 
 // ---------------------------------------------------------------- a full disk
 
-on_both_backends!(a_full_disk_answers_507_keeps_nothing_partial_and_recovers);
+// Uploads stream to the data folder's `tmp/` whatever the blob store, so a full data disk
+// answers 507 on S3 too: all three backends.
+on_all_backends!(a_full_disk_answers_507_keeps_nothing_partial_and_recovers);
 /// Fills the data folder's disk (a 16 MiB tmpfs) under a running server: uploads answer 507,
 /// `/readyz` says not ready, nothing partial stays; once space returns, uploads and jobs work
 /// again. Where mounting is not allowed, a file-size limit on the server process (EFBIG)
@@ -268,6 +276,8 @@ async fn a_full_disk_answers_507_keeps_nothing_partial_and_recovers() {
     drop(s);
 }
 
+// Not on S3: there a job's results are puts to the bucket, no local file the limit could stop
+// (an unreachable store is tests/blob_store.rs's outage test).
 on_both_backends!(a_job_whose_results_do_not_fit_fails_with_507_and_succeeds_once_space_returns);
 /// A job whose results do not fit fails with a 507 problem, lists no artifact and leaves no
 /// file behind; the same job succeeds once space returns. Likewise for a snapshot. The limit
@@ -326,7 +336,8 @@ async fn a_job_whose_results_do_not_fit_fails_with_507_and_succeeds_once_space_r
 
 // ---------------------------------------------------------------- an unwritable folder
 
-on_both_backends!(an_unwritable_data_folder_answers_503_and_recovers);
+// Uploads pass through the data folder's `tmp/` whatever the blob store: all three backends.
+on_all_backends!(an_unwritable_data_folder_answers_503_and_recovers);
 /// The data folder's `tmp/` gone (always) and read-only (where bind mounts are allowed):
 /// uploads answer 503 storage-unavailable, `/readyz` says not ready, and both recover.
 async fn an_unwritable_data_folder_answers_503_and_recovers() {
@@ -369,6 +380,8 @@ async fn an_unwritable_data_folder_answers_503_and_recovers() {
     drop(s);
 }
 
+// Not on S3: a job there writes nothing to the data folder (no job folder, its blobs are puts
+// to the bucket), so it does not fail; uploads' 503 is the test above's.
 on_both_backends!(a_read_only_data_folder_answers_503_fails_jobs_with_503_and_recovers);
 /// The whole data folder read-only (a read-only bind mount over it, where mounts are
 /// allowed): uploads answer 503, `/readyz` says not ready, a job (the database still takes
@@ -451,7 +464,7 @@ fn stalled_body(bytes: Vec<u8>, first: usize) -> reqwest::Body {
 
 use futures_util::StreamExt;
 
-on_both_backends!(kill_9_during_uploads_loses_no_accepted_cloud_and_leaves_no_partial_file);
+on_all_backends!(kill_9_during_uploads_loses_no_accepted_cloud_and_leaves_no_partial_file);
 /// kill -9 while uploads are in flight (one of them stalled after half its body), several
 /// times: after each restart every upload that got its answer is there with the same hash,
 /// and no temporary or row-less file is left.
@@ -554,19 +567,20 @@ enum Moment {
 }
 
 impl Moment {
-    fn reached(self, job_dir: &Path) -> bool {
-        let has = |n: &str| job_dir.join(n).exists();
-        match self {
-            Moment::Checkpointed => has("checkpoint.bin"),
-            Moment::Snapshot => has("snapshots/1.glb"),
-            Moment::Weights => has("weights.bin"),
-            Moment::Mesh => has("mesh.glb"),
-            Moment::Report => has("report.json"),
-        }
+    /// Whether job `id`'s blobs (in the folder or on S3) show the moment.
+    async fn reached(self, store: &BlobView, id: &str) -> bool {
+        let name = match self {
+            Moment::Checkpointed => "checkpoint.bin",
+            Moment::Snapshot => "snapshots/1.glb",
+            Moment::Weights => "weights.bin",
+            Moment::Mesh => "mesh.glb",
+            Moment::Report => "report.json",
+        };
+        store.exists(&format!("jobs/{id}/{name}")).await
     }
 }
 
-on_both_backends!(kill_9_during_jobs_and_artifact_writes_loses_no_job_and_lists_only_whole_files);
+on_all_backends!(kill_9_during_jobs_and_artifact_writes_loses_no_job_and_lists_only_whole_files);
 /// kill -9 at varied moments of running jobs (training, a snapshot, the final artifacts
 /// half-written), several times: after each restart the jobs resume, and at the end every
 /// accepted job has succeeded, every listed artifact is whole and every `.glb` is valid.
@@ -600,11 +614,11 @@ async fn kill_9_during_jobs_and_artifact_writes_loses_no_job_and_lists_only_whol
         assert_eq!(st, StatusCode::ACCEPTED, "{job}");
         let id = job["id"].as_str().unwrap().to_string();
         jobs.push(id.clone());
-        let job_dir = data.join("jobs").join(&id);
+        let store = BlobView::of(&data);
         let deadline = Instant::now() + Duration::from_secs(120);
         let mut hit = false;
         while Instant::now() < deadline {
-            if moment.reached(&job_dir) {
+            if moment.reached(&store, &id).await {
                 hit = true;
                 break;
             }

@@ -6,6 +6,7 @@
 #![allow(dead_code)]
 
 pub mod backend;
+pub mod blobs;
 pub mod postgres;
 pub mod s3;
 
@@ -433,38 +434,36 @@ pub fn files_under(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// The data folder's invariants, read with the server's own database code (the server may
-/// be running): every cloud row has its file with that hash and every cloud file has a row;
-/// every artifact row's file has the listed size and hash. With `after_start` (right after a
-/// start, nothing running yet) also: `tmp/` is empty, and no job folder holds a file no row
-/// names, other than `checkpoint.bin` and snapshots of an unfinished job and `weights.bin`
-/// of a succeeded one (on PostgreSQL, files younger than an hour may lack rows: the sweep
-/// keeps them). Returns what is wrong, and the listed `.glb` files.
+/// be running) and, for the blobs, from outside the server ([`blobs::BlobView`]: the folder,
+/// or the folder's prefix on the S3 server): every cloud row has its blob with that hash and
+/// every cloud blob has a row; every artifact row's blob has the listed size and hash. With
+/// `after_start` (right after a start, nothing running yet) also: `tmp/` (where uploads
+/// stream, whatever the store) is empty, and no job holds a blob no row names, other than
+/// `checkpoint.bin` and snapshots of an unfinished job and `weights.bin` of a succeeded one
+/// (on PostgreSQL, blobs younger than an hour may lack rows: the sweep keeps them; on S3 the
+/// only other keys allowed are `/readyz`'s young `probes/`). Returns what is wrong, and the
+/// listed `.glb` files (on S3 downloaded into `<data>/listed-glbs/`: the data folder holds
+/// no blobs then).
 pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String>, Vec<PathBuf>) {
     let mut problems = Vec::new();
     let shared_db = backend::current() != backend::Backend::Sqlite;
-    let young = |f: &Path| {
-        std::fs::metadata(f)
-            .and_then(|m| m.modified())
-            .ok()
-            .and_then(|t| t.elapsed().ok())
-            .is_none_or(|e| e < Duration::from_secs(3600))
-    };
+    let store = blobs::BlobView::of(data);
     let db = backend::open_db(data).await;
     let (shas, jobs) = db.files_in_use().await.unwrap();
     for sha in &shas {
-        match std::fs::read(data.join("clouds").join(sha)) {
+        match store.read(&format!("clouds/{sha}")).await {
             Ok(bytes) if &sha_hex(&bytes) == sha => {}
             Ok(_) => problems.push(format!("cloud file {sha} is not whole")),
             Err(e) => problems.push(format!("cloud {sha} has a row but no file: {e}")),
         }
     }
-    for f in files_under(&data.join("clouds")) {
-        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+    for blob in store.list("clouds/").await {
+        let name = blob.key.trim_start_matches("clouds/");
         // On PostgreSQL the start-up sweep keeps files younger than an hour (another node
         // may just have written one, its row just after): a kill between file and row
         // leaves one until a later start.
-        let kept = after_start && shared_db && young(&f);
-        if !shas.contains(&name) && !kept {
+        let kept = after_start && shared_db && blob.young();
+        if !shas.contains(name) && !kept {
             problems.push(format!("cloud file {name} has no row"));
         }
     }
@@ -474,35 +473,64 @@ pub async fn data_folder_problems(data: &Path, after_start: bool) -> (Vec<String
         }
     }
     let mut glbs = Vec::new();
-    for (id, job) in &jobs {
+    let downloads = data.join("listed-glbs");
+    for id in jobs.keys() {
         for a in db.artifacts(id).await.unwrap() {
-            match std::fs::read(&a.path) {
-                Ok(bytes) if bytes.len() as i64 == a.bytes && sha_hex(&bytes) == a.sha256 => {}
-                Ok(_) => problems.push(format!("artifact {id}/{} is not whole", a.name)),
-                Err(e) => problems.push(format!(
-                    "artifact {id}/{} is listed but missing: {e}",
-                    a.name
-                )),
-            }
+            let bytes = match store.read_artifact(&a.path).await {
+                Ok(bytes) if bytes.len() as i64 == a.bytes && sha_hex(&bytes) == a.sha256 => bytes,
+                Ok(_) => {
+                    problems.push(format!("artifact {id}/{} is not whole", a.name));
+                    continue;
+                }
+                Err(e) => {
+                    problems.push(format!(
+                        "artifact {id}/{} is listed but missing: {e}",
+                        a.name
+                    ));
+                    continue;
+                }
+            };
             if a.name.ends_with(".glb") {
-                glbs.push(PathBuf::from(&a.path));
+                if store.is_remote() {
+                    let p = downloads.join(format!("{id}-{}", a.name.replace('/', "-")));
+                    std::fs::create_dir_all(&downloads).unwrap();
+                    std::fs::write(&p, &bytes).unwrap();
+                    glbs.push(p);
+                } else {
+                    glbs.push(PathBuf::from(&a.path));
+                }
             }
         }
-        if after_start {
-            let dir = data.join("jobs").join(id);
-            for f in files_under(&dir) {
-                let rel = f.strip_prefix(&dir).unwrap().to_string_lossy().into_owned();
-                let unfinished = matches!(job.state.as_str(), "queued" | "running");
-                let allowed = job.artifacts.contains(&rel)
-                    || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
-                    || (rel == "weights.bin" && job.state == "succeeded");
-                let kept = shared_db && young(&f);
-                if !allowed && !kept {
-                    problems.push(format!(
-                        "job {id} ({}) holds {rel}, which no row names",
-                        job.state
-                    ));
+    }
+    if after_start {
+        for blob in store.list("").await {
+            let (job_id, rel) = match blob.key.split_once('/') {
+                Some(("jobs", rest)) => rest.split_once('/').unwrap_or((rest, "")),
+                Some(("clouds", _)) => continue,
+                Some(("probes", _)) if store.is_remote() && blob.young() => continue,
+                _ => {
+                    // The folder's own files (the database, tmp/, listed-glbs/) are no blobs.
+                    if store.is_remote() {
+                        problems.push(format!("{} is no blob of the service's", blob.key));
+                    }
+                    continue;
                 }
+            };
+            // The blobs of jobs without a row are not looked at (a deleted job's, removed
+            // after its row).
+            let Some(job) = jobs.get(job_id) else {
+                continue;
+            };
+            let unfinished = matches!(job.state.as_str(), "queued" | "running");
+            let allowed = job.artifacts.contains(rel)
+                || (unfinished && (rel == "checkpoint.bin" || rel.starts_with("snapshots/")))
+                || (rel == "weights.bin" && job.state == "succeeded");
+            let kept = shared_db && blob.young();
+            if !allowed && !kept {
+                problems.push(format!(
+                    "job {job_id} ({}) holds {rel}, which no row names",
+                    job.state
+                ));
             }
         }
     }
