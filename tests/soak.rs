@@ -4,13 +4,19 @@
 //! every upload that got `201`/`200` is there with the same hash, every job that got `202`
 //! has reached a terminal state, every listed artifact downloads whole (size and hash as
 //! listed, each `.glb` through the Khronos validator), event ids have no gaps, no `5xx` was
-//! ever answered, and the data folder holds no file without a row.
+//! ever answered, and the blob store holds no file without a row.
+//!
+//! `--backend sqlite` (the default: SQLite and the data folder), `postgres` (a database on a
+//! PostgreSQL server of its own, blobs in the data folder) or `postgres-s3` (PostgreSQL and a
+//! prefix on a moto S3 server), started as the test suites start them (`tests/common`); the
+//! final check lists and reads the bucket on S3 (`data_folder_problems`).
 //!
 //! It is a test binary without the test harness, so `cargo test --release` runs it at a
 //! small size (a few seconds, a few hundred requests, 2 restarts); a longer run:
 //!
 //! ```sh
 //! cargo test --release --test soak -- --clients 8 --duration-s 300 --requests 1000000 --restarts 10
+//! cargo test --release --test soak -- --backend postgres-s3 --duration-s 60 --requests 1000000
 //! ```
 //!
 //! Loopback only (the server listens on 127.0.0.1, port chosen by the OS); it stops by
@@ -25,6 +31,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
+use common::backend::{self, Backend};
 use common::{cloud_xyz, data_folder_problems, sha_hex, Server};
 use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
@@ -39,6 +46,9 @@ struct Args {
     requests: u64,
     restarts: usize,
     seed: u64,
+    /// `--backend sqlite|postgres|postgres-s3`: the database and blob store the server runs
+    /// on (the test suites' own PostgreSQL and moto servers, `tests/common`).
+    backend: Backend,
 }
 
 impl Args {
@@ -50,6 +60,7 @@ impl Args {
             requests: 600,
             restarts: 2,
             seed: 1,
+            backend: Backend::Sqlite,
         };
         let argv: Vec<String> = std::env::args().skip(1).collect();
         let mut i = 0;
@@ -64,6 +75,14 @@ impl Args {
                 "--requests" => a.requests = val().parse().expect("--requests N"),
                 "--restarts" => a.restarts = val().parse().expect("--restarts N"),
                 "--seed" => a.seed = val().parse().expect("--seed N"),
+                "--backend" => {
+                    a.backend = match val().as_str() {
+                        "sqlite" => Backend::Sqlite,
+                        "postgres" => Backend::Postgres,
+                        "postgres-s3" => Backend::PostgresS3,
+                        other => panic!("--backend sqlite|postgres|postgres-s3, not {other:?}"),
+                    }
+                }
                 // The harness flags cargo may pass along; nothing to do with them.
                 f if f.starts_with('-') => {
                     i += 1;
@@ -377,6 +396,12 @@ async fn main() {
     let Some(args) = Args::parse() else {
         return;
     };
+    // The servers' first start inside the backend's scope picks the data folder's database
+    // and blob store; the killer thread's restarts find them by folder.
+    backend::run(args.backend, soak(args)).await
+}
+
+async fn soak(args: Args) {
     let began = Instant::now();
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
@@ -550,7 +575,8 @@ async fn main() {
             }
         }
     }
-    // One last kill -9, then the data folder must hold nothing that no row names.
+    // One last kill -9, then the blob store (the data folder, or the bucket's prefix) must
+    // hold nothing that no row names.
     {
         let mut s = server.lock().unwrap();
         s.kill9();
@@ -585,6 +611,8 @@ async fn main() {
         .map(|(_, n)| n)
         .sum();
     let figures = json!({
+        "backend": format!("{:?}", args.backend),
+        "blobs_in_s3": backend::blobs_remote(&data),
         "clients": args.clients,
         "load_s": (load_s * 10.0).round() / 10.0,
         "total_s": (began.elapsed().as_secs_f64() * 10.0).round() / 10.0,
