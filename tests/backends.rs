@@ -4,7 +4,8 @@
 //! missing), and moto's S3-compatible server, pinned in `tools/s3/requirements.txt`, checked
 //! for what the blob store will rely on (multipart uploads, ranged reads, `If-None-Match: *`
 //! and `If-Match` writes). And `cssm serve --database-url` itself: which URLs it takes, and
-//! what it answers while its PostgreSQL is down.
+//! what it answers while its PostgreSQL is down, and TLS to a PostgreSQL that takes nothing
+//! else.
 
 mod common;
 
@@ -181,4 +182,40 @@ fn other_database_urls_and_an_unreachable_database_stop_the_server_at_start_up()
     let e = refused(&["--database-url", &url]);
     assert!(e.contains("cannot open the database"), "{e}");
     assert!(!e.contains("hunter2"), "{e}");
+}
+
+/// A PostgreSQL that takes only TLS connections (as managed databases do): the server
+/// connects with `sslmode=verify-full` and the server's certificate as `sslrootcert`, and
+/// serves; without TLS (`sslmode=disable`), or trusting only the public roots, it refuses to
+/// start.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_postgresql_that_requires_tls_is_reached_with_sslmode_verify_full() {
+    let pg = Postgres::start();
+    let root = pg.require_tls();
+    let plain = pg.url();
+    let e = refused(&["--database-url", &format!("{plain}?sslmode=disable")]);
+    assert!(e.contains("cannot open the database"), "{e}");
+    let wrong_root = format!("{plain}?sslmode=verify-full");
+    let e = refused(&["--database-url", &wrong_root]);
+    assert!(e.contains("cannot open the database"), "{e}");
+
+    let url = format!("{plain}?sslmode=verify-full&sslrootcert={}", root.display());
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &["--database-url", &url]);
+    let c = client();
+    let (st, body) = get(&c, &s, "/readyz").await;
+    assert_eq!(st, StatusCode::OK, "{body}");
+    let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 2)).await;
+    assert_eq!(st, StatusCode::CREATED, "{cloud}");
+    let job = serde_json::json!({"cloud_id": cloud["id"], "frequency": 2, "epochs": 1});
+    let id = queue_job(&c, &s, job).await;
+    let j = wait_state(&c, &s, &id, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    // The server's own connections (psql's aside), every one over TLS.
+    let theirs = pg.psql(
+        "SELECT count(*), count(*) FILTER (WHERE s.ssl) FROM pg_stat_activity a \
+         JOIN pg_stat_ssl s USING (pid) WHERE a.usename = 'cssm' AND a.pid <> pg_backend_pid()",
+    );
+    let (all, tls) = theirs.split_once('|').unwrap();
+    assert!(all != "0" && all == tls, "connections | over TLS: {theirs}");
 }

@@ -125,6 +125,56 @@ impl Postgres {
         );
     }
 
+    /// Turns TLS on with a certificate for 127.0.0.1 from a certificate authority of the
+    /// test's own (made by `openssl`), refuses every connection without it, and restarts
+    /// the server. Returns the authority's certificate, for a client's `sslrootcert`.
+    pub fn require_tls(&self) -> PathBuf {
+        let data = self.data();
+        let (cert, key) = (data.join("server.crt"), data.join("server.key"));
+        let ca = self.dir.path().join("ca");
+        std::fs::create_dir_all(&ca).unwrap();
+        let script = format!(
+            "set -e; cd '{ca}'; \
+             openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=cssm-test-ca -keyout ca.key -out ca.crt; \
+             openssl req -newkey rsa:2048 -nodes -subj /CN=127.0.0.1 -keyout '{key}' -out server.csr; \
+             printf 'subjectAltName=IP:127.0.0.1\\nbasicConstraints=CA:FALSE\\n' > server.ext; \
+             openssl x509 -req -in server.csr -CA ca.crt -CAkey ca.key -CAcreateserial -days 2 -extfile server.ext -out '{cert}'",
+            ca = ca.display(),
+            key = key.display(),
+            cert = cert.display()
+        );
+        let out = Command::new("sh")
+            .args(["-c", &script])
+            .output()
+            .expect("run openssl");
+        assert!(
+            out.status.success(),
+            "openssl: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // PostgreSQL takes a key only its own user can read.
+        std::fs::set_permissions(&key, std::os::unix::fs::PermissionsExt::from_mode(0o600))
+            .unwrap();
+        if self.as_postgres {
+            let st = Command::new("chown")
+                .arg("postgres:postgres")
+                .args([&cert, &key])
+                .status()
+                .unwrap();
+            assert!(st.success());
+        }
+        let hba = data.join("pg_hba.conf");
+        let rules = std::fs::read_to_string(&hba).unwrap();
+        std::fs::write(&hba, format!("hostnossl all all all reject\n{rules}")).unwrap();
+        let conf = data.join("postgresql.conf");
+        let mut settings = std::fs::read_to_string(&conf).unwrap();
+        settings.push_str("\nssl = on\n");
+        std::fs::write(&conf, settings).unwrap();
+        self.pg_ctl_stop();
+        self.pg_ctl_start();
+        ca.join("ca.crt")
+    }
+
     /// Stops the server (fast shutdown: connections are cut, nothing committed is lost).
     pub fn pg_ctl_stop(&self) {
         let st = self
