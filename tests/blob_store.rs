@@ -2,8 +2,9 @@
 //! `tools/s3/`) and PostgreSQL: a job resumes on another machine (a fresh data folder) from
 //! the checkpoint it left in S3, a large cloud goes up in parts and a job reads it back,
 //! `/readyz` checks the store and its outage answers `503`s, the start-up sweep leaves young
-//! objects alone, a job waits out an outage of the store and succeeds, a local blob folder
-//! apart from the data folder, and refused settings. The service suite's flows on S3 are in
+//! objects alone, a job waits out an outage of the store and succeeds, a missing bucket, an
+//! upload and a delete of the same bytes on two nodes, a local blob folder apart from the
+//! data folder, and refused settings. The service suite's flows on S3 are in
 //! `tests/service.rs` (`on_all_backends!`).
 
 mod common;
@@ -392,4 +393,54 @@ async fn a_missing_bucket_stops_the_server_and_an_unreachable_store_does_not() {
     }
     let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 4)).await;
     assert_eq!(st, StatusCode::CREATED, "{cloud}");
+}
+
+/// Two nodes on one PostgreSQL and one S3 store, two keys holding the same bytes: while one
+/// node uploads Alice's copy, the other deletes Bob's, the blob's last row until Alice's is
+/// in. The delete must never remove the blob under Alice's new row (the blob's lock is the
+/// cluster's, not a node's). Bob's delete is started later and later across the rounds, so
+/// that it falls into every part of Alice's upload.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_upload_on_one_node_and_a_delete_of_the_same_bytes_on_another_keep_the_blob() {
+    backend::run(Backend::PostgresS3, async {
+        const ALICE: &str = "alice-key-0123456789abcdef";
+        const BOB: &str = "bob-key-0123456789abcdef";
+        let keys = [
+            "--api-keys",
+            "alice-key-0123456789abcdef,bob-key-0123456789abcdef",
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        let (da, db) = (dir.path().join("a"), dir.path().join("b"));
+        let a = Server::start(&da, &keys);
+        backend::share(&da, &db);
+        let b = Server::start(&db, &keys);
+        let c = client();
+        let up = |s: &Server, key: &'static str, bytes: Vec<u8>| {
+            c.post(s.url("/v1/clouds"))
+                .bearer_auth(key)
+                .header(header::CONTENT_TYPE, "application/octet-stream")
+                .body(bytes)
+                .send()
+        };
+        for round in 0..60u64 {
+            let bytes = cloud_xyz(300, 1000 + round);
+            let r = up(&b, BOB, bytes.clone()).await.unwrap();
+            assert_eq!(r.status(), StatusCode::CREATED);
+            let bob: Value = r.json().await.unwrap();
+            let delete = async {
+                tokio::time::sleep(Duration::from_micros(500 * (round % 40))).await;
+                c.delete(b.url(&format!("/v1/clouds/{}", bob["id"].as_str().unwrap())))
+                    .bearer_auth(BOB)
+                    .send()
+                    .await
+                    .unwrap()
+            };
+            let (alice, gone) = tokio::join!(up(&a, ALICE, bytes), delete);
+            assert_eq!(alice.unwrap().status(), StatusCode::CREATED);
+            assert_eq!(gone.status(), StatusCode::NO_CONTENT);
+        }
+        let (problems, _) = data_folder_problems(&da, false).await;
+        assert!(problems.is_empty(), "{problems:#?}");
+    })
+    .await
 }

@@ -237,10 +237,13 @@ where
     .await
     .map_err(Problem::internal)??;
     let sha = parsed.key;
-    // The file is renamed into place and its row inserted under the clouds lock, so that a
-    // concurrent delete of the same bytes cannot remove the file under the new row.
+    // The file is renamed into place and its row inserted under this node's clouds lock and
+    // the blob's own lock across nodes (`Db::lock_cloud_blob`), so that a concurrent delete
+    // of the same bytes, here or on another node, cannot remove the file under the new row.
     let _clouds = store.lock_clouds().await;
+    let blob = state.jobs.db.lock_cloud_blob(&sha).await?;
     if let Some(existing) = state.jobs.db.cloud_by_sha(&owner.0, &sha).await? {
+        blob.release().await?;
         return Ok((existing, false));
     }
     // Only new bytes count against the owner's storage limit (a repeat upload is free).
@@ -267,7 +270,9 @@ where
         .to_string(),
         mesh: parsed.mesh.map(|m| m.to_string()),
     };
-    Ok(state.jobs.db.insert_cloud(&row).await?)
+    let stored = state.jobs.db.insert_cloud(&row).await?;
+    blob.release().await?;
+    Ok(stored)
 }
 
 /// What parsing an upload found (off the async runtime).
@@ -283,15 +288,17 @@ struct Parsed {
 }
 
 /// Deletes a cloud's row and then, unless another owner's row shares the blob, its file
-/// (under the clouds lock, see [`store_cloud`]): `Ok(None)` when unknown, `Ok(Some(false))`
+/// (under the clouds lock and the blob's lock, see [`store_cloud`]): `Ok(None)` when unknown, `Ok(Some(false))`
 /// when a queued or running job uses it.
 pub async fn delete_cloud(state: &AppState, row: &CloudRow) -> ApiResult<Option<bool>> {
     let store = &state.jobs.blobs;
     let _clouds = store.lock_clouds().await;
+    let blob = state.jobs.db.lock_cloud_blob(&row.sha256).await?;
     let outcome = state.jobs.db.delete_cloud(&row.id).await?;
     if outcome == Some(true) && !state.jobs.db.blob_in_use(&row.sha256).await? {
         // A failure here leaves a blob without a row, which a later start-up removes.
         let _ = store.delete(&super::blobs::cloud_key(&row.sha256)).await;
     }
+    blob.release().await?;
     Ok(outcome)
 }

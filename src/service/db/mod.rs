@@ -104,6 +104,19 @@ enum Backend {
     Postgres(Sql<sqlx::Postgres>),
 }
 
+/// See [`Db::lock_cloud_blob`]; ends with [`BlobLock::release`] (or, dropped, when its
+/// connection rolls back).
+pub struct BlobLock(Option<sqlx::Transaction<'static, sqlx::Postgres>>);
+
+impl BlobLock {
+    pub async fn release(self) -> Result<(), sqlx::Error> {
+        match self.0 {
+            Some(tx) => tx.commit().await,
+            None => Ok(()),
+        }
+    }
+}
+
 /// Calls the same method of whichever backend runs.
 macro_rules! on_backend {
     ($db:ident.$method:ident($($arg:expr),*)) => {
@@ -359,6 +372,20 @@ impl Db {
     /// Whether any owner's cloud still uses the blob with this hash.
     pub async fn blob_in_use(&self, sha: &str) -> Result<bool, sqlx::Error> {
         on_backend!(self.blob_in_use(sha))
+    }
+
+    /// The cluster-wide lock of one cloud blob (its content address), held until
+    /// [`BlobLock::release`]: an upload holds it from putting the blob to inserting its row,
+    /// a delete from removing the row to removing the blob, so that a delete on one node
+    /// never removes the blob under a row another node is inserting. On SQLite (one node)
+    /// the node's own clouds lock ([`super::blobs::Blobs::lock_clouds`]) is the whole lock and
+    /// this holds nothing; on PostgreSQL it is a transaction-scoped advisory lock, on a
+    /// connection of its own, taken after the node's lock (always in that order).
+    pub async fn lock_cloud_blob(&self, address: &str) -> Result<BlobLock, sqlx::Error> {
+        match &self.0 {
+            Backend::Sqlite(_) => Ok(BlobLock(None)),
+            Backend::Postgres(s) => Ok(BlobLock(Some(s.lock_cloud_blob(address).await?))),
+        }
     }
 
     /// Inserts a cloud unless its owner has one with the same hash; returns the row that is

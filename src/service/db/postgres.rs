@@ -41,6 +41,26 @@ pub async fn open(url: &str) -> Result<Sql<Postgres>, sqlx::Error> {
     Ok(Sql::new(pool))
 }
 
+impl Sql<Postgres> {
+    /// [`super::Db::lock_cloud_blob`]: a transaction holding the advisory lock whose key is
+    /// the first 8 bytes of SHA-256(`cssm-cloud-blob:` + address) (apart from
+    /// [`WRITER_LOCK`], and the same on every node).
+    pub async fn lock_cloud_blob(
+        &self,
+        address: &str,
+    ) -> Result<sqlx::Transaction<'static, Postgres>, sqlx::Error> {
+        use sha2::Digest;
+        let digest = sha2::Sha256::digest(format!("cssm-cloud-blob:{address}"));
+        let key = i64::from_be_bytes(digest[..8].try_into().expect("8 bytes"));
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("SELECT pg_advisory_xact_lock($1)")
+            .bind(key)
+            .execute(&mut *tx)
+            .await?;
+        Ok(tx)
+    }
+}
+
 impl Dialect for Postgres {
     async fn begin_write(
         pool: &Pool<Postgres>,
