@@ -50,8 +50,9 @@ services:
       timeout: 3s
       retries: 30
 
+  # Pinned (never `latest`: an upgrade is a choice): MinIO's last community images, on quay.io.
   minio:
-    image: minio/minio:latest
+    image: quay.io/minio/minio:RELEASE.2025-09-07T16-13-09Z
     restart: unless-stopped
     command: ["server", "/data", "--console-address", ":9001"]
     environment:
@@ -67,7 +68,7 @@ services:
 
   # Creates the bucket once (cssm expects it to exist), then exits.
   bucket:
-    image: minio/mc:latest
+    image: quay.io/minio/mc:RELEASE.2025-08-13T08-35-41Z
     depends_on:
       minio:
         condition: service_healthy

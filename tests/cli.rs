@@ -633,6 +633,10 @@ fn deploy_compose_uses_only_settings_cssm_serve_knows() {
     assert_eq!(roles, ["api", "api", "worker", "worker"]);
     for part in ["postgres", "minio", "bucket", "lb"] {
         assert!(services.contains_key(part), "no {part}");
+        // Every image but the one built here is pinned to a release.
+        let image = services[part]["image"].as_str().unwrap();
+        let tag = image.rsplit_once(':').map_or("", |(_, t)| t);
+        assert!(!tag.is_empty() && tag != "latest", "{part}: {image} is not pinned");
     }
     let lb = &services["lb"];
     assert!(lb["image"].as_str().unwrap().starts_with("nginx"));
