@@ -636,7 +636,10 @@ fn deploy_compose_uses_only_settings_cssm_serve_knows() {
         // Every image but the one built here is pinned to a release.
         let image = services[part]["image"].as_str().unwrap();
         let tag = image.rsplit_once(':').map_or("", |(_, t)| t);
-        assert!(!tag.is_empty() && tag != "latest", "{part}: {image} is not pinned");
+        assert!(
+            !tag.is_empty() && tag != "latest",
+            "{part}: {image} is not pinned"
+        );
     }
     let lb = &services["lb"];
     assert!(lb["image"].as_str().unwrap().starts_with("nginx"));

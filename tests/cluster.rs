@@ -397,8 +397,9 @@ async fn sigterm_on_a_worker_hands_its_job_to_the_other_at_once() {
     assert_eq!(cl.runner(&id, 2), Some(1 - a));
 }
 
-/// PostgreSQL restarts while a job runs and another waits: both succeed, and the API nodes
-/// answer again once it is back.
+/// PostgreSQL restarts while a job runs and another waits: both succeed, the API nodes
+/// answer again once it is back, and a follower of the running job on the other API node
+/// keeps its stream through the restart and gets every event once.
 #[tokio::test(flavor = "multi_thread")]
 async fn a_postgresql_restart_mid_job_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -421,6 +422,12 @@ async fn a_postgresql_restart_mid_job_loses_nothing() {
         |j| j["state"] == "running" && epoch(j) >= 3,
     )
     .await;
+    let (seen, follower) = spawn_follower(&c, &cl.apis[1], &first, None);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while seen.lock().unwrap().is_empty() {
+        assert!(Instant::now() < deadline, "the follower got nothing");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     pg.pg_ctl_stop();
     let r = c
         .get(cl.apis[0].url(&format!("/v1/jobs/{first}")))
@@ -428,6 +435,9 @@ async fn a_postgresql_restart_mid_job_loses_nothing() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
+    // Down for longer than a follower's safety poll, so that its node reads the table (and
+    // fails) while the database is away.
+    tokio::time::sleep(cssm::service::api::SAFETY_POLL + Duration::from_secs(1)).await;
     pg.pg_ctl_start();
     for id in [&first, &second] {
         let deadline = Instant::now() + Duration::from_secs(90);
@@ -449,6 +459,13 @@ async fn a_postgresql_restart_mid_job_loses_nothing() {
         assert_eq!(j["state"], "succeeded", "{j}");
         assert_artifacts_whole(&c, &cl, id).await;
     }
+    let ended = tokio::time::timeout(Duration::from_secs(30), follower)
+        .await
+        .expect("the follower's stream did not end")
+        .unwrap();
+    assert!(ended, "the stream broke during the restart");
+    let stored = table(&c, &cl.apis[1], &first).await;
+    assert_every_event_once(&seen.lock().unwrap(), 0, &stored, "follower");
     drop(cl);
     let _ = &pg;
 }

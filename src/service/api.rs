@@ -950,7 +950,8 @@ pub const SAFETY_POLL: Duration = Duration::from_secs(5);
 /// the server shutting down: the stored ones first, then what the hub hands on; whenever
 /// the hub cannot vouch that nothing fell between (an id gap, a lag, [`Live::Reread`], a
 /// closed channel, [`SAFETY_POLL`] without anything), the table again. So the client gets
-/// every event once, in id order, whichever node stored it.
+/// every event once, in id order, whichever node stored it, across a restart of the
+/// database too (the stream stays open and waits for it).
 async fn follow(
     jobs: &super::jobs::Jobs,
     id: &str,
@@ -971,9 +972,22 @@ async fn follow(
     let mut from_db = true;
     loop {
         if from_db {
-            let rows = match jobs.db.events_after(id, sent).await {
-                Ok(r) => r,
-                Err(_) => return,
+            // A database that cannot be read now (a restart, a fail-over) keeps the stream
+            // open: it is read again until it answers, the client leaves or the server stops.
+            let mut backoff = Duration::from_millis(250);
+            let rows = loop {
+                match jobs.db.events_after(id, sent).await {
+                    Ok(r) => break r,
+                    Err(e) => {
+                        tracing::warn!(job = %id, error = %e, retry_in_s = backoff.as_secs_f64(), "cannot read the job's events; the stream waits");
+                        tokio::select! {
+                            _ = tokio::time::sleep(backoff) => {}
+                            _ = tx.closed() => return,
+                            _ = shutdown.changed() => return,
+                        }
+                        backoff = (backoff * 2).min(Duration::from_secs(5));
+                    }
+                }
             };
             for ev in rows.into_iter().map(JobEvent::from) {
                 let terminal = ev.is_terminal();
