@@ -19,6 +19,7 @@ use super::surface::GroundTruthFit;
 use super::{as_arrays, lab_scale, pct, side, table, Lab, Run, DIST_RANGE};
 use crate::bench::shapes::{anchor_script, angle_quality, read_mesh_path, run_anchor};
 use crate::engine::measures;
+use crate::engine::wrap::WrapParams;
 use crate::engine::{Params, Preset, Start};
 use crate::figures::render::{self, View};
 
@@ -79,6 +80,10 @@ fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
     no_fit.refine.iterations = 0;
     let mut sphere_no_coarse = Params::sphere();
     sphere_no_coarse.coarse = None;
+    let mut more_equalize = default.clone();
+    if let Some(w) = more_equalize.wrap.as_mut() {
+        w.equalize_iterations = MORE_EQUALIZE;
+    }
     let mut runs = vec![
         ("default-f16", "default, f = 16".to_string(), default),
         ("default-f32", "default, f = 32".to_string(), Params::wrapped(32)),
@@ -106,7 +111,18 @@ fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
     ];
     if !quick {
         runs.insert(
-            5,
+            4,
+            (
+                "more-equalize",
+                format!(
+                    "default f = 16 with {MORE_EQUALIZE} equal-area iterations per level instead of {}",
+                    WrapParams::DEFAULT.equalize_iterations
+                ),
+                more_equalize,
+            ),
+        );
+        runs.insert(
+            6,
             (
                 "sphere-no-coarse",
                 "sphere schedule f = 16 without its coarse stage".to_string(),
@@ -116,6 +132,9 @@ fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
     }
     runs
 }
+
+/// The equal-area placement's iterations per level in the `more-equalize` row.
+const MORE_EQUALIZE: u32 = 10;
 
 /// Runs the section and appends it to `doc`.
 pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<()> {
@@ -130,7 +149,8 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
          measured against its ground-truth mesh. The default is the wrapping stage (the \
          dome placed on the cloud's own closed surface, with equal areas), one short epoch and \
          the shrink-wrapping fit; the rows under it take one stage away each: the equal-area \
-         placement, then the fit. The sphere schedule (what the default runs where the \
+         placement, then the fit (and, in the full run, one with more of the placement's \
+         iterations). The sphere schedule (what the default runs where the \
          wrapping stage declines, and the default before it) follows, with its coarse stage \
          taken away in the full run, then the paper's schedule. \"× Poisson\" is the run's wall time over Open3D's Poisson \
          (normals, orientation and depth 9, without the decimation) on the same cloud in this \
@@ -217,6 +237,19 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
         doc.push_str(&table(&["mesh", "views"], &pictures));
         doc.push('\n');
     }
+    let _ = writeln!(
+        doc,
+        "**Reach against angles.** The dome's connectivity is fixed (vertex i is neuron i: a \
+         valence-6 mesh with twelve valence-5 vertices), and on a limb that fixes a trade. A cap \
+         of the dome with isotropic triangles, laid on a tube of circumference C, covers a \
+         length of about (C/6)·ln r with its first r rings (ring r has 6r vertices), so a \
+         lower leg (length about 3C) would need some e^18 rings; triangles k times longer than \
+         wide only divide the exponent by k. So a limb gets either few, long triangles (the \
+         distance to the hooves and claws above) or stretched ones, with the body's pulled \
+         towards it (the angles): the `more-equalize` row, in the full run, moves the default \
+         along that trade. Poisson + QEM escapes it by putting vertices of any valence where \
+         they are needed.\n"
+    );
     let load = |l: Option<f64>| l.map_or("unknown".to_string(), |l| format!("{l:.1}"));
     let _ = writeln!(
         doc,
@@ -375,6 +408,18 @@ mod tests {
             Params {
                 refine: default.refine,
                 ..no_fit.clone()
+            },
+            *default
+        );
+        let more = get("more-equalize");
+        assert_eq!(
+            more.wrap.map(|w| w.equalize_iterations),
+            Some(MORE_EQUALIZE)
+        );
+        assert_eq!(
+            Params {
+                wrap: default.wrap,
+                ..more.clone()
             },
             *default
         );
