@@ -131,6 +131,19 @@ async fn ready(c: &reqwest::Client, s: &Server) -> (StatusCode, Value) {
     (st, body)
 }
 
+/// Polls `/readyz` (at most 30 s) until the server is ready again.
+async fn wait_ready(c: &reqwest::Client, s: &Server) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (st, body) = ready(c, s).await;
+        if st == StatusCode::OK {
+            return;
+        }
+        assert!(Instant::now() < deadline, "never ready again: {body}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
 /// `/readyz` checks the blob store: while it is down readiness says so and an upload answers
 /// a `503` problem (never a `500`); once it is back the same process serves again.
 #[tokio::test(flavor = "multi_thread")]
@@ -166,15 +179,7 @@ async fn while_the_blob_store_is_down_readyz_and_uploads_answer_503() {
 
     // Back (moto keeps nothing across a restart: the bucket is made again).
     let _s3 = common::s3::OwnS3::start(port);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let (st, body) = ready(&c, &s).await;
-        if st == StatusCode::OK {
-            break;
-        }
-        assert!(Instant::now() < deadline, "never ready again: {body}");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    wait_ready(&c, &s).await;
     let (st, _, again) = upload_bytes(&c, &s, cloud_xyz(500, 2)).await;
     assert_eq!(st, StatusCode::CREATED, "{again}");
 }
@@ -288,6 +293,17 @@ impl CutProxy {
         CutProxy { port, up }
     }
 
+    /// The `AWS_*` variables of `server` with the endpoint through this proxy.
+    fn env_for(&self, server: &common::s3::S3Server) -> Vec<(String, String)> {
+        let mut env = server.env();
+        for (k, v) in env.iter_mut() {
+            if k == "AWS_ENDPOINT_URL" {
+                *v = format!("http://127.0.0.1:{}", self.port);
+            }
+        }
+        env
+    }
+
     fn set_up(&self, up: bool) {
         self.up.send_replace(up);
     }
@@ -302,12 +318,7 @@ async fn a_job_waits_out_a_blob_store_outage_and_succeeds() {
     let proxy = CutProxy::start(s3.server.port).await;
     let dir = tempfile::tempdir().unwrap();
     let store = s3.server.fresh_store();
-    let mut env = s3.server.env();
-    for (k, v) in env.iter_mut() {
-        if k == "AWS_ENDPOINT_URL" {
-            *v = format!("http://127.0.0.1:{}", proxy.port);
-        }
-    }
+    let env = proxy.env_for(&s3.server);
     let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
     let s = Server::start_env(dir.path(), &["--blob-store", &store], &env);
     let c = client();
@@ -368,12 +379,7 @@ async fn a_missing_bucket_stops_the_server_and_an_unreachable_store_does_not() {
 
     let proxy = CutProxy::start(s3.server.port).await;
     proxy.set_up(false);
-    let mut env = s3.server.env();
-    for (k, v) in env.iter_mut() {
-        if k == "AWS_ENDPOINT_URL" {
-            *v = format!("http://127.0.0.1:{}", proxy.port);
-        }
-    }
+    let env = proxy.env_for(&s3.server);
     let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
     let store = s3.server.fresh_store();
     let s = Server::start_env(dir.path(), &["--blob-store", &store], &env);
@@ -382,15 +388,7 @@ async fn a_missing_bucket_stops_the_server_and_an_unreachable_store_does_not() {
     assert_eq!(st, StatusCode::SERVICE_UNAVAILABLE, "{body}");
     assert_eq!(body["storage"], false, "{body}");
     proxy.set_up(true);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let (st, body) = ready(&c, &s).await;
-        if st == StatusCode::OK {
-            break;
-        }
-        assert!(Instant::now() < deadline, "never ready: {body}");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    wait_ready(&c, &s).await;
     let (st, _, cloud) = upload_bytes(&c, &s, cloud_xyz(500, 4)).await;
     assert_eq!(st, StatusCode::CREATED, "{cloud}");
 }

@@ -240,10 +240,9 @@ where
     // The file is renamed into place and its row inserted under this node's clouds lock and
     // the blob's own lock across nodes (`Db::lock_cloud_blob`), so that a concurrent delete
     // of the same bytes, here or on another node, cannot remove the file under the new row.
-    let _clouds = store.lock_clouds().await;
-    let blob = state.jobs.db.lock_cloud_blob(&sha).await?;
+    let lock = lock_cloud(state, &sha).await?;
     if let Some(existing) = state.jobs.db.cloud_by_sha(&owner.0, &sha).await? {
-        blob.release().await?;
+        lock.release().await;
         return Ok((existing, false));
     }
     // Only new bytes count against the owner's storage limit (a repeat upload is free).
@@ -271,8 +270,31 @@ where
         mesh: parsed.mesh.map(|m| m.to_string()),
     };
     let stored = state.jobs.db.insert_cloud(&row).await?;
-    blob.release().await?;
+    lock.release().await;
     Ok(stored)
+}
+
+/// A cloud blob's locks, taken in this order: this node's clouds lock, then the blob's own
+/// across nodes ([`super::db::Db::lock_cloud_blob`]).
+struct CloudLock<'a> {
+    _node: tokio::sync::MutexGuard<'a, ()>,
+    blob: super::db::BlobLock,
+}
+
+async fn lock_cloud<'a>(state: &'a AppState, address: &str) -> ApiResult<CloudLock<'a>> {
+    let node = state.jobs.blobs.lock_clouds().await;
+    let blob = state.jobs.db.lock_cloud_blob(address).await?;
+    Ok(CloudLock { _node: node, blob })
+}
+
+impl CloudLock<'_> {
+    /// Ends both. What they guarded is done (and committed) by now, so a failure to end the
+    /// blob's lock is only logged: its connection's rollback ends it all the same.
+    async fn release(self) {
+        if let Err(e) = self.blob.release().await {
+            tracing::warn!(error = %e, "cannot end a cloud blob's lock; its connection's rollback will");
+        }
+    }
 }
 
 /// What parsing an upload found (off the async runtime).
@@ -288,17 +310,16 @@ struct Parsed {
 }
 
 /// Deletes a cloud's row and then, unless another owner's row shares the blob, its file
-/// (under the clouds lock and the blob's lock, see [`store_cloud`]): `Ok(None)` when unknown, `Ok(Some(false))`
-/// when a queued or running job uses it.
+/// (under the cloud's locks, [`lock_cloud`]): `Ok(None)` when unknown, `Ok(Some(false))` when
+/// a queued or running job uses it.
 pub async fn delete_cloud(state: &AppState, row: &CloudRow) -> ApiResult<Option<bool>> {
     let store = &state.jobs.blobs;
-    let _clouds = store.lock_clouds().await;
-    let blob = state.jobs.db.lock_cloud_blob(&row.sha256).await?;
+    let lock = lock_cloud(state, &row.sha256).await?;
     let outcome = state.jobs.db.delete_cloud(&row.id).await?;
     if outcome == Some(true) && !state.jobs.db.blob_in_use(&row.sha256).await? {
         // A failure here leaves a blob without a row, which a later start-up removes.
         let _ = store.delete(&super::blobs::cloud_key(&row.sha256)).await;
     }
-    blob.release().await?;
+    lock.release().await;
     Ok(outcome)
 }

@@ -37,7 +37,8 @@ impl Blob {
     /// Younger than an hour (or of unknown age): the start-up sweep on a shared database
     /// leaves it (`blobs::s3::SWEEP_MIN_AGE`).
     pub fn young(&self) -> bool {
-        self.age.is_none_or(|a| a < Duration::from_secs(3600))
+        self.age
+            .is_none_or(|a| a < cssm::service::blobs::s3::SWEEP_MIN_AGE)
     }
 }
 

@@ -33,6 +33,18 @@ fn is_root() -> bool {
         .unwrap_or(false)
 }
 
+/// `chown postgres:postgres` (with `-R` when `recursive`): as root the server runs as the
+/// `postgres` user, which must own its folder and files.
+fn give_to_postgres(paths: &[&Path], recursive: bool) {
+    let st = Command::new("chown")
+        .args(recursive.then_some("-R"))
+        .arg("postgres:postgres")
+        .args(paths)
+        .status()
+        .unwrap();
+    assert!(st.success(), "chown {paths:?}");
+}
+
 pub struct Postgres {
     bin: PathBuf,
     dir: tempfile::TempDir,
@@ -66,12 +78,7 @@ impl Postgres {
         let dir = tempfile::tempdir().unwrap();
         let as_postgres = is_root();
         if as_postgres {
-            let st = Command::new("chown")
-                .args(["-R", "postgres:postgres"])
-                .arg(dir.path())
-                .status()
-                .unwrap();
-            assert!(st.success());
+            give_to_postgres(&[dir.path()], true);
         }
         let pg = Postgres {
             bin,
@@ -156,12 +163,7 @@ impl Postgres {
         std::fs::set_permissions(&key, std::os::unix::fs::PermissionsExt::from_mode(0o600))
             .unwrap();
         if self.as_postgres {
-            let st = Command::new("chown")
-                .arg("postgres:postgres")
-                .args([&cert, &key])
-                .status()
-                .unwrap();
-            assert!(st.success());
+            give_to_postgres(&[&cert, &key], false);
         }
         let hba = data.join("pg_hba.conf");
         let rules = std::fs::read_to_string(&hba).unwrap();

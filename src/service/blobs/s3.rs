@@ -214,6 +214,22 @@ impl S3 {
             })?
     }
 
+    /// A listing's error, where the store answered that the bucket is missing or closed to
+    /// these credentials: `NotFound` or `PermissionDenied` naming the bucket (the operator's
+    /// to fix, so the server does not start); else as [`io`].
+    fn refusal(&self, e: object_store::Error) -> std::io::Error {
+        use std::io::ErrorKind;
+        let text = e.to_string();
+        let (kind, what) = if text.contains("NoSuchBucket") {
+            (ErrorKind::NotFound, "does not exist")
+        } else if text.contains("AccessDenied") || text.contains("InvalidAccessKeyId") {
+            (ErrorKind::PermissionDenied, "refuses these credentials")
+        } else {
+            return io(e);
+        };
+        std::io::Error::new(kind, format!("the bucket {:?} {what}", self.bucket))
+    }
+
     /// Removes the objects no row names that are older than [`SWEEP_MIN_AGE`] (the rules of
     /// [`crate::service::store::Store::sweep`]); objects outside `clouds/`, `jobs/` and
     /// `probes/` are not the service's and stay.
@@ -270,24 +286,6 @@ impl S3 {
             }
         }
         Ok(swept)
-    }
-}
-
-impl S3 {
-    /// A listing's error, where the store answered that the bucket is missing or closed to
-    /// these credentials: `NotFound` or `PermissionDenied` naming the bucket (the operator's
-    /// to fix, so the server does not start); else as [`io`].
-    fn refusal(&self, e: object_store::Error) -> std::io::Error {
-        use std::io::ErrorKind;
-        let text = e.to_string();
-        let (kind, what) = if text.contains("NoSuchBucket") {
-            (ErrorKind::NotFound, "does not exist")
-        } else if text.contains("AccessDenied") || text.contains("InvalidAccessKeyId") {
-            (ErrorKind::PermissionDenied, "refuses these credentials")
-        } else {
-            return io(e);
-        };
-        std::io::Error::new(kind, format!("the bucket {:?} {what}", self.bucket))
     }
 }
 
