@@ -2315,7 +2315,11 @@ components:
             equal areas (`equalize_iterations` per level from frequency `equalize_coarsest`), and
             neuron i started at its place on that surface. The stage declines (and the job runs
             the default's sphere schedule) when that surface is not genus 0, its map folds, or the
-            solid is thinner than `min_thickness_cells`. Absent when the job does not wrap.
+            solid is thinner than `min_thickness_cells`. When the surface has a handle (parts closer
+            than the near radius, such as fingers, bridged), finer lattices are tried first, each a
+            third finer, up to `handle_retry_cells` cells (0: none; default 171), while the near
+            radius is above `radius_spacings` spacings and the finer shell does not tear (more
+            handles, or thinner than `min_thickness_cells`). Absent when the job does not wrap.
           type: object
           additionalProperties: true
           properties:
@@ -2331,6 +2335,7 @@ components:
             equalize_flow_step: {type: integer, minimum: 0}
             equalize_flow_tau: {type: number}
             min_thickness_cells: {type: number}
+            handle_retry_cells: {type: integer, minimum: 0}
         coarse:
           description: |
             Coarse to fine: the schedule's first `epochs` run on a dome of this lower
@@ -2841,7 +2846,9 @@ components:
             (its sphere map folds), or `thickness_cells` is under the parameters'
             `min_thickness_cells` (a hole in the scan let the flood inside). `spacing`, `radius`
             and `cell` are in normalized units; `lattice` is the lattice's size and
-            `surface_vertices` the closed surface's vertex count.
+            `surface_vertices` the closed surface's vertex count. `handle_retries`: the finer
+            lattices tried because the surface had a handle (absent in older reports); the other
+            fields are those of the surface wrapped or, where none was genus 0, of the first.
           oneOf:
             - type: 'null'
             - type: object
@@ -2862,6 +2869,7 @@ components:
                 thickness_cells: {type: number, minimum: 0}
                 flipped: {type: integer, minimum: 0}
                 dome_flipped: {type: integer, minimum: 0}
+                handle_retries: {type: integer, minimum: 0}
         paper:
           type: object
           required: [Q_total, K_total, E_total, alpha, sigma, outside_fan_share, units]

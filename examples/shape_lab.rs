@@ -117,7 +117,8 @@ fn main() {
         // The wrapping stage's closed surface M0 (built in normalized coordinates, mapped
         // back): the ground truth coloured by its distance to M0, 0 … 3% of the diagonal.
         let norm = cssm::engine::normalize::Normalization::of(&points);
-        let (m0, _) = cssm::engine::wrap::closed_surface(&norm.normalize_all(&points), wp);
+        let (m0, _) =
+            cssm::engine::wrap::closed_surface_without_bridges(&norm.normalize_all(&points), wp);
         let pos3 = norm.denormalize_all(&m0.positions);
         let d = cssm::engine::measures::point_to_mesh_distances(&gt.points, &pos3, &m0.triangles);
         let rel: Vec<f64> = d.iter().map(|d| d / fit.diagonal).collect();

@@ -75,6 +75,18 @@ pub struct WrapParams {
     /// wraps both of its sides (igea-50k-hole: 1.6 cells; the closed clouds of `shared/data`: 13 to 31).
     #[serde(default)]
     pub min_thickness_cells: f64,
+    /// When the surface at `max_cells` has a handle (two parts closer than the near radius,
+    /// such as fingers, may have been bridged), try finer lattices, each a third finer, up to
+    /// this many cells (0 = decline at once). The near radius shrinks with the cell until it
+    /// reaches `radius_spacings` sample spacings; no finer lattice is tried after that, nor
+    /// after one whose surface has more handles or a thin solid (the near radius no longer
+    /// closes the gaps between samples, and the shell tore). A real handle keeps its genus, and
+    /// the stage declines with the first lattice's surface (the
+    /// cloud's own estimate, [`cloud_topology`], is no arbiter: its closing bridges gaps of
+    /// about 12 sample spacings, wider than the lattice's on a dense cloud, narrower on a
+    /// sparse one).
+    #[serde(default)]
+    pub handle_retry_cells: u32,
 }
 
 impl WrapParams {
@@ -91,6 +103,7 @@ impl WrapParams {
         equalize_flow_step: 0,
         equalize_flow_tau: 0.0,
         min_thickness_cells: 3.0,
+        handle_retry_cells: 171,
     };
 }
 
@@ -110,12 +123,17 @@ pub struct WrapInfo {
     pub thickness_cells: f64,
     pub flipped: usize,
     pub dome_flipped: usize,
+    /// Finer lattices tried because the surface had a handle (see
+    /// [`WrapParams::handle_retry_cells`]); `lattice` and `cell` are those of the surface
+    /// wrapped, or where none was genus 0, of the first.
+    #[serde(default)]
+    pub handle_retries: u32,
 }
 
 /// The starting weights (normalized), or `None` with what was found when the surface is
 /// not a sphere or cannot be mapped onto one.
 pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<DVec3>>, WrapInfo) {
-    let (mesh, mut info) = closed_surface(points, params);
+    let (mesh, mut info) = closed_surface_without_bridges(points, params);
     if mesh.triangles.len() < 8
         || info.surface_genus != 0
         || info.thickness_cells < params.min_thickness_cells
@@ -164,6 +182,46 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
     (Some(weights), info)
 }
 
+/// [`closed_surface`], on finer lattices while it has a handle (see
+/// [`WrapParams::handle_retry_cells`]).
+pub fn closed_surface_without_bridges(
+    points: &[DVec3],
+    params: &WrapParams,
+) -> (SurfaceMesh, WrapInfo) {
+    let (mesh, mut info) = closed_surface(points, params);
+    let mut tried = WrapParams { ..*params };
+    let mut last = (info.surface_genus, info.radius);
+    let mut retries = 0;
+    while last.0 > 0 {
+        // Finer cells stop helping once the near radius is the sample spacings' share.
+        let cells = (tried.max_cells * 4).div_ceil(3);
+        if cells > params.handle_retry_cells || last.1 <= params.radius_spacings * info.spacing {
+            break;
+        }
+        tried.max_cells = cells;
+        retries += 1;
+        let (finer, finer_info) = closed_surface(points, &tried);
+        if finer_info.surface_genus == 0 && finer_info.thickness_cells >= params.min_thickness_cells
+        {
+            info = WrapInfo {
+                handle_retries: retries,
+                ..finer_info
+            };
+            return (finer, info);
+        }
+        // More handles, or a thin solid, on the finer lattice: its near radius no longer
+        // closes the gaps between samples (the shell tore), and no finer one will part them.
+        if finer_info.surface_genus > last.0
+            || finer_info.thickness_cells < params.min_thickness_cells
+        {
+            break;
+        }
+        last = (finer_info.surface_genus, finer_info.radius);
+    }
+    info.handle_retries = retries;
+    (mesh, info)
+}
+
 /// Steps 1 and 2: the cloud's closed surface `M0` (largest component) and what was found.
 pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, WrapInfo) {
     // The median nearest-neighbour distance (the shared estimate is twice that).
@@ -197,6 +255,7 @@ pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, Wr
         thickness_cells: thickness / cell,
         flipped: 0,
         dome_flipped: 0,
+        handle_retries: 0,
     };
     (mesh, info)
 }
@@ -217,30 +276,99 @@ mod tests {
         a.min(b).min(bar)
     }
 
+    /// Signed distance to a capsule from `a` to `b` of radius `r`.
+    fn capsule(p: DVec3, a: DVec3, b: DVec3, r: f64) -> f64 {
+        let (pa, ba) = (p - a, b - a);
+        let h = (pa.dot(ba) / ba.length_squared()).clamp(0.0, 1.0);
+        (pa - ba * h).length() - r
+    }
+
+    /// Signed distance to a palm with two fingers whose tips lean together: the gap between
+    /// them is 0.035 at the tips and wider toward the palm, so the default near radius (0.024:
+    /// 2 cells of 1/96 of the height) bridges the tips and closes a loop (a handle the object
+    /// does not have), and that of 171 cells (0.014) does not.
+    fn two_fingers(p: DVec3) -> f64 {
+        let palm = (p * DVec3::new(1.0 / 0.3, 1.0 / 0.2, 1.0 / 0.1)).length() - 1.0;
+        let palm = palm * 0.1;
+        let fingers = [-1.0, 1.0].map(|s| {
+            capsule(
+                p,
+                DVec3::new(s * 0.16, 0.1, 0.0),
+                DVec3::new(s * 0.0825, 0.8, 0.0),
+                0.065,
+            )
+        });
+        palm.min(fingers[0]).min(fingers[1])
+    }
+
+    fn fingers_points() -> Vec<DVec3> {
+        even_samples_of(
+            two_fingers,
+            0.01,
+            DVec3::new(-0.35, -0.3, -0.15),
+            DVec3::new(0.35, 0.9, 0.15),
+        )
+    }
+
+    /// Points spread evenly over the zero set of `sdf` inside the box `lo`…`hi`: the vertices
+    /// of the boundary of the lattice solid `sdf < 0` of cell `h`, moved onto the zero set.
+    /// (Projecting random points of a box crowds them onto the convex parts and leaves
+    /// creases bare.)
+    fn even_samples_of(sdf: fn(DVec3) -> f64, h: f64, lo: DVec3, hi: DVec3) -> Vec<DVec3> {
+        let n = ((hi - lo) / h).ceil();
+        let lattice = solid::Lattice {
+            origin: lo,
+            h,
+            dims: [n.x as usize + 1, n.y as usize + 1, n.z as usize + 1],
+        };
+        let field: Vec<f64> = (0..lattice.len()).map(|i| -sdf(lattice.point(i))).collect();
+        let s = solid::Solid {
+            lattice,
+            inside: field.iter().map(|f| *f > 0.0).collect(),
+            field: Some(field),
+        };
+        isosurface::boundary(&s)
+            .positions
+            .into_iter()
+            .map(|p| onto_zero_set(sdf, p))
+            .collect()
+    }
+
     fn surface_samples(n: usize) -> Vec<DVec3> {
+        samples_of(dumbbell, n, DVec3::new(1.0, 0.5, 0.5))
+    }
+
+    /// `n` points on the zero set of `sdf`, drawn in the box of half-sides `half` and moved
+    /// onto the surface along the numerical gradient.
+    fn samples_of(sdf: fn(DVec3) -> f64, n: usize, half: DVec3) -> Vec<DVec3> {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut out = Vec::with_capacity(n);
         while out.len() < n {
-            let mut p = DVec3::new(
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-0.5..0.5),
-                rng.gen_range(-0.5..0.5),
+            let p = DVec3::new(
+                rng.gen_range(-half.x..half.x),
+                rng.gen_range(-half.y..half.y),
+                rng.gen_range(-half.z..half.z),
             );
-            // Newton steps onto the zero set along the numerical gradient.
-            for _ in 0..20 {
-                let e = 1e-6;
-                let g = DVec3::new(
-                    dumbbell(p + DVec3::X * e) - dumbbell(p - DVec3::X * e),
-                    dumbbell(p + DVec3::Y * e) - dumbbell(p - DVec3::Y * e),
-                    dumbbell(p + DVec3::Z * e) - dumbbell(p - DVec3::Z * e),
-                ) / (2.0 * e);
-                p -= g.normalize_or_zero() * dumbbell(p);
-            }
-            if dumbbell(p).abs() < 1e-9 {
+            let p = onto_zero_set(sdf, p);
+            if sdf(p).abs() < 1e-9 {
                 out.push(p);
             }
         }
         out
+    }
+
+    /// Newton steps from `p` onto the zero set of `sdf` along its numerical gradient.
+    fn onto_zero_set(sdf: fn(DVec3) -> f64, mut p: DVec3) -> DVec3 {
+        for _ in 0..20 {
+            let e = 1e-6;
+            let g = DVec3::new(
+                sdf(p + DVec3::X * e) - sdf(p - DVec3::X * e),
+                sdf(p + DVec3::Y * e) - sdf(p - DVec3::Y * e),
+                sdf(p + DVec3::Z * e) - sdf(p - DVec3::Z * e),
+            ) / (2.0 * e);
+            p -= g * (sdf(p) / g.length_squared().max(1e-300));
+        }
+        p
     }
 
     #[test]
@@ -270,6 +398,31 @@ mod tests {
         );
     }
 
+    /// Two fingers whose tips nearly touch: at the default lattice the near radius bridges
+    /// them into a handle; a finer lattice parts them, and its surface is wrapped.
+    #[test]
+    fn fingers_bridged_at_the_default_lattice_are_parted_on_a_finer_one() {
+        let points = fingers_points();
+        let (_, first) = closed_surface(&points, &WrapParams::DEFAULT);
+        assert_eq!(first.surface_genus, 1, "{first:?}");
+        let dome = Dome::new(8);
+        let (weights, info) = wrap(&dome, &points, &WrapParams::DEFAULT);
+        assert_eq!(info.surface_genus, 0, "{info:?}");
+        assert!(info.handle_retries >= 1, "{info:?}");
+        let weights = weights.expect("the parted surface is wrapped");
+        let worst = weights
+            .iter()
+            .map(|w| two_fingers(*w).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 2.0 * info.cell, "worst |sdf| {worst}");
+        // Without the retry the stage declines.
+        let no_retry = WrapParams {
+            handle_retry_cells: 0,
+            ..WrapParams::DEFAULT
+        };
+        assert!(wrap(&dome, &points, &no_retry).0.is_none());
+    }
+
     #[test]
     fn a_torus_is_declined() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -284,5 +437,8 @@ mod tests {
         let (weights, info) = wrap(&Dome::new(6), &points, &WrapParams::DEFAULT);
         assert!(weights.is_none());
         assert_eq!(info.surface_genus, 1);
+        // The hole stays on finer lattices (or their shells tear): the first one's surface
+        // is what the stage reports.
+        assert!(info.handle_retries >= 1);
     }
 }
