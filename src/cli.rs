@@ -58,7 +58,9 @@ pub enum MappingArg {
 pub enum PresetArg {
     /// The paper's Venus run: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage.
     Paper,
-    /// The project's default: the paper's schedule with σ ending at 0.03, then the fitting stage.
+    /// The project's default: the dome placed on the cloud's own closed surface, then a short
+    /// CSSM and the fitting stage; where that surface is not a closed genus-0 solid, the
+    /// paper's schedule with σ ending at 0.03 (the sphere schedule), then the fitting stage.
     Default,
 }
 
