@@ -2315,7 +2315,9 @@ components:
             equal areas (`equalize_iterations` per level from frequency `equalize_coarsest`), and
             neuron i started at its place on that surface. The stage declines (and the job runs
             the default's sphere schedule) when that surface is not genus 0, its map folds, or the
-            solid is thinner than `min_thickness_cells`. When the surface has a handle (parts closer
+            solid is thinner than `min_thickness_cells` and narrower on average than
+            `min_mean_width_cells` (the scan's own shell: a hole let the flood in; a thin-walled
+            vase is thin but wider than a shell, and is wrapped). When the surface has a handle (parts closer
             than the near radius, such as fingers, bridged), finer lattices are tried first, each a
             third finer, up to `handle_retry_cells` cells (0: none; default 171), while the near
             radius is above `radius_spacings` spacings and the finer shell does not tear (more
@@ -2335,6 +2337,7 @@ components:
             equalize_flow_step: {type: integer, minimum: 0}
             equalize_flow_tau: {type: number}
             min_thickness_cells: {type: number}
+            min_mean_width_cells: {type: number}
             handle_retry_cells: {type: integer, minimum: 0}
         coarse:
           description: |
@@ -2844,7 +2847,9 @@ components:
             made before it existed). `used`: the job started from its placement; `false` means
             it declined and the sphere schedule ran: `surface_genus` is not 0, `flipped` > 0
             (its sphere map folds), or `thickness_cells` is under the parameters'
-            `min_thickness_cells` (a hole in the scan let the flood inside). `spacing`, `radius`
+            `min_thickness_cells` and `mean_width_cells` (twice the solid's volume over its area,
+            in cells; absent in older reports) under `min_mean_width_cells` (a hole in the scan let
+            the flood inside). `spacing`, `radius`
             and `cell` are in normalized units; `lattice` is the lattice's size and
             `surface_vertices` the closed surface's vertex count. `handle_retries`: the finer
             lattices tried because the surface had a handle (absent in older reports); the other
@@ -2867,6 +2872,7 @@ components:
                 surface_vertices: {type: integer, minimum: 0}
                 surface_genus: {type: integer}
                 thickness_cells: {type: number, minimum: 0}
+                mean_width_cells: {type: number, minimum: 0}
                 flipped: {type: integer, minimum: 0}
                 dome_flipped: {type: integer, minimum: 0}
                 handle_retries: {type: integer, minimum: 0}

@@ -42,7 +42,7 @@ fn main() {
     // LAB_ALPHA=a:b, LAB_REFINE (iterations), LAB_ATTRACT, LAB_SMOOTH=a:b; with the wrapping
     // stage on: LAB_EQ (equalizer iterations per level), LAB_EQC
     // (its coarsest frequency), LAB_RADIUS (spacings), LAB_RCELLS, LAB_ERODE, LAB_ROUND,
-    // LAB_CELLS.
+    // LAB_CELLS, LAB_MINTHICK (min_thickness_cells), LAB_RETRY (handle_retry_cells).
     knob("LAB_EPOCHS", &mut params.train.epochs);
     knob("LAB_SPN", &mut params.train.steps_per_neuron);
     knob_pair("LAB_SIGMA", &mut params.train.sigma);
@@ -59,6 +59,8 @@ fn main() {
         knob("LAB_ERODE", &mut w.erode_margin);
         knob("LAB_RCELLS", &mut w.radius_cells);
         knob("LAB_CELLS", &mut w.max_cells);
+        knob("LAB_MINTHICK", &mut w.min_thickness_cells);
+        knob("LAB_RETRY", &mut w.handle_retry_cells);
         knob("LAB_FLOWK", &mut w.equalize_flow_step);
         knob("LAB_FLOWT", &mut w.equalize_flow_tau);
     }

@@ -278,6 +278,37 @@ fn the_cloud_genus_estimate_on_the_shared_clouds() {
     }
 }
 
+/// The wrapping stage on the shared clouds: it wraps the closed ones (their solids are far
+/// wider than a shell) and declines the scan with a hole (the flood went in: its solid is
+/// the scan's own shell, thin and about 2 cells wide) and the rocker arm (a real handle,
+/// kept on the finer lattices it tries).
+#[test]
+fn the_wrapping_stage_on_the_shared_clouds() {
+    use cssm::engine::normalize::Normalization;
+    use cssm::engine::wrap::{wrap, WrapParams};
+    let dome = Dome::new(4);
+    for (name, used) in [
+        ("igea-50k.ply", true),
+        ("horse-50k.ply", true),
+        ("igea-50k-hole.ply", false),
+        ("rocker-arm-50k.ply", false),
+    ] {
+        let path = std::path::Path::new("../shared/data").join(name);
+        let (cloud, _) = cssm::io::read::read_cloud_path(&path).unwrap();
+        let points = Normalization::of(&cloud.points).normalize_all(&cloud.points);
+        let (weights, info) = wrap(&dome, &points, &WrapParams::DEFAULT);
+        assert_eq!(weights.is_some(), used, "{name}: {info:?}");
+        match name {
+            "igea-50k-hole.ply" => assert!(info.is_shell(&WrapParams::DEFAULT), "{info:?}"),
+            "rocker-arm-50k.ply" => {
+                assert_eq!(info.surface_genus, 1, "{info:?}");
+                assert!(info.handle_retries >= 1, "{info:?}");
+            }
+            _ => assert!(info.mean_width_cells > 3.0, "{name}: {info:?}"),
+        }
+    }
+}
+
 /// Points on the ellipsoid with semi-axes (3, 2, 1), from a fine dome stretched onto it.
 fn ellipsoid_cloud() -> Vec<DVec3> {
     Dome::new(30)

@@ -75,6 +75,13 @@ pub struct WrapParams {
     /// wraps both of its sides (igea-50k-hole: 1.6 cells; the closed clouds of `shared/data`: 13 to 31).
     #[serde(default)]
     pub min_thickness_cells: f64,
+    /// ... unless its mean width (twice its volume over its area) is at least this many
+    /// cells: a shell grown around one layer of samples is about 2 cells wide whatever the
+    /// lattice (its faces lie about a cell either side of the samples: igea-50k-hole 2.1),
+    /// a real thin wall is that plus its own width (a vase whose wall is 1.8 cells: 3.7, its
+    /// thickest part 2.1 cells). 0 = thickness alone decides.
+    #[serde(default)]
+    pub min_mean_width_cells: f64,
     /// When the surface at `max_cells` has a handle (two parts closer than the near radius,
     /// such as fingers, may have been bridged), try finer lattices, each a third finer, up to
     /// this many cells (0 = decline at once). The near radius shrinks with the cell until it
@@ -103,6 +110,7 @@ impl WrapParams {
         equalize_flow_step: 0,
         equalize_flow_tau: 0.0,
         min_thickness_cells: 3.0,
+        min_mean_width_cells: 3.0,
         handle_retry_cells: 171,
     };
 }
@@ -121,6 +129,10 @@ pub struct WrapInfo {
     pub surface_genus: i64,
     /// The solid's thickest part in lattice cells (see [`WrapParams::min_thickness_cells`]).
     pub thickness_cells: f64,
+    /// The solid's mean width in cells, twice its volume over its boundary's area (see
+    /// [`WrapParams::min_mean_width_cells`]; absent in older reports).
+    #[serde(default)]
+    pub mean_width_cells: f64,
     pub flipped: usize,
     pub dome_flipped: usize,
     /// Finer lattices tried because the surface had a handle (see
@@ -134,10 +146,7 @@ pub struct WrapInfo {
 /// not a sphere or cannot be mapped onto one.
 pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<DVec3>>, WrapInfo) {
     let (mesh, mut info) = closed_surface_without_bridges(points, params);
-    if mesh.triangles.len() < 8
-        || info.surface_genus != 0
-        || info.thickness_cells < params.min_thickness_cells
-    {
+    if mesh.triangles.len() < 8 || info.surface_genus != 0 || info.is_shell(params) {
         return (None, info);
     }
     // The state to place the dome on: a step of the flow itself, or of a separate flow with
@@ -182,6 +191,32 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
     (Some(weights), info)
 }
 
+impl WrapInfo {
+    /// Whether the solid is the scan's own shell (a hole in the scan let the flood inside):
+    /// thinner than [`WrapParams::min_thickness_cells`] and narrower on average than
+    /// [`WrapParams::min_mean_width_cells`].
+    pub fn is_shell(&self, params: &WrapParams) -> bool {
+        let wall = params.min_mean_width_cells > 0.0
+            && self.mean_width_cells >= params.min_mean_width_cells;
+        self.thickness_cells < params.min_thickness_cells && !wall
+    }
+}
+
+/// Twice the volume a closed surface bounds over its area (a slab's width; 0 when empty).
+fn mean_width(mesh: &SurfaceMesh) -> f64 {
+    let (mut volume, mut area) = (0.0, 0.0);
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+        volume += a.dot(b.cross(c)) / 6.0;
+        area += (b - a).cross(c - a).length() / 2.0;
+    }
+    if area > 0.0 {
+        2.0 * volume.abs() / area
+    } else {
+        0.0
+    }
+}
+
 /// [`closed_surface`], on finer lattices while it has a handle (see
 /// [`WrapParams::handle_retry_cells`]).
 pub fn closed_surface_without_bridges(
@@ -201,8 +236,7 @@ pub fn closed_surface_without_bridges(
         tried.max_cells = cells;
         retries += 1;
         let (finer, finer_info) = closed_surface(points, &tried);
-        if finer_info.surface_genus == 0 && finer_info.thickness_cells >= params.min_thickness_cells
-        {
+        if finer_info.surface_genus == 0 && !finer_info.is_shell(params) {
             info = WrapInfo {
                 handle_retries: retries,
                 ..finer_info
@@ -211,9 +245,7 @@ pub fn closed_surface_without_bridges(
         }
         // More handles, or a thin solid, on the finer lattice: its near radius no longer
         // closes the gaps between samples (the shell tore), and no finer one will part them.
-        if finer_info.surface_genus > last.0
-            || finer_info.thickness_cells < params.min_thickness_cells
-        {
+        if finer_info.surface_genus > last.0 || finer_info.is_shell(params) {
             break;
         }
         last = (finer_info.surface_genus, finer_info.radius);
@@ -253,6 +285,7 @@ pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, Wr
             mesh.genus()
         },
         thickness_cells: thickness / cell,
+        mean_width_cells: mean_width(&mesh) / cell,
         flipped: 0,
         dome_flipped: 0,
         handle_retries: 0,
@@ -299,6 +332,82 @@ mod tests {
             )
         });
         palm.min(fingers[0]).min(fingers[1])
+    }
+
+    /// Signed distance to a vase with a wall 0.02 thick (a tenth of its waist's radius):
+    /// the wall around the profile from the axis along the closed foot, out to the belly
+    /// and in to the neck, open at the rounded lip.
+    fn thin_vase(p: DVec3) -> f64 {
+        use glam::DVec2;
+        let q = DVec2::new(DVec2::new(p.x, p.z).length(), p.y);
+        let profile = [
+            (0.0, 0.0),
+            (0.25, 0.0),
+            (0.35, 0.3),
+            (0.2, 0.8),
+            (0.25, 1.0),
+        ]
+        .map(|(r, y)| DVec2::new(r, y));
+        let to_profile = profile
+            .windows(2)
+            .map(|w| {
+                let (qa, ba) = (q - w[0], w[1] - w[0]);
+                (qa - ba * (qa.dot(ba) / ba.length_squared()).clamp(0.0, 1.0)).length()
+            })
+            .fold(f64::INFINITY, f64::min);
+        to_profile - 0.01
+    }
+
+    /// A thin-walled vase is thinner than a shell's 3 cells at the default lattice, yet it
+    /// is a solid: its mean width shows the wall, and the stage wraps it (the sphere
+    /// schedule would span the mouth). A hole in a scan, by contrast, is declined.
+    #[test]
+    fn a_thin_walled_vase_is_wrapped_and_a_scan_with_a_hole_is_not() {
+        let points = even_samples_of(
+            thin_vase,
+            0.005,
+            DVec3::new(-0.4, -0.05, -0.4),
+            DVec3::new(0.4, 1.05, 0.4),
+        );
+        let dome = Dome::new(8);
+        let (weights, info) = wrap(&dome, &points, &WrapParams::DEFAULT);
+        assert!(info.thickness_cells < 3.0, "{info:?}");
+        assert!(info.mean_width_cells >= 3.0, "{info:?}");
+        let weights = weights.expect("the vase is wrapped");
+        let worst = weights
+            .iter()
+            .map(|w| thin_vase(*w).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 2.0 * info.cell, "worst |sdf| {worst}, {info:?}");
+        // Its inside is covered: vertices on the inner face of the wall, below the lip.
+        let inner = weights
+            .iter()
+            .filter(|w| w.y < 0.7 && glam::DVec2::new(w.x, w.z).length() < 0.2)
+            .count();
+        assert!(inner > 0, "no vertex inside the vase");
+        // Deciding by thickness alone declines it.
+        let thickness_alone = WrapParams {
+            min_mean_width_cells: 0.0,
+            ..WrapParams::DEFAULT
+        };
+        assert!(wrap(&dome, &points, &thickness_alone).0.is_none());
+        // One side of a closed surface, open where a cap is cut away (a scan with a hole):
+        // the flood goes in and the solid is a shell around the samples.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let scan: Vec<DVec3> = (0..30_000)
+            .map(|_| {
+                let v = DVec3::new(
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                );
+                v.normalize_or_zero() * DVec3::new(1.0, 0.8, 0.6)
+            })
+            .filter(|v| v.length_squared() > 0.0 && v.z < 0.45)
+            .collect();
+        let (weights, info) = wrap(&dome, &scan, &WrapParams::DEFAULT);
+        assert!(weights.is_none(), "{info:?}");
+        assert!(info.mean_width_cells < 3.0, "{info:?}");
     }
 
     fn fingers_points() -> Vec<DVec3> {
