@@ -200,10 +200,12 @@ fn write_views(
 ) {
     let colors = colormap(rel, 0.0, hi);
     let pos: Vec<[f64; 3]> = positions.iter().map(|v| v.to_array()).collect();
-    let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View {
-        yaw_deg,
-        pitch_deg: 0.0,
-    });
+    // LAB_PITCH: the views' pitch in degrees (0: level; negative looks up from below).
+    let pitch_deg = std::env::var("LAB_PITCH")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.0);
+    let views = [0.0, 90.0, 180.0, 270.0].map(|yaw_deg| View { yaw_deg, pitch_deg });
     let bytes = render_views_png(&pos, triangles, Some(&colors), &views, 400, wireframe);
     std::fs::write(path, bytes).expect("png");
 }
