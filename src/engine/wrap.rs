@@ -224,18 +224,18 @@ pub fn closed_surface_without_bridges(
     params: &WrapParams,
 ) -> (SurfaceMesh, WrapInfo) {
     let (mesh, mut info) = closed_surface(points, params);
-    let mut tried = WrapParams { ..*params };
-    let mut last = (info.surface_genus, info.radius);
+    let mut tried = *params;
+    let (mut genus, mut radius) = (info.surface_genus, info.radius);
     let mut retries = 0;
-    while last.0 > 0 {
+    while genus > 0 {
         // Finer cells stop helping once the near radius is the sample spacings' share.
         let cells = (tried.max_cells * 4).div_ceil(3);
-        if cells > params.handle_retry_cells || last.1 <= params.radius_spacings * info.spacing {
+        if cells > params.handle_retry_cells || radius <= params.radius_spacings * info.spacing {
             break;
         }
         tried.max_cells = cells;
         retries += 1;
-        let (finer, finer_info) = closed_surface(points, &tried);
+        let (finer, finer_info) = closed_surface_at(points, info.spacing, &tried);
         if finer_info.surface_genus == 0 && !finer_info.is_shell(params) {
             info = WrapInfo {
                 handle_retries: retries,
@@ -245,10 +245,10 @@ pub fn closed_surface_without_bridges(
         }
         // More handles, or a thin solid, on the finer lattice: its near radius no longer
         // closes the gaps between samples (the shell tore), and no finer one will part them.
-        if finer_info.surface_genus > last.0 || finer_info.is_shell(params) {
+        if finer_info.surface_genus > genus || finer_info.is_shell(params) {
             break;
         }
-        last = (finer_info.surface_genus, finer_info.radius);
+        (genus, radius) = (finer_info.surface_genus, finer_info.radius);
     }
     info.handle_retries = retries;
     (mesh, info)
@@ -258,6 +258,16 @@ pub fn closed_surface_without_bridges(
 pub fn closed_surface(points: &[DVec3], params: &WrapParams) -> (SurfaceMesh, WrapInfo) {
     // The median nearest-neighbour distance (the shared estimate is twice that).
     let spacing = cloud_topology::sample_spacing(points) / 2.0;
+    closed_surface_at(points, spacing, params)
+}
+
+/// [`closed_surface`] with the cloud's sample spacing already known (it does not change
+/// with the lattice).
+fn closed_surface_at(
+    points: &[DVec3],
+    spacing: f64,
+    params: &WrapParams,
+) -> (SurfaceMesh, WrapInfo) {
     let (lo, hi) = super::measures::bbox(points);
     let longest = (hi - lo).max_element().max(1e-12);
     let cell = longest / params.max_cells.max(1) as f64;
@@ -309,6 +319,11 @@ mod tests {
         a.min(b).min(bar)
     }
 
+    /// The largest |sdf| over `points`: how far the farthest lies from the zero set.
+    fn worst_off(sdf: fn(DVec3) -> f64, points: &[DVec3]) -> f64 {
+        points.iter().map(|p| sdf(*p).abs()).fold(0.0, f64::max)
+    }
+
     /// Signed distance to a capsule from `a` to `b` of radius `r`.
     fn capsule(p: DVec3, a: DVec3, b: DVec3, r: f64) -> f64 {
         let (pa, ba) = (p - a, b - a);
@@ -348,12 +363,10 @@ mod tests {
             (0.25, 1.0),
         ]
         .map(|(r, y)| DVec2::new(r, y));
+        // Distance to the profile: to the nearest of its segments, as capsules of radius 0.
         let to_profile = profile
             .windows(2)
-            .map(|w| {
-                let (qa, ba) = (q - w[0], w[1] - w[0]);
-                (qa - ba * (qa.dot(ba) / ba.length_squared()).clamp(0.0, 1.0)).length()
-            })
+            .map(|w| capsule(q.extend(0.0), w[0].extend(0.0), w[1].extend(0.0), 0.0))
             .fold(f64::INFINITY, f64::min);
         to_profile - 0.01
     }
@@ -374,10 +387,7 @@ mod tests {
         assert!(info.thickness_cells < 3.0, "{info:?}");
         assert!(info.mean_width_cells >= 3.0, "{info:?}");
         let weights = weights.expect("the vase is wrapped");
-        let worst = weights
-            .iter()
-            .map(|w| thin_vase(*w).abs())
-            .fold(0.0, f64::max);
+        let worst = worst_off(thin_vase, &weights);
         assert!(worst < 2.0 * info.cell, "worst |sdf| {worst}, {info:?}");
         // Its inside is covered: vertices on the inner face of the wall, below the lip.
         let inner = weights
@@ -489,10 +499,7 @@ mod tests {
         let weights = weights.expect("a genus-0 surface is wrapped");
         // Every neuron lies near the surface: a web around the bar would leave neurons
         // ~0.25 from it (the balls' radius minus the bar's).
-        let worst = weights
-            .iter()
-            .map(|w| dumbbell(*w).abs())
-            .fold(0.0, f64::max);
+        let worst = worst_off(dumbbell, &weights);
         assert!(
             worst < 2.0 * info.cell,
             "worst |sdf| {worst}, cell {}",
@@ -519,10 +526,7 @@ mod tests {
         assert_eq!(info.surface_genus, 0, "{info:?}");
         assert!(info.handle_retries >= 1, "{info:?}");
         let weights = weights.expect("the parted surface is wrapped");
-        let worst = weights
-            .iter()
-            .map(|w| two_fingers(*w).abs())
-            .fold(0.0, f64::max);
+        let worst = worst_off(two_fingers, &weights);
         assert!(worst < 2.0 * info.cell, "worst |sdf| {worst}");
         // Without the retry the stage declines.
         let no_retry = WrapParams {
