@@ -703,8 +703,9 @@ paths:
         * `state`: a state change (`queued`, `running` with its `attempt`, a terminal state
           with the `result` or `error`, `queued` again with a `reason` after a restart).
         * `progress`: at least once a second while training (`--progress-interval-s`), and
-          at each stage change (`training`, `refining`, `measuring`; the last two send
-          nothing in between): epoch, fraction done, α, σ, mean distance to the winner, ETA.
+          at each stage change (`wrapping`, `training`, `refining`, `measuring`; `wrapping`
+          and `measuring` send nothing in between, `refining` its iterations): epoch,
+          fraction done, α, σ, mean distance to the winner, ETA.
         * `snapshot`: a snapshot mesh is ready (`snapshot_every`).
         * `resumed`: the job resumed from the checkpoint of this epoch.
 
@@ -2126,7 +2127,7 @@ components:
       enum: [conformal, barycentric]
     Preset:
       description: |
-        `paper`: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage. `default`: the
+        `paper`: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no refine stage. `default`: the
         wrapping stage (`params.wrap`: the dome placed on the cloud's own closed surface, with
         about equal areas, so that limbs and concavities are followed instead of spanned by a
         web), one short epoch, then 60 shrink-wrapping fitting iterations. Where the wrapping
@@ -2216,7 +2217,7 @@ components:
           minimum: 0
           exclusiveMaximum: 1
         refine_iterations:
-          description: Iterations of the fitting stage (0 turns it off), at most 1000.
+          description: Iterations of the refine stage (0 turns it off), at most 1000.
           type: [integer, 'null']
           minimum: 0
           maximum: 1000
@@ -2297,7 +2298,7 @@ components:
               type: boolean
             points_per_neuron:
               description: |
-                The fitting stage fits at most this many points per neuron, a seeded sample of
+                The refine stage fits at most this many points per neuron, a seeded sample of
                 the cloud (the default's wrapping schedule: 10, so 25,620 at f = 16; its sphere
                 schedule: 40, so 102,480). Absent when it fits every point.
               type: integer
@@ -2359,14 +2360,14 @@ components:
         first progress report (a stage change right after a restart may carry `stage` alone).
         `epoch` counts completed epochs; `fraction` is the share of all training steps done;
         `mean_winner_distance` is in the cloud's units; `eta_s` is `null` until it can be
-        estimated. During the fitting stage, `refine` counts its iterations.
+        estimated. During the refine stage, `refine` counts its iterations.
       type: object
       required: [stage]
       additionalProperties: false
       properties:
         stage:
           type: string
-          enum: [training, refining, measuring]
+          enum: [wrapping, training, refining, measuring]
         epoch: {type: integer, minimum: 0}
         epochs: {type: integer, minimum: 1}
         fraction: {type: number, minimum: 0, maximum: 1}
@@ -2405,9 +2406,15 @@ components:
 
     Timing:
       type: object
-      required: [train_s, refine_s, measures_s, total_s, steps]
+      description: |
+        Seconds in each stage: `wrap_s` the wrapping stage (0 where the job's schedule has
+        none), `train_s` training with its coarse-to-fine epochs, `refine_s` the refine stage,
+        `measures_s` the measures, the mesh's own conformal sphere map and the warnings;
+        `total_s` the whole run.
+      required: [wrap_s, train_s, refine_s, measures_s, total_s, steps]
       additionalProperties: false
       properties:
+        wrap_s: {type: number, minimum: 0}
         train_s: {type: number, minimum: 0}
         refine_s: {type: number, minimum: 0}
         measures_s: {type: number, minimum: 0}

@@ -4,16 +4,15 @@
 //! `cargo run --release --example conformal_lab -- MESH`
 use std::time::Instant;
 
-use cssm::engine::sphere_conformal;
+use cssm::engine::conformal_map;
 use cssm::io::read;
 
 fn main() {
     let path = std::env::args().nth(1).expect("MESH");
     let mesh = read::read_mesh(&std::fs::read(&path).expect("read"), None).expect("mesh");
     let t = Instant::now();
-    let map =
-        sphere_conformal::conformal_sphere_map(&mesh.points, &mesh.triangles, &[]).expect("map");
-    let report = sphere_conformal::report(
+    let map = conformal_map::conformal_sphere_map(&mesh.points, &mesh.triangles, &[]).expect("map");
+    let report = conformal_map::report(
         &mesh.points,
         &mesh.triangles,
         &map,

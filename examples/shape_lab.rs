@@ -70,7 +70,7 @@ fn main() {
     if let Ok(spec) = std::env::var("LAB_C2F") {
         let (fc, frac) = spec.split_once(':').expect("LAB_C2F=fc:frac");
         let (fc, frac): (u32, f64) = (fc.parse().unwrap(), frac.parse().unwrap());
-        params.coarse = Some(cssm::engine::coarse::CoarseStage {
+        params.coarse = Some(cssm::engine::train::coarse::CoarseStage {
             frequency: fc,
             epochs: ((params.train.epochs as f64 * frac).round() as u32).max(1),
         });
@@ -118,11 +118,15 @@ fn main() {
     if let (Ok(path), Some(wp)) = (std::env::var("LAB_M0PNG"), params.wrap.as_ref()) {
         // The wrapping stage's closed surface M0 (built in normalized coordinates, mapped
         // back): the ground truth coloured by its distance to M0, 0 … 3% of the diagonal.
-        let norm = cssm::engine::normalize::Normalization::of(&points);
+        let norm = cssm::engine::cloud::normalize::Normalization::of(&points);
         let (m0, _) =
             cssm::engine::wrap::closed_surface_without_bridges(&norm.normalize_all(&points), wp);
         let pos3 = norm.denormalize_all(&m0.positions);
-        let d = cssm::engine::measures::point_to_mesh_distances(&gt.points, &pos3, &m0.triangles);
+        let d = cssm::engine::geom::triangle_tree::point_to_mesh_distances(
+            &gt.points,
+            &pos3,
+            &m0.triangles,
+        );
         let rel: Vec<f64> = d.iter().map(|d| d / fit.diagonal).collect();
         write_views(&path, &gt.points, &gt.triangles, &rel, 0.03, false);
     }
@@ -137,7 +141,7 @@ fn main() {
         let mut worst = vec![60.0f64; rec.vertices.len()];
         for t in &rec.dome.triangles {
             let [a, b, c] = t.map(|i| rec.vertices[i as usize]);
-            let least = cssm::engine::measures::triangle_angles(a, b, c)
+            let least = cssm::engine::measure::triangle_angles(a, b, c)
                 .into_iter()
                 .fold(f64::INFINITY, f64::min)
                 .to_degrees();

@@ -10,8 +10,8 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use cssm::engine::cloud::normalize::Normalization;
 use cssm::engine::dome::Dome;
-use cssm::engine::normalize::Normalization;
 use cssm::engine::train::{self, Checkpoint, Mapping, Method, TrainParams};
 
 fn main() {

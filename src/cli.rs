@@ -56,11 +56,11 @@ pub enum MappingArg {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum PresetArg {
-    /// The paper's Venus run: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no fitting stage.
+    /// The paper's Venus run: f = 16, 80 epochs, α 0.01→0.001, σ 0.3→0.1, no refine stage.
     Paper,
     /// The project's default: the dome placed on the cloud's own closed surface, then a short
-    /// CSSM and the fitting stage; where that surface is not a closed genus-0 solid, the
-    /// paper's schedule with σ ending at 0.03 (the sphere schedule), then the fitting stage.
+    /// CSSM and the refine stage; where that surface is not a closed genus-0 solid, the
+    /// paper's schedule with σ ending at 0.03 (the sphere schedule), then the refine stage.
     Default,
 }
 
@@ -93,7 +93,7 @@ pub struct TrainArgs {
     /// Skip neurons whose neighbourhood weight is below this (0 = none).
     #[arg(long)]
     pub cutoff: Option<f64>,
-    /// Iterations of the final fitting stage (0 = off).
+    /// Iterations of the final refine stage (0 = off).
     #[arg(long)]
     pub refine_iterations: Option<u32>,
     /// Leave out the mesh's own conformal sphere map (`_SPHERE_CONFORMAL`, the report's
@@ -115,7 +115,7 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
 
 impl TrainArgs {
     pub fn to_params(&self) -> Result<Params> {
-        let overrides = engine::reconstruct::Overrides {
+        let overrides = engine::params::Overrides {
             preset: Some(match self.preset {
                 PresetArg::Paper => Preset::Paper,
                 PresetArg::Default => Preset::Default,
@@ -343,7 +343,7 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
         )?;
     }
 
-    let (lo, hi) = crate::engine::measures::bbox(&points);
+    let (lo, hi) = crate::engine::geom::bbox::bbox(&points);
     let input = report::InputInfo {
         name: args.input.display().to_string(),
         format: format!("{in_format:?}").to_lowercase(),
@@ -354,7 +354,7 @@ pub fn run_reconstruct(args: &ReconstructArgs) -> Result<()> {
             .as_ref()
             .map(|m| crate::io::sample::mesh_summary(m, args.sample_points, args.sample_seed)),
         surface_fit: input_mesh.as_ref().map(|m| {
-            crate::engine::measures::surface_fit(
+            crate::engine::measure::surface_fit(
                 &rec.vertices,
                 &rec.dome.triangles,
                 (&m.points, &m.triangles),

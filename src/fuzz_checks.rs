@@ -16,7 +16,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::engine::reconstruct::{validate, Params};
+use crate::engine::params::{validate, Params};
 use crate::io::read::{self, Format, ReadError};
 use crate::service::api::job_params;
 use crate::service::problem::Problem;

@@ -26,7 +26,7 @@ pub struct InputInfo {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mesh: Option<Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub surface_fit: Option<crate::engine::measures::SurfaceFit>,
+    pub surface_fit: Option<crate::engine::measure::SurfaceFit>,
 }
 
 /// The report as JSON.

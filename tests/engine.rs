@@ -3,8 +3,8 @@
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use cssm::engine::coarse::CoarseStage;
 use cssm::engine::dome::Dome;
+use cssm::engine::train::coarse::CoarseStage;
 use cssm::engine::train::{self, Checkpoint, Mapping, Method, TrainParams};
 use cssm::engine::{reconstruct, Params, Preset, Start};
 use glam::DVec3;
@@ -259,7 +259,7 @@ fn the_fitting_stage_never_makes_a_thin_legged_shape_intersect_itself() {
 /// have a hole and 1% outliers).
 #[test]
 fn the_cloud_genus_estimate_on_the_shared_clouds() {
-    use cssm::engine::cloud_topology::estimate;
+    use cssm::engine::cloud::topology::estimate;
     for (name, genus) in [
         ("rocker-arm-50k.ply", 1),
         ("igea-50k.ply", 0),
@@ -284,7 +284,7 @@ fn the_cloud_genus_estimate_on_the_shared_clouds() {
 /// kept on the finer lattices it tries).
 #[test]
 fn the_wrapping_stage_on_the_shared_clouds() {
-    use cssm::engine::normalize::Normalization;
+    use cssm::engine::cloud::normalize::Normalization;
     use cssm::engine::wrap::{wrap, WrapParams};
     let dome = Dome::new(4);
     for (name, used) in [

@@ -15,10 +15,11 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use crate::cli::{read_input, TrainArgs};
+use crate::engine::cloud::normalize::Normalization;
 use crate::engine::dome::Dome;
-use crate::engine::normalize::Normalization;
+use crate::engine::train::scmap;
 use crate::engine::train::{self, Checkpoint, Method};
-use crate::engine::{self, scmap, Start};
+use crate::engine::{self, Start};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {

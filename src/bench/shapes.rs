@@ -20,7 +20,7 @@ use serde_json::{json, Value};
 
 use super::BenchArgs;
 use crate::cli::read_input;
-use crate::engine::measures::{topology, triangle_angles};
+use crate::engine::measure::{topology, triangle_angles};
 use crate::engine::{self, dome};
 use crate::experiments::surface::{GroundTruthFit, Side};
 use crate::io::read::{self, MeshData};
@@ -92,7 +92,7 @@ pub fn ratio(a: f64, b: f64) -> Option<f64> {
 
 /// Angle quality of a mesh from its own triangles: the share of angles below 30°, the mean
 /// |θ − 60°| and the smallest angle, in degrees (the figures of
-/// [`engine::measures::angles`], without the comparison with a sphere).
+/// [`engine::measure::angles`], without the comparison with a sphere).
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct AngleQuality {
     pub below_30_share: f64,
@@ -521,7 +521,7 @@ mod tests {
         for (i, p) in bumpy.iter_mut().enumerate() {
             *p *= 1.0 + 0.05 * ((i * 7919) % 13) as f64 / 13.0;
         }
-        let engine = engine::measures::angles(&dome.positions, &bumpy, &dome.triangles);
+        let engine = engine::measure::angles(&dome.positions, &bumpy, &dome.triangles);
         let q = angle_quality(&bumpy, &dome.triangles);
         assert_eq!(q.below_30_share, engine.below_30_share);
         assert!((q.mean_abs_dev_from_60_deg - engine.mean_abs_dev_from_60_deg).abs() < 1e-12);

@@ -1,4 +1,4 @@
-//! The final fitting stage: pulls the trained mesh onto the sampled surface while keeping its
+//! The final refine stage: pulls the trained mesh onto the sampled surface while keeping its
 //! triangles regular. Not in the paper; SPEC §3.1 allows a better default than the paper's
 //! schedule, and the paper's final σ (0.1 rad, wider than the dome's spacing) leaves the mesh
 //! smoothed away from the data. The `paper` preset turns this stage off.
@@ -27,13 +27,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use super::dome::Dome;
+use crate::engine::dome::Dome;
 use rayon::prelude::*;
 
-use super::fan::{closest_point_on_triangle, project_barycentric};
-use super::measures::{closest_on_mesh, cloud_tree, self_intersecting_pairs, self_intersections};
-use super::normalize::Points;
-use super::normals::vertex_normals;
+use crate::engine::cloud::normalize::Points;
+use crate::engine::geom::intersect::{self_intersecting_pairs, self_intersections};
+use crate::engine::geom::mesh::vertex_normals;
+use crate::engine::geom::triangle::{closest_point_on_triangle, project_barycentric};
+use crate::engine::geom::triangle_tree::closest_on_mesh;
 use rstar::RTree;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -225,11 +226,11 @@ pub fn fitted_points(
     neurons: usize,
     points_per_neuron: u32,
 ) -> std::borrow::Cow<'_, [DVec3]> {
-    let m = super::train::epoch_steps(points.len(), neurons, points_per_neuron);
+    let m = crate::engine::train::epoch_steps(points.len(), neurons, points_per_neuron);
     if m >= points.len() {
         return std::borrow::Cow::Borrowed(points);
     }
-    let mut pick = super::train::epoch_visits(points.len(), REFINE_SAMPLE_SEED, 0, m);
+    let mut pick = crate::engine::train::epoch_visits(points.len(), REFINE_SAMPLE_SEED, 0, m);
     pick.sort_unstable();
     std::borrow::Cow::Owned(pick.iter().map(|&i| points[i as usize]).collect())
 }
@@ -242,11 +243,11 @@ pub fn fitted_sample<P: Points + ?Sized>(
     points_per_neuron: u32,
 ) -> Vec<DVec3> {
     let n = points.len();
-    let m = super::train::epoch_steps(n, neurons, points_per_neuron);
+    let m = crate::engine::train::epoch_steps(n, neurons, points_per_neuron);
     if m >= n {
         return (0..n).map(|i| points.point(i)).collect();
     }
-    let mut pick = super::train::epoch_visits(n, REFINE_SAMPLE_SEED, 0, m);
+    let mut pick = crate::engine::train::epoch_visits(n, REFINE_SAMPLE_SEED, 0, m);
     pick.sort_unstable();
     pick.iter().map(|&i| points.point(i as usize)).collect()
 }
@@ -374,6 +375,12 @@ fn relieve_creases(dome: &Dome, weights: &mut [DVec3], off_data: Option<&RTree<[
             *w = old[v] + (centroid - old[v]) * 0.5;
         }
     }
+}
+
+/// An R*-tree over a cloud's points, for this stage's nearest-point queries on its
+/// (bounded) sample; the measures use the leaner [`PointTree`].
+fn cloud_tree(cloud: &[DVec3]) -> RTree<[f64; 3]> {
+    RTree::bulk_load(cloud.iter().map(|p| p.to_array()).collect())
 }
 
 #[cfg(test)]
@@ -539,8 +546,8 @@ mod tests {
         // The same points through the generic form, of the slice and of a normalized view.
         assert_eq!(fitted_sample(&points, 42, 10), a.to_vec());
         assert_eq!(fitted_sample(&points, 42, 200), points);
-        let t = crate::engine::normalize::Normalization::of(&points);
-        let lazy = crate::engine::normalize::NormalizedCloud::new(&points, t);
+        let t = crate::engine::cloud::normalize::Normalization::of(&points);
+        let lazy = crate::engine::cloud::normalize::NormalizedCloud::new(&points, t);
         assert_eq!(
             fitted_sample(&lazy, 42, 10),
             fitted_points(&t.normalize_all(&points), 42, 10).to_vec()

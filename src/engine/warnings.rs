@@ -7,8 +7,8 @@
 //!
 //! | code | value | threshold |
 //! | --- | --- | --- |
-//! | `genus` | the cloud's estimated genus ([`super::cloud_topology`]) | 0 |
-//! | `web` | [`far_area_share`](super::measures::SurfaceToCloud::far_area_share): the share of the mesh area far from every input point | [`WEB_AREA_SHARE`] |
+//! | `genus` | the cloud's estimated genus ([`crate::engine::cloud::topology`]) | 0 |
+//! | `web` | [`far_area_share`](crate::engine::measure::SurfaceToCloud::far_area_share): the share of the mesh area far from every input point | [`WEB_AREA_SHARE`] |
 //! | `not_closed` | edges not shared by exactly two triangles | 0 |
 //! | `self_intersections` | intersecting triangle pairs | 0 |
 //! | `folded_edges` | folded edges (adjacent normals with dot < −0.5) | 0 |
@@ -17,11 +17,11 @@
 
 use serde::Serialize;
 
-use super::cloud_topology::CloudTopology;
-use super::measures::{Fit, Topology};
+use crate::engine::cloud::topology::CloudTopology;
+use crate::engine::measure::{Fit, Topology};
 
 /// A `web` warning is raised when more than this share of the mesh's area lies farther than
-/// [`far_distance`](super::measures::SurfaceToCloud::far_distance) from every input point.
+/// [`far_distance`](crate::engine::measure::SurfaceToCloud::far_distance) from every input point.
 pub const WEB_AREA_SHARE: f64 = 0.01;
 
 /// The stable codes (serialized in snake case).
@@ -125,9 +125,9 @@ pub fn detect(fit: &Fit, topology: &Topology, cloud: &CloudTopology) -> Vec<Warn
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::cloud_topology;
+    use crate::engine::cloud::topology as cloud_topology;
     use crate::engine::dome::Dome;
-    use crate::engine::measures::{fit, topology};
+    use crate::engine::measure::{fit, topology};
     use glam::DVec3;
 
     fn codes(w: &[Warning]) -> Vec<Code> {

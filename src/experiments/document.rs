@@ -111,7 +111,7 @@ pub(super) fn footer(lab: &Lab) -> String {
          the CSSM-vs-SSOM ordering are comparable with its tables, not the digits.\n\
          - **Schedules.** Where the paper gives no epoch count (hole, mixed, noise) 80 epochs \
          are used, as in its Table 1 run; where it gives a constant α, α is constant. The \
-         default's sphere schedule (σ to a smaller final value, then a fitting stage) is \
+         default's sphere schedule (σ to a smaller final value, then a refine stage) is \
          reported beside the paper's; the service's default starts from the wrapping stage \
          (section 10) and falls back to it.\n\
          - **Ground truth.** The paper shows pictures; the distances to the ground-truth \

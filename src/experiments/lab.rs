@@ -13,7 +13,7 @@ use glam::DVec3;
 use super::document::{git_commit, load_average};
 use super::surface::{self, GroundTruthFit, Side};
 use super::{ExperimentsArgs, DIST_RANGE, QC_RANGE};
-use crate::engine::measures::triangle_angles;
+use crate::engine::measure::triangle_angles;
 use crate::engine::{self, Event, Params, Reconstruction, Start};
 use crate::figures::chart::{self, Series};
 use crate::figures::render::{self, View};

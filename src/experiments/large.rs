@@ -189,7 +189,7 @@ pub fn render(
     let _ = writeln!(
         s,
         "Issue 13, at commit `{}`: the default job (f = {}, {} vertices; {}an epoch of the job's \
-         dome visits at most `train.steps_per_neuron` = {} points per neuron, the fitting stage \
+         dome visits at most `train.steps_per_neuron` = {} points per neuron, the refine stage \
          fits a sample of at most `refine.points_per_neuron` = {} points per neuron) on clouds sampled \
          uniformly by area from `{mesh_name}` (seed 1) by this experiment, so nothing large \
          is stored. Each size ran in a fresh process (`cssm bench --large N --json`) on {} \
@@ -264,7 +264,7 @@ pub fn render(
         let _ = writeln!(
             s,
             "- **Time**: {a:.1} s + {:.2} s per million points. The online stage and the \
-             fitting stage cost a fixed number of steps once the cloud is above their \
+             refine stage cost a fixed number of steps once the cloud is above their \
              budgets; what grows with the cloud is each epoch's shuffle of all point indices \
              and, above all, the measures, which visit every point (every point's distance \
              to the mesh surface, the paper's Q, K, E, the genus estimate's voxels): at the \

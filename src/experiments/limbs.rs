@@ -1,6 +1,6 @@
 //! Section 10 of `RESULTS.md`: shapes with limbs (issue 9). The default schedule at f = 16
 //! and 32 on `horse-50k.ply` and `armadillo-50k.ply`, one ablation row per stage of the
-//! default (the equal-area placement, the fitting stage), the sphere schedule (the default's
+//! default (the equal-area placement, the refine stage), the sphere schedule (the default's
 //! fallback) and the paper's schedule beside it, and with `--anchor` Open3D's
 //! screened Poisson (depth 9, normals and orientation included) decimated by QEM to the same
 //! vertex counts, run by `tools/anchor/` in the same process and measured with the same
@@ -18,7 +18,7 @@ use glam::DVec3;
 use super::surface::GroundTruthFit;
 use super::{as_arrays, lab_scale, pct, side, table, Lab, Run, DIST_RANGE};
 use crate::bench::shapes::{anchor_script, angle_quality, read_mesh_path, run_anchor};
-use crate::engine::measures;
+use crate::engine::measure;
 use crate::engine::wrap::WrapParams;
 use crate::engine::{Params, Preset, Start};
 use crate::figures::render::{self, View};
@@ -64,7 +64,7 @@ struct AnchorRow {
     fit: GroundTruthFit,
     below_30: f64,
     dev60: f64,
-    topology: measures::Topology,
+    topology: measure::Topology,
     far_area_share: f64,
     picture: String,
 }
@@ -95,7 +95,7 @@ fn schedules(quick: bool) -> Vec<(&'static str, String, Params)> {
         ),
         (
             "no-fit",
-            "default f = 16 without the fitting stage (the placement alone)".to_string(),
+            "default f = 16 without the refine stage (the placement alone)".to_string(),
             no_fit,
         ),
         (
@@ -255,7 +255,7 @@ pub(super) fn section(lab: &mut Lab, doc: &mut String, anchor: bool) -> Result<(
         doc,
         "Machine: {} ({} hardware threads; {}); 1-minute load average {} before these runs and \
          {} after. The times (and so the ratios) move with the load; Open3D uses both hardware \
-         threads in its normal estimation and Poisson solve; the default's fitting stage, \
+         threads in its normal estimation and Poisson solve; the default's refine stage, \
          equal-area placement, flow solve and measures use both, the sphere schedule's and the \
          paper's training one.\n",
         cpu["cpu"].as_str().unwrap_or("an unknown CPU"),
@@ -326,8 +326,8 @@ fn poisson_rows(
         let truth = lab.ground_truth(gt)?;
         let fit = GroundTruthFit::measure(&mesh.points, &mesh.triangles, truth, 1);
         let angles = angle_quality(&mesh.points, &mesh.triangles);
-        let topology = measures::topology(&mesh.points, &mesh.triangles);
-        let far = measures::fit(points, &mesh.points, &mesh.triangles)
+        let topology = measure::topology(&mesh.points, &mesh.triangles);
+        let far = measure::fit(points, &mesh.points, &mesh.triangles)
             .surface_to_cloud
             .far_area_share;
         let rel: Vec<f64> = fit.mesh_to_gt.iter().map(|d| d / fit.diagonal).collect();

@@ -200,7 +200,7 @@ pub fn run_experiments(args: &ExperimentsArgs) -> Result<()> {
     // 4. Figs. 13 and 14: morphing Igea into Spot.
     eprintln!("4. Morphing");
     let base = &lab.runs[defaults[0]];
-    let spot_norm = engine::normalize::Normalization::of(&spot);
+    let spot_norm = engine::cloud::normalize::Normalization::of(&spot);
     let from = spot_norm.denormalize_all(&base.rec.weights_normalized);
     let mut p = Params::preset(Preset::Paper);
     p.frequency = base.params.frequency;

@@ -34,7 +34,7 @@ pub(super) fn section_igea(
         doc,
         "CSSM and SSOM on `{}` ({} points) with the paper's schedule (α {a}, σ {s}, seed {}), \
          at f = {} ({} epochs) and f = {} ({} epochs), then the default's sphere schedule \
-         (σ ending at {}, then {} iterations of the fitting stage; what the default preset runs \
+         (σ ending at {}, then {} iterations of the refine stage; what the default preset runs \
          where its wrapping stage declines, and the default before it). Ground truth: `igea.ply`.\n",
         r.cloud,
         r.points,

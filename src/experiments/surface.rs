@@ -1,7 +1,7 @@
 //! Distances between a reconstruction and a ground-truth surface, and the point sets the
 //! experiments build (subsamples, the hole region, the mixed cloud).
 //!
-//! Every distance here is point-to-surface through `engine::measures::point_to_mesh_distances`
+//! Every distance here is point-to-surface through `engine::measure::point_to_mesh_distances`
 //! (rstar over triangles, exact closest point): mesh vertices to the ground-truth triangles and
 //! ground-truth vertices to the mesh triangles. Relative figures divide by the ground truth's
 //! bounding-box diagonal.
@@ -11,7 +11,9 @@ use std::collections::HashSet;
 use glam::{DMat3, DVec3};
 use serde::Serialize;
 
-use crate::engine::measures::{bbox_diagonal, nearest_point_distances, point_to_mesh_distances};
+use crate::engine::geom::bbox::bbox_diagonal;
+use crate::engine::geom::triangle_tree::point_to_mesh_distances;
+use crate::engine::measure::nearest_point_distances;
 use crate::io::read::MeshData;
 
 /// Mean and max of a set of distances, relative to a diagonal.

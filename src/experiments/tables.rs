@@ -91,7 +91,7 @@ pub(super) fn runs_table(lab: &Lab, runs: &[usize]) -> String {
         "epochs",
         "α",
         "σ",
-        "fitting stage",
+        "refine stage",
         "Q_total",
         "K_total",
         "E_total",

@@ -21,7 +21,7 @@ use super::idempotency::{fingerprint_request, Answer, Begin, Endpoint, Fingerpri
 use super::problem::{ApiResult, Problem};
 use super::upload::{parse_format, parse_sampling, store_cloud, CloudView, Sampling};
 use super::{AppState, ServeArgs};
-use crate::engine::reconstruct::{Overrides, Params, Preset, ReconstructError};
+use crate::engine::params::{Overrides, Params, Preset, ReconstructError};
 use crate::engine::train::{Mapping, Method};
 
 // ---------------------------------------------------------------- clouds

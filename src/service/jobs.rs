@@ -663,6 +663,7 @@ impl Jobs {
                     }
                 }
                 Event::Stage(s) => send(Msg::Stage(match s {
+                    crate::engine::reconstruct::Stage::Wrapping => "wrapping",
                     crate::engine::reconstruct::Stage::Training => "training",
                     crate::engine::reconstruct::Stage::Refining => "refining",
                     crate::engine::reconstruct::Stage::Measuring => "measuring",
@@ -715,7 +716,7 @@ impl Jobs {
                     Ordering::Relaxed,
                 );
                 let surface_fit = surface.as_ref().map(|m| {
-                    crate::engine::measures::surface_fit(
+                    crate::engine::measure::surface_fit(
                         &rec.vertices,
                         &rec.dome.triangles,
                         (&m.points, &m.triangles),
@@ -882,7 +883,7 @@ impl Jobs {
         job: &JobRow,
         cloud: &CloudRow,
         rec: &crate::engine::Reconstruction,
-        surface_fit: Option<crate::engine::measures::SurfaceFit>,
+        surface_fit: Option<crate::engine::measure::SurfaceFit>,
     ) -> anyhow::Result<Option<Vec<ArtifactRow>>> {
         let extras = report::mesh_extras(rec);
         let mesh = report::export_mesh(rec, extras);

@@ -206,7 +206,7 @@ where
                     e.to_string(),
                 ),
             })?;
-        let (lo, hi) = crate::engine::measures::bbox(&samples);
+        let (lo, hi) = crate::engine::geom::bbox::bbox(&samples);
         let points = samples.len();
         let (key, mesh) = match mesh {
             None => (file_sha, None),

@@ -14,7 +14,7 @@
 //! | `_SPHERE` | f32 VEC3 | the vertex's position `n_i` on the unit sphere (the conformal sphere map) |
 //! | `_QC` | f32 SCALAR | the vertex's mean quasi-conformal distortion `s1/s2` (1 = conformal) |
 //! | `_LOG_M` | f32 SCALAR | `log M_i`, the paper's total non-conformality of neuron i (SPEC §5) |
-//! | `_SPHERE_CONFORMAL` | f32 VEC3 | the vertex on the unit sphere under the mesh's own conformal map ([`sphere_conformal`](crate::engine::sphere_conformal)) |
+//! | `_SPHERE_CONFORMAL` | f32 VEC3 | the vertex on the unit sphere under the mesh's own conformal map ([`conformal_map`](crate::engine::conformal_map)) |
 //! | `_QC_CONFORMAL` | f32 SCALAR | that map's mean quasi-conformal distortion `s1/s2` around the vertex |
 //! | `_DISTANCE` | f32 SCALAR | the vertex's distance to the nearest input point, in the cloud's units (the fit's mesh → cloud side) |
 //! | `COLOR_0` | f32 VEC3, linear RGB in [0, 1] | heat map of `_QC`: [`qc_color`] |
@@ -272,7 +272,7 @@ fn unit_f32(n: DVec3) -> [f32; 3] {
     }
 }
 
-pub use crate::engine::normals::vertex_normals;
+pub use crate::engine::geom::mesh::vertex_normals;
 
 #[cfg(test)]
 mod tests {

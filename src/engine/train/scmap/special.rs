@@ -111,7 +111,7 @@ pub(super) fn kummer_series(p: f64, q: f64, x: C) -> (C, C) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::scmap::reference::Reference;
+    use crate::engine::train::scmap::reference::Reference;
 
     #[test]
     fn beta_matches_quadrature() {

@@ -12,6 +12,14 @@
 //! `(seed, e)` alone, so a run resumed from an epoch-boundary [`Checkpoint`] is bit-identical
 //! to an uninterrupted one. Nothing here reads the clock except for progress reports.
 
+pub mod coarse;
+pub mod fan;
+pub mod fastmath;
+pub mod scmap;
+pub mod sphere_bands;
+pub mod step_measures;
+pub mod winner;
+
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -20,14 +28,12 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::conformality::step_measures;
-use super::dome::Dome;
-use super::fan;
-use super::fastmath;
-use super::normalize::Points;
-use super::scmap::conformal_barycentric;
-use super::sphere_index::{SphereBands, LANES};
-use super::winner::{Weights, WinnerIndex};
+use crate::engine::cloud::normalize::Points;
+use crate::engine::dome::Dome;
+use crate::engine::train::scmap::conformal_barycentric;
+use crate::engine::train::sphere_bands::{SphereBands, LANES};
+use crate::engine::train::step_measures::step_measures;
+use crate::engine::train::winner::{Weights, WinnerIndex};
 
 /// Which learning rule forms the reference vector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -473,7 +479,7 @@ fn pick(table: &UpdateTable, cos_max: f64, cutoff: f64) -> UpdateFn {
     table[d as usize][usize::from(cutoff < 1e-300)]
 }
 
-/// Runs the online stage on a normalized cloud (a slice, or a [`super::normalize::NormalizedCloud`]).
+/// Runs the online stage on a normalized cloud (a slice, or a [`crate::engine::cloud::normalize::NormalizedCloud`]).
 ///
 /// `start` is either the initial weights (normalized; the sphere `n_i` when training from
 /// scratch, another job's weights when morphing) with epoch 0, or a checkpoint to resume.
@@ -743,7 +749,7 @@ mod tests {
                 let t = epoch as u64 * p + s as u64;
                 let (alpha, sigma) = params.schedule(t as f64 / total);
                 let x = points[pi as usize];
-                let c = crate::engine::winner::brute_force_winner(&weights, x);
+                let c = crate::engine::train::winner::brute_force_winner(&weights, x);
                 let wc = weights[c];
                 let choice = fan::choose(dome, &weights, c, x);
                 let [_, j, k] = choice.tri.map(|i| i as usize);

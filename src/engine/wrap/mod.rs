@@ -13,22 +13,27 @@
 //! 3. [`sphere_flow`]: `M0` onto the unit sphere by conformalized mean-curvature flow, a
 //!    bijection `φ: M0 → S²` (no fold is allowed: the stage declines if one remains);
 //! 4. equalization: the conformal map shrinks limbs to small caps, so a uniform dome would
-//!    give them few vertices. [`surface_equalize`](super::surface_equalize) places the dome
+//!    give them few vertices. [`equalize`] places the dome
 //!    coarse to fine so that its triangles have about equal areas on `M0`;
 //! 5. pull-back: neuron `i` starts at `φ⁻¹(ω_i)` on `M0`
-//!    ([`sphere_locate`](super::sphere_locate)).
+//!    ([`dome::locate`](crate::engine::dome::locate)).
 //!
 //! All in normalized coordinates; deterministic (no seeded step, ordered reductions).
+
+pub mod equalize;
+pub mod isosurface;
+pub mod solid;
+pub mod sphere_flow;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use super::cloud_topology;
-use super::dome::Dome;
-use super::isosurface::{self, SurfaceMesh};
-use super::solid;
-use super::sphere_flow;
-use super::surface_equalize::{equal_area_images, EqualizeParams, SurfaceMap};
+use crate::engine::cloud::topology as cloud_topology;
+use crate::engine::dome::Dome;
+use crate::engine::geom::bbox::bbox;
+use crate::engine::geom::mesh::flipped;
+use equalize::{equal_area_images, EqualizeParams, SurfaceMap};
+use isosurface::SurfaceMesh;
 
 /// The most points the stage reads (`reconstruct` gives it a seeded sample of a larger
 /// cloud): at the default 96 lattice cells along the longest side a closed surface crosses
@@ -55,7 +60,7 @@ pub struct WrapParams {
     /// Stop the flow once no triangle is flipped and every vertex is within this relative
     /// distance of the unit sphere.
     pub roundness: f64,
-    /// Equal-area relaxation ([`surface_equalize`]): iterations at each level (0 = pull the
+    /// Equal-area relaxation ([`equalize`]): iterations at each level (0 = pull the
     /// uniform dome back as it is) and the coarsest level's frequency. Each iteration brings
     /// the limbs more vertices and costs angles everywhere (horse at f = 16, the wrapping
     /// schedule: 3 iterations give 6% of the angles below 30° and the worst distance to the
@@ -89,7 +94,7 @@ pub struct WrapParams {
     /// after one whose surface has more handles or a thin solid (the near radius no longer
     /// closes the gaps between samples, and the shell tore). A real handle keeps its genus, and
     /// the stage declines with the first lattice's surface (the
-    /// cloud's own estimate, [`cloud_topology`], is no arbiter: its closing bridges gaps of
+    /// cloud's own estimate, [`cloud_topology`](crate::engine::cloud::topology), is no arbiter: its closing bridges gaps of
     /// about 12 sample spacings, wider than the lattice's on a dense cloud, narrower on a
     /// sparse one).
     #[serde(default)]
@@ -160,7 +165,7 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
         params.roundness,
         if own_tau { 0 } else { k },
     );
-    info.flipped = sphere_flow::flipped(&u, &mesh.triangles);
+    info.flipped = flipped(&u, &mesh.triangles);
     if info.flipped > 0 {
         return (None, info);
     }
@@ -183,7 +188,7 @@ pub fn wrap(dome: &Dome, points: &[DVec3], params: &WrapParams) -> (Option<Vec<D
             coarsest: params.equalize_coarsest,
         },
     );
-    info.dome_flipped = sphere_flow::flipped(&omega, &dome.triangles);
+    info.dome_flipped = flipped(&omega, &dome.triangles);
     let weights: Vec<DVec3> = omega
         .iter()
         .map(|&q| map.locator.pull_back(q, &mesh.positions))
@@ -268,7 +273,7 @@ fn closed_surface_at(
     spacing: f64,
     params: &WrapParams,
 ) -> (SurfaceMesh, WrapInfo) {
-    let (lo, hi) = super::measures::bbox(points);
+    let (lo, hi) = bbox(points);
     let longest = (hi - lo).max_element().max(1e-12);
     let cell = longest / params.max_cells.max(1) as f64;
     let radius = (params.radius_spacings * spacing).max(params.radius_cells * cell);

@@ -2,8 +2,8 @@
 //! balanced k-d tree stored as one permutation of the point indices (`u32`), over the
 //! caller's own points (nothing is copied).
 //!
-//! The fit measures ([`super::measures`]) and the sample spacing
-//! ([`super::cloud_topology::sample_spacing`]) ask it for the nearest input point of a few
+//! The fit measures ([`crate::engine::measure`]) and the sample spacing
+//! ([`crate::engine::cloud::topology::sample_spacing`]) ask it for the nearest input point of a few
 //! thousand queries (mesh vertices, surface samples). An R*-tree of the points (`rstar`, its
 //! leaves 80 bytes each) cost about 1.1 GB at ten million points, more than the rest of a job
 //! together; this index is 40 MB there.

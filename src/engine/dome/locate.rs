@@ -11,7 +11,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 use rstar::{RTree, RTreeObject, AABB};
 
-use super::dome::Dome;
+use crate::engine::dome::Dome;
 
 struct Cap {
     tri: u32,
@@ -142,8 +142,8 @@ pub fn carry(coarse: &Dome, values: &[DVec3], fine: &Dome) -> Vec<DVec3> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::dome::Dome;
     use super::*;
+    use crate::engine::dome::Dome;
 
     #[test]
     fn locating_dome_vertices_of_a_finer_dome_recovers_the_sphere() {

@@ -57,7 +57,7 @@ impl Normalization {
 }
 
 /// Points by index: a slice of (already normalized) points, or a cloud normalized as it is
-/// read ([`NormalizedCloud`]). Training, the fitting stage's sample and the paper's measures
+/// read ([`NormalizedCloud`]). Training, the refine stage's sample and the paper's measures
 /// take either, so a job keeps one copy of a large cloud, not two.
 pub trait Points: Sync {
     fn len(&self) -> usize;

@@ -15,7 +15,8 @@
 
 use glam::DVec3;
 
-use super::isosurface::SurfaceMesh;
+use crate::engine::geom::mesh::{flipped, vertex_areas};
+use crate::engine::wrap::isosurface::SurfaceMesh;
 
 const COT_MAX: f64 = 20.0;
 
@@ -86,19 +87,6 @@ fn stiffness(mesh: &SurfaceMesh) -> Csr {
         start[i + 1] = col.len() as u32;
     }
     Csr { start, col, val }
-}
-
-/// Lumped vertex areas (a third of each incident triangle's area).
-pub(super) fn vertex_areas(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
-    let mut m = vec![0.0; positions.len()];
-    for t in triangles {
-        let [a, b, c] = t.map(|v| positions[v as usize]);
-        let area = 0.5 * (b - a).cross(c - a).length();
-        for &v in t {
-            m[v as usize] += area / 3.0;
-        }
-    }
-    m
 }
 
 /// Centre at the area centroid and scale to total area 4π, in place; returns the areas.
@@ -186,18 +174,6 @@ impl System {
     }
 }
 
-/// How many triangles of the mesh, mapped to the sphere by `u`, are wound clockwise seen
-/// from outside (0 for a valid spherical embedding of an outward-wound mesh).
-pub fn flipped(u: &[DVec3], triangles: &[[u32; 3]]) -> usize {
-    triangles
-        .iter()
-        .filter(|t| {
-            let [a, b, c] = t.map(|v| u[v as usize]);
-            a.dot(b.cross(c)) <= 0.0
-        })
-        .count()
-}
-
 /// Unit vectors: the sphere map of a closed genus-0, outward-wound mesh after `steps` steps of
 /// the flow with step `tau` (stops early once no triangle is flipped and the surface is
 /// round to `roundness`: every vertex within that relative distance of the unit sphere).
@@ -246,9 +222,9 @@ pub fn sphere_map_keeping(
 
 #[cfg(test)]
 mod tests {
-    use super::super::isosurface::boundary;
-    use super::super::solid::Solid;
     use super::*;
+    use crate::engine::wrap::isosurface::boundary;
+    use crate::engine::wrap::solid::Solid;
 
     #[test]
     fn stiffness_rows_sum_to_zero_and_it_is_psd_on_a_test_vector() {

@@ -33,15 +33,15 @@
 //! but with 30 iterations per level the triangles on limbed shapes were poor (a third of
 //! the angles below 30° on the horse). The relaxation trades angles for reach at every
 //! iteration, on the body as well as on the limbs, so the wrapping stage now takes 3 per
-//! level ([`WrapParams::DEFAULT`](super::wrap::WrapParams::DEFAULT)). Still work in progress
+//! level ([`WrapParams::DEFAULT`](crate::engine::wrap::WrapParams::DEFAULT)). Still work in progress
 //! (issue 9).
 
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::dome::Dome;
-use super::isosurface::SurfaceMesh;
-use super::sphere_locate::SphereLocator;
+use crate::engine::dome::locate::SphereLocator;
+use crate::engine::dome::Dome;
+use crate::engine::wrap::isosurface::SurfaceMesh;
 
 /// `φ` of a surface and its inverse by point location.
 pub struct SurfaceMap<'a> {
@@ -315,7 +315,7 @@ const DAMPING: f64 = 0.3;
 
 /// The finer dome's points carried through the coarser dome's map (piecewise gnomonic).
 fn carry(coarse: &Dome, images: &[DVec3], fine: &Dome) -> Vec<DVec3> {
-    super::sphere_locate::carry(coarse, images, fine)
+    crate::engine::dome::locate::carry(coarse, images, fine)
         .into_iter()
         .map(DVec3::normalize)
         .collect()

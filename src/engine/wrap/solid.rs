@@ -8,7 +8,7 @@
 //! Inputs: points in normalized coordinates (SPEC §2). Output: a [`Solid`] whose
 //! `inside[i]` is indexed by [`Lattice::index`]. Deterministic; no allocation beyond the
 //! lattice itself (`dims` product bytes). The sample spacing comes from
-//! [`super::cloud_topology::sample_spacing`].
+//! [`crate::engine::cloud::topology::sample_spacing`].
 
 use std::collections::VecDeque;
 
@@ -181,7 +181,7 @@ pub fn solid(points: &[DVec3], radius: f64, h: f64) -> Solid {
     let (lo, hi) = if points.is_empty() {
         (DVec3::ZERO, DVec3::ZERO)
     } else {
-        super::measures::bbox(points)
+        crate::engine::geom::bbox::bbox(points)
     };
     let pad = radius + 2.0 * h;
     let origin = lo - DVec3::splat(pad);
@@ -314,7 +314,7 @@ mod tests {
         let n = 10_000;
         let pts = sphere_points(n, 1.0);
         // The median nearest-neighbour distance: half the shared estimate.
-        let s = crate::engine::cloud_topology::sample_spacing(&pts) / 2.0;
+        let s = crate::engine::cloud::topology::sample_spacing(&pts) / 2.0;
         // Hexagonal-ish packing: spacing ≈ sqrt(2 · area / (√3 · n)).
         let expect = (2.0 * 4.0 * std::f64::consts::PI / (3f64.sqrt() * n as f64)).sqrt();
         assert!((s / expect - 1.0).abs() < 0.15, "{s} vs {expect}");

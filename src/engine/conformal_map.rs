@@ -33,8 +33,8 @@
 use glam::{DMat3, DVec3};
 use serde::Serialize;
 
-use super::measures::{self, Summary};
-use super::sphere_flow::{flipped, vertex_areas};
+use crate::engine::geom::mesh::{flipped, vertex_areas};
+use crate::engine::measure::{self, Summary};
 
 /// The sphere points (unit vectors, one per vertex) and how they were made.
 #[derive(Debug, Clone)]
@@ -275,8 +275,8 @@ pub fn report(
     time_s: f64,
 ) -> ConformalReport {
     let sphere = &map.sphere;
-    let d = measures::distortion(sphere, positions, triangles);
-    let angles = measures::angles(sphere, positions, triangles);
+    let d = measure::distortion(sphere, positions, triangles);
+    let angles = measure::angles(sphere, positions, triangles);
     ConformalReport {
         method: METHOD,
         start: map.start,
@@ -312,7 +312,7 @@ fn pole_triangle(positions: &[DVec3], triangles: &[[u32; 3]]) -> Option<u32> {
         if !(area > 0.0) {
             continue;
         }
-        let regular = measures::triangle_angles(a, b, c)
+        let regular = measure::triangle_angles(a, b, c)
             .iter()
             .all(|&x| x > 40f64.to_radians());
         let key = (regular, area, i as u32);
@@ -554,11 +554,11 @@ pub fn best_rotation(x: &[DVec3], y: &[DVec3], weights: &[f64]) -> DMat3 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::dome::Dome;
     use super::*;
+    use crate::engine::dome::Dome;
 
     fn qc_mean(positions: &[DVec3], triangles: &[[u32; 3]], sphere: &[DVec3]) -> f64 {
-        measures::distortion(sphere, positions, triangles)
+        measure::distortion(sphere, positions, triangles)
             .quasi_conformal
             .mean
     }

@@ -20,10 +20,10 @@ use std::time::Duration;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use super::dome::{self, Dome};
-use super::normalize::Points;
-use super::sphere_locate::SphereLocator;
-use super::train::{self, Checkpoint, Progress, TrainError, TrainParams};
+use crate::engine::cloud::normalize::Points;
+use crate::engine::dome::locate::SphereLocator;
+use crate::engine::dome::{self, Dome};
+use crate::engine::train::{self, Checkpoint, Progress, TrainError, TrainParams};
 
 /// The coarse stage: its dome's frequency and how many of the schedule's first epochs it runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -201,7 +201,7 @@ mod tests {
             .iter()
             .map(|p| DVec3::new(2.0 * p.x, p.y, 0.5 * p.z))
             .collect();
-        let carried = super::super::sphere_locate::carry(&coarse, &w, &fine);
+        let carried = crate::engine::dome::locate::carry(&coarse, &w, &fine);
         assert_eq!(carried.len(), fine.vertex_count());
         let mut shared = 0;
         for (q, c) in fine.positions.iter().zip(&carried) {

@@ -12,6 +12,8 @@
 //!   `triangles[fans[i][k]]` is `(i, ring[i][k], ring[i][k + 1])` up to rotation;
 //! - the construction is deterministic: the same `f` always gives the same numbering.
 
+pub mod locate;
+
 use glam::DVec3;
 
 /// Largest frequency we build (V = 163,842 at f = 128).
@@ -369,7 +371,7 @@ mod tests {
     }
 
     mod props {
-        use super::super::*;
+        use crate::engine::dome::*;
         use proptest::prelude::*;
         use std::collections::HashMap;
 

@@ -173,7 +173,7 @@ pub(super) fn reference_map(p: [DVec2; 3], l: [f64; 3]) -> DVec2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::scmap::special::beta;
+    use crate::engine::train::scmap::special::beta;
 
     #[test]
     fn reference_matches_known_values() {

@@ -38,7 +38,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::point_tree::PointTree;
+use crate::engine::cloud::point_tree::PointTree;
 
 /// Voxel side in units of the sample spacing.
 pub const VOXEL_SPACINGS: f64 = 2.0;
@@ -303,7 +303,7 @@ pub fn estimate_with_spacing(points: &[DVec3], spacing: f64) -> CloudTopology {
 }
 
 fn estimate_finite(finite: &[DVec3], spacing: f64) -> CloudTopology {
-    let (lo, hi) = super::measures::bbox(finite);
+    let (lo, hi) = crate::engine::geom::bbox::bbox(finite);
     let longest = (hi - lo).max_element();
     let method =
         "Euler characteristic of a voxel closing of the cloud (see src/engine/cloud_topology.rs)";

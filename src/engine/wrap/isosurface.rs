@@ -16,7 +16,7 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use super::solid::Solid;
+use crate::engine::wrap::solid::Solid;
 
 /// A closed, consistently wound triangle mesh.
 #[derive(Debug, Clone, Default)]
@@ -189,8 +189,8 @@ pub fn largest_component(mesh: &SurfaceMesh) -> SurfaceMesh {
 
 #[cfg(test)]
 mod tests {
-    use super::super::solid::Solid;
     use super::*;
+    use crate::engine::wrap::solid::Solid;
 
     fn closed_and_wound(m: &SurfaceMesh) {
         // Every directed edge appears once and its reverse once: closed, manifold, oriented.

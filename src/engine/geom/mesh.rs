@@ -1,4 +1,5 @@
-//! Per-vertex normals of a triangle mesh (used by the fitting stage and the writers).
+//! Per-vertex quantities of a triangle mesh: normals, lumped areas, and the triangles a map
+//! onto the sphere turns over.
 
 use glam::DVec3;
 
@@ -56,4 +57,29 @@ pub fn vertex_normals(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<DVec3>
             DVec3::Z
         })
         .collect()
+}
+
+/// Lumped vertex areas (a third of each incident triangle's area).
+pub fn vertex_areas(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<f64> {
+    let mut m = vec![0.0; positions.len()];
+    for t in triangles {
+        let [a, b, c] = t.map(|v| positions[v as usize]);
+        let area = 0.5 * (b - a).cross(c - a).length();
+        for &v in t {
+            m[v as usize] += area / 3.0;
+        }
+    }
+    m
+}
+
+/// How many triangles of the mesh, mapped to the sphere by `u`, are wound clockwise seen
+/// from outside (0 for a valid spherical embedding of an outward-wound mesh).
+pub fn flipped(u: &[DVec3], triangles: &[[u32; 3]]) -> usize {
+    triangles
+        .iter()
+        .filter(|t| {
+            let [a, b, c] = t.map(|v| u[v as usize]);
+            a.dot(b.cross(c)) <= 0.0
+        })
+        .count()
 }
