@@ -9,9 +9,11 @@
 //!    ([`train::coarse`]), the winner search, the fan triangle and the Schwarz–Christoffel
 //!    map ([`train::scmap`], §4);
 //! 3. [`refine`]: the refine stage: the trained mesh pulled onto the data, triangles kept regular;
-//! 4. [`measure`]: the paper's and the geometric measures (§5);
-//! 5. [`conformal_map`]: the finished mesh's own conformal sphere map;
-//! 6. [`warnings`]: stable codes for what a result did not capture (a web, a genus > 0, …).
+//! 4. [`remesh`]: the remeshing stage: the refined dome remeshed with free connectivity, each
+//!    vertex's sphere point carried along (the map from the sphere stays a bijection);
+//! 5. [`measure`]: the paper's and the geometric measures (§5);
+//! 6. [`conformal_map`]: the finished mesh's own conformal sphere map;
+//! 7. [`warnings`]: stable codes for what a result did not capture (a web, a genus > 0, …).
 //!
 //! Below the stages, used by any of them and using none: [`cloud`] (normalization, the
 //! nearest-point index, the cloud's own topology and spacing), [`dome`] (the geodesic network
@@ -24,6 +26,7 @@ pub mod geom;
 pub mod conformal_map;
 pub mod measure;
 pub mod refine;
+pub mod remesh;
 pub mod train;
 pub mod warnings;
 pub mod wrap;
@@ -43,10 +46,11 @@ mod layering {
     /// Helpers, then stages in data-path order, then the top. A module may use those before it
     /// in its own group's order only where it is a stage; a helper may use helpers only.
     const HELPERS: [&str; 3] = ["geom", "cloud", "dome"];
-    const STAGES: [&str; 6] = [
+    const STAGES: [&str; 7] = [
         "wrap",
         "train",
         "refine",
+        "remesh",
         "measure",
         "conformal_map",
         "warnings",

@@ -1,4 +1,4 @@
-//! One triangle in space: projection onto its plane and the closest point to a query.
+//! One triangle in space: projection onto its plane, the closest point to a query, its angles.
 
 use glam::DVec3;
 
@@ -61,4 +61,13 @@ pub fn closest_point_on_triangle(a: DVec3, b: DVec3, c: DVec3, p: DVec3) -> DVec
     }
     let (v, w) = (vb / denom, vc / denom);
     a + ab * v + ac * w
+}
+
+/// The three interior angles (radians) of a triangle; zeros when degenerate.
+pub fn triangle_angles(a: DVec3, b: DVec3, c: DVec3) -> [f64; 3] {
+    let corner = |p: DVec3, q: DVec3, r: DVec3| {
+        let (u, v) = (q - p, r - p);
+        v.cross(u).length().atan2(u.dot(v))
+    };
+    [corner(a, b, c), corner(b, c, a), corner(c, a, b)]
 }

@@ -5,6 +5,7 @@ use glam::DVec3;
 use serde::Serialize;
 
 use super::Summary;
+use crate::engine::geom::triangle::triangle_angles;
 
 /// Coordinates of a triangle in its own plane: `[[|e1|, e2·u], [0, e2·v]]` as columns
 /// `(e1, e2)`, with `u = e1/|e1|`, `v = n × u`.
@@ -115,15 +116,6 @@ pub struct Angles {
     /// `|θ_mesh − θ_network|` per corner, degrees.
     pub angle_distortion_deg: Summary,
     pub units: &'static str,
-}
-
-/// The three interior angles (radians) of a triangle; zeros when degenerate.
-pub fn triangle_angles(a: DVec3, b: DVec3, c: DVec3) -> [f64; 3] {
-    let corner = |p: DVec3, q: DVec3, r: DVec3| {
-        let (u, v) = (q - p, r - p);
-        v.cross(u).length().atan2(u.dot(v))
-    };
-    [corner(a, b, c), corner(b, c, a), corner(c, a, b)]
 }
 
 pub fn angles(sphere: &[DVec3], positions: &[DVec3], triangles: &[[u32; 3]]) -> Angles {

@@ -19,9 +19,9 @@ pub mod fit;
 pub mod paper;
 pub mod topology;
 
+pub use crate::engine::geom::triangle::triangle_angles;
 pub use distortion::{
-    angles, distortion, triangle_angles, triangle_singular_values, Angles, Distortion,
-    DEGENERATE_QC,
+    angles, distortion, triangle_singular_values, Angles, Distortion, DEGENERATE_QC,
 };
 pub use fit::{
     fit, fit_with_vertex_distances, nearest_point_distances, surface_fit, DistanceSummary, Fit,
