@@ -2367,7 +2367,7 @@ components:
       properties:
         stage:
           type: string
-          enum: [wrapping, training, refining, measuring]
+          enum: [wrapping, training, refining, remeshing, measuring]
         epoch: {type: integer, minimum: 0}
         epochs: {type: integer, minimum: 1}
         fraction: {type: number, minimum: 0, maximum: 1}
@@ -2409,14 +2409,16 @@ components:
       description: |
         Seconds in each stage: `wrap_s` the wrapping stage (0 where the job's schedule has
         none), `train_s` training with its coarse-to-fine epochs, `refine_s` the refine stage,
+        `remesh_s` the remeshing stage (0 where the job has none),
         `measures_s` the measures, the mesh's own conformal sphere map and the warnings;
         `total_s` the whole run.
-      required: [wrap_s, train_s, refine_s, measures_s, total_s, steps]
+      required: [wrap_s, train_s, refine_s, remesh_s, measures_s, total_s, steps]
       additionalProperties: false
       properties:
         wrap_s: {type: number, minimum: 0}
         train_s: {type: number, minimum: 0}
         refine_s: {type: number, minimum: 0}
+        remesh_s: {type: number, minimum: 0}
         measures_s: {type: number, minimum: 0}
         total_s: {type: number, minimum: 0}
         steps: {type: integer, minimum: 0}

@@ -103,6 +103,10 @@ pub struct TrainArgs {
     /// Train the job's own dome from the first epoch (no coarse-to-fine stage).
     #[arg(long)]
     pub no_coarse: bool,
+    /// Remesh the refined dome with free connectivity (the remeshing stage; its sphere map
+    /// carried along). Work in progress: not yet the default.
+    #[arg(long)]
+    pub remesh: bool,
 }
 
 fn parse_pair(s: &str) -> Result<(f64, f64), String> {
@@ -139,6 +143,7 @@ impl TrainArgs {
             refine_iterations: self.refine_iterations,
             conformal_map: self.no_conformal_map.then_some(false),
             coarse_to_fine: self.no_coarse.then_some(false),
+            remesh: self.remesh.then_some(true),
         };
         overrides.resolve().map_err(|e| anyhow::anyhow!("{e}"))
     }

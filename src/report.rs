@@ -34,7 +34,7 @@ pub struct InputInfo {
 /// declined); `wrap` is what that stage found (`null` where it did not run).
 pub fn report_json(input: &InputInfo, rec: &Reconstruction) -> Value {
     let m = &rec.measures;
-    json!({
+    let mut report = json!({
         "params": rec.params,
         "wrap": rec.wrap,
         "paper": m.paper,
@@ -49,7 +49,13 @@ pub fn report_json(input: &InputInfo, rec: &Reconstruction) -> Value {
         "input": input,
         "normalization": rec.normalization,
         "generator": crate::io::write::GENERATOR,
-    })
+    });
+    // The remeshing stage's block, where it ran (the measures above are of its mesh; `paper`
+    // and the meshes' `_LOG_M` stay the dome's).
+    if let Some(r) = &rec.remesh {
+        report["remesh"] = json!(r);
+    }
+    report
 }
 
 /// The short summary that goes into a mesh's `extras`.
@@ -98,12 +104,19 @@ pub fn snapshot_mesh<'a>(
 }
 
 /// The export view of a reconstruction (original coordinates, sphere map, per-vertex values).
+///
+/// The job's mesh: the dome itself, or its remeshed surface (whose vertices have no log M:
+/// that is the dome's, in [`export_dome`]).
 pub fn export_mesh<'a>(rec: &'a Reconstruction, extras: Value) -> ExportMesh<'a> {
     ExportMesh {
-        positions: &rec.vertices,
-        triangles: &rec.dome.triangles,
-        sphere: &rec.dome.positions,
-        log_m: &rec.log_m,
+        positions: &rec.mesh.positions,
+        triangles: &rec.mesh.triangles,
+        sphere: &rec.mesh.sphere,
+        log_m: if rec.remesh.is_none() {
+            &rec.log_m
+        } else {
+            &[]
+        },
         qc: &rec.measures.distortion.per_vertex_qc,
         sphere_conformal: rec.conformal.as_ref().map_or(&[], |c| &c.sphere),
         qc_conformal: rec
@@ -386,4 +399,13 @@ pub fn report_svg(title: &str, rec: &Reconstruction) -> String {
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// The trained dome of a remeshed job (`dome.glb`): vertex `i` is neuron `i`, its sphere point
+/// `n_i` and its log M; the same connectivity for every job at one frequency.
+pub fn export_dome<'a>(rec: &'a Reconstruction, extras: Value) -> ExportMesh<'a> {
+    ExportMesh {
+        log_m: &rec.log_m,
+        ..snapshot_mesh(&rec.dome, &rec.vertices, extras)
+    }
 }

@@ -424,3 +424,86 @@ fn coarse_to_fine_fits_as_closely_as_the_full_dome_alone() {
     assert!(b < 1.5 * a + 1e-4, "coarse to fine {b} vs plain {a}");
     assert!(c2f.timing.steps < plain.timing.steps);
 }
+
+/// The remeshing stage through the engine's entry point, on a real cloud: the job's mesh has
+/// exactly the vertices asked for, its sphere map is an embedding (every spherical triangle
+/// positive by the triple product, their solid angles summing to 4π), it is closed, genus 0
+/// and free of self-intersections, the dome under it is kept whole, and both `.glb` files are
+/// valid glTF. Without the stage the mesh is the dome itself.
+#[test]
+fn the_remeshing_stage_keeps_the_budget_and_a_bijective_sphere_map() {
+    use cssm::engine::params::Overrides;
+    let path = std::path::Path::new("../shared/data/spot-50k.ply");
+    let (cloud, _) = cssm::io::read::read_cloud_path(path).unwrap();
+    let run = |o: Overrides| {
+        let params = o.resolve().unwrap();
+        reconstruct(
+            &cloud.points,
+            &params,
+            Start::Sphere,
+            &AtomicBool::new(false),
+            Duration::from_secs(3600),
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    let rec = run(Overrides {
+        target_vertices: Some(3000),
+        remesh: Some(true),
+        ..Overrides::default()
+    });
+    let mesh = &rec.mesh;
+    assert_eq!(mesh.positions.len(), 3000);
+    assert!(rec.dome.vertex_count() >= 3000);
+    assert_eq!(rec.vertices.len(), rec.dome.vertex_count());
+    assert_ne!(mesh.triangles, rec.dome.triangles);
+    let mut total = 0.0;
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|v| mesh.sphere[v as usize]);
+        assert!(
+            a.dot(b.cross(c)) > 0.0,
+            "a spherical triangle is not positive"
+        );
+        let num = a.dot(b.cross(c));
+        let den = 1.0 + a.dot(b) + b.dot(c) + c.dot(a);
+        total += 2.0 * num.atan2(den);
+    }
+    assert!((total - 4.0 * std::f64::consts::PI).abs() < 1e-8, "{total}");
+    assert!(mesh.sphere.iter().all(|u| (u.length() - 1.0).abs() < 1e-12));
+    let t = &rec.measures.topology;
+    assert!(t.closed && t.genus == Some(0), "{t:?}");
+    assert_eq!(t.self_intersecting_pairs, 0);
+    let report = rec.remesh.expect("the stage ran");
+    assert_eq!(report.vertices, 3000);
+    assert!(
+        report.splits > 0 && report.collapses > 0 && report.flips > 0,
+        "{report:?}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    for (name, m) in [
+        (
+            "mesh.glb",
+            cssm::report::export_mesh(&rec, serde_json::json!({})),
+        ),
+        (
+            "dome.glb",
+            cssm::report::export_dome(&rec, serde_json::json!({})),
+        ),
+    ] {
+        let p = dir.path().join(name);
+        std::fs::write(&p, cssm::io::write::glb_bytes(&m).unwrap()).unwrap();
+        let v = cssm::gltf_validator::validate(&p).unwrap();
+        assert_eq!(v["numErrors"], 0, "{name}: {v}");
+    }
+
+    let plain = run(Overrides {
+        preset: Some(Preset::Paper),
+        frequency: Some(8),
+        epochs: Some(4),
+        ..Overrides::default()
+    });
+    assert!(plain.remesh.is_none());
+    assert_eq!(plain.mesh.positions, plain.vertices);
+    assert_eq!(plain.mesh.triangles, plain.dome.triangles);
+    assert_eq!(plain.mesh.sphere, plain.dome.positions);
+}

@@ -65,7 +65,7 @@ pub fn run_large(args: &BenchArgs) -> Result<()> {
         let reset = reset_peak_rss();
         let (rec, wall_s) = timed_reconstruct(&points, &params)?;
         let job_peak = peak_rss_mib().filter(|_| reset);
-        let (fit, side) = fit_json(&rec.vertices, &rec.dome.triangles, &gt);
+        let (fit, side) = fit_json(&rec.mesh.positions, &rec.mesh.triangles, &gt);
         let anchor = if args.anchor {
             let cloud = tmp.path().join(format!("cloud-{n}.ply"));
             write_cloud_ply(&points, &cloud)?;

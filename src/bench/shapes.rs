@@ -305,12 +305,12 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
         for params in &runs_params {
             let f = params.frequency;
             let (rec, wall_s) = super::timed_reconstruct(&points, params)?;
-            let (cssm_fit, cssm_side) = fit_json(&rec.vertices, &rec.dome.triangles, &gt);
-            let cssm_angles = angle_quality(&rec.vertices, &rec.dome.triangles);
+            let (cssm_fit, cssm_side) = fit_json(&rec.mesh.positions, &rec.mesh.triangles, &gt);
+            let cssm_angles = angle_quality(&rec.mesh.positions, &rec.mesh.triangles);
             let topo = &rec.measures.topology;
             let cssm = json!({
-                "vertices": rec.vertices.len(),
-                "triangles": rec.dome.triangles.len(),
+                "vertices": rec.mesh.positions.len(),
+                "triangles": rec.mesh.triangles.len(),
                 "wall_s": wall_s,
                 "timing": rec.timing,
                 "ground_truth_fit": cssm_fit,
@@ -318,6 +318,8 @@ pub fn run_shapes(args: &BenchArgs) -> Result<()> {
                 "closed": topo.closed,
                 "genus": topo.genus,
                 "self_intersecting_pairs": topo.self_intersecting_pairs,
+                "folded_edges": topo.folded_edges,
+                "remesh": rec.remesh,
             });
             eprintln!(
                 "  cssm f = {f}: {wall_s:.1} s, fit {:.4}% (max {:.3}%)",

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::engine::dome;
 use crate::engine::refine::RefineParams;
+use crate::engine::remesh::RemeshParams;
 use crate::engine::train::coarse::CoarseStage;
 use crate::engine::train::{Mapping, Method, TrainError, TrainParams};
 use crate::engine::wrap::WrapParams;
@@ -30,6 +31,11 @@ pub struct Params {
     /// dome, when training starts from the sphere. Not serialized when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coarse: Option<CoarseStage>,
+    /// The remeshing stage ([`remesh`](crate::engine::remesh)): the refined dome remeshed with
+    /// free connectivity, its sphere map carried along. `None` keeps the dome as the mesh
+    /// (the paper presets; jobs stored before the stage existed). Not serialized when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remesh: Option<RemeshParams>,
 }
 
 fn yes() -> bool {
@@ -85,6 +91,7 @@ impl Params {
                 wrap: None,
                 conformal_map: true,
                 coarse: None,
+                remesh: None,
             },
             // The wrapping stage, then the refine stage; where the stage declines, the
             // sphere schedule ([`Params::sphere`]).
@@ -114,6 +121,7 @@ impl Params {
             wrap: None,
             conformal_map: true,
             coarse: CoarseStage::for_job(16, 80),
+            remesh: None,
         }
     }
 
@@ -213,6 +221,9 @@ pub struct Overrides {
     /// `Some(false)` leaves out the preset's coarse stage; `Some(true)` asks for the default
     /// one ([`CoarseStage::for_job`]) on any preset, where the job is large enough for it.
     pub coarse_to_fine: Option<bool>,
+    /// `Some(true)` runs the remeshing stage ([`RemeshParams::DEFAULT`]) after the refine
+    /// stage, `Some(false)` keeps the dome as the mesh.
+    pub remesh: Option<bool>,
 }
 
 impl Overrides {
@@ -267,6 +278,16 @@ impl Overrides {
             };
         }
         p.conformal_map = self.conformal_map.unwrap_or(p.conformal_map);
+        match self.remesh {
+            Some(false) => p.remesh = None,
+            Some(true) => p.remesh = Some(p.remesh.unwrap_or(RemeshParams::DEFAULT)),
+            None => {}
+        }
+        if let (Some(r), Some(n)) = (p.remesh.as_mut(), self.target_vertices) {
+            // The remeshed mesh has exactly the vertices asked for; the dome under it the
+            // frequency that holds them.
+            r.target_vertices = n;
+        }
         p.refit_to_size();
         match self.coarse_to_fine {
             Some(false) => p.coarse = None,

@@ -23,6 +23,7 @@ use crate::engine::measure::{self, Angles, Distortion, Fit, PaperMeasures, Topol
 use crate::engine::params::validate;
 pub use crate::engine::params::{Overrides, Params, Preset, ReconstructError};
 use crate::engine::refine;
+use crate::engine::remesh::{self, RemeshReport};
 use crate::engine::train::coarse;
 use crate::engine::train::{self, Checkpoint, Progress, TrainError};
 use crate::engine::warnings::{self, Warning};
@@ -66,6 +67,8 @@ pub enum Stage {
     Training,
     /// The refine stage ([`refine`]).
     Refining,
+    /// The remeshing stage ([`remesh`]), where the job's schedule has it.
+    Remeshing,
     /// The measures, the mesh's own conformal sphere map and the warnings.
     Measuring,
 }
@@ -97,6 +100,8 @@ pub struct Timing {
     /// Training, the coarse-to-fine epochs included.
     pub train_s: f64,
     pub refine_s: f64,
+    /// The remeshing stage (0 where it did not run).
+    pub remesh_s: f64,
     /// The measures, the conformal sphere map and the warnings.
     pub measures_s: f64,
     /// The whole run, normalization included.
@@ -104,13 +109,31 @@ pub struct Timing {
     pub steps: u64,
 }
 
+/// A closed triangle mesh with a point on the unit sphere for every vertex: the job's mesh.
+#[derive(Debug, Clone)]
+pub struct Surface {
+    /// In the cloud's original coordinates.
+    pub positions: Vec<DVec3>,
+    /// Vertex `i`'s point on the unit sphere; the spherical triangulation is an embedding.
+    pub sphere: Vec<DVec3>,
+    /// Counter-clockwise seen from outside.
+    pub triangles: Vec<[u32; 3]>,
+}
+
 /// The result of a run.
 #[derive(Debug, Clone)]
 pub struct Reconstruction {
     pub dome: Dome,
     pub normalization: Normalization,
-    /// Mesh vertices in the cloud's original coordinates (vertex `i` ↔ sphere point `n_i`).
+    /// The trained dome's vertices in the cloud's original coordinates (vertex `i` ↔ sphere
+    /// point `n_i`): the mesh itself where the remeshing stage did not run.
     pub vertices: Vec<DVec3>,
+    /// The job's mesh, which the measures, the conformal map and the warnings are of: the
+    /// dome (a copy of `vertices`, `dome.positions`, `dome.triangles`), or its remeshed
+    /// surface with free connectivity.
+    pub mesh: Surface,
+    /// What the remeshing stage did (`None` where it did not run).
+    pub remesh: Option<RemeshReport>,
     /// The same in normalized coordinates (what morphing and checkpoints carry).
     pub weights_normalized: Vec<DVec3>,
     pub log_m: Vec<f64>,
@@ -263,11 +286,36 @@ pub fn reconstruct(
     }
     let refine_s = t_refine.elapsed().as_secs_f64();
 
+    let t_remesh = Instant::now();
+    let vertices = normalization.denormalize_all(&weights);
+    let (mesh, remesh_report) = match &params.remesh {
+        Some(rp) if rp.iterations > 0 => {
+            on_event(Event::Stage(Stage::Remeshing));
+            let target = rp.budget(v);
+            let out = remesh::remesh(&dome, &weights, &points, rp, target, cancel)
+                .ok_or(TrainError::Cancelled)?;
+            let mesh = Surface {
+                positions: normalization.denormalize_all(&out.positions),
+                sphere: out.sphere,
+                triangles: out.triangles,
+            };
+            (mesh, Some(out.report))
+        }
+        _ => (
+            Surface {
+                positions: vertices.clone(),
+                sphere: dome.positions.clone(),
+                triangles: dome.triangles.clone(),
+            },
+            None,
+        ),
+    };
+    let remesh_s = t_remesh.elapsed().as_secs_f64();
+
     on_event(Event::Stage(Stage::Measuring));
     let t_measure = Instant::now();
-    let vertices = normalization.denormalize_all(&weights);
     let (fit, per_vertex_distance) =
-        measure::fit_with_vertex_distances(cloud, &vertices, &dome.triangles);
+        measure::fit_with_vertex_distances(cloud, &mesh.positions, &mesh.triangles);
     // The fit already found the sample spacing; the genus estimate reuses it.
     let cloud_topology =
         cloud_topology::estimate_with_spacing(cloud, fit.surface_to_cloud.sample_spacing);
@@ -279,10 +327,10 @@ pub fn reconstruct(
             trained.final_alpha,
             trained.final_sigma,
         ),
-        distortion: measure::distortion(&dome.positions, &vertices, &dome.triangles),
-        angles: measure::angles(&dome.positions, &vertices, &dome.triangles),
+        distortion: measure::distortion(&mesh.sphere, &mesh.positions, &mesh.triangles),
+        angles: measure::angles(&mesh.sphere, &mesh.positions, &mesh.triangles),
         fit,
-        topology: measure::topology(&vertices, &dome.triangles),
+        topology: measure::topology(&mesh.positions, &mesh.triangles),
         cloud_topology,
         conformal_map: None,
         warnings: Vec::new(),
@@ -292,11 +340,11 @@ pub fn reconstruct(
     if params.conformal_map {
         let t = Instant::now();
         if let Some(map) =
-            conformal_map::conformal_sphere_map(&vertices, &dome.triangles, &dome.positions)
+            conformal_map::conformal_sphere_map(&mesh.positions, &mesh.triangles, &mesh.sphere)
         {
             measures.conformal_map = Some(conformal_map::report(
-                &vertices,
-                &dome.triangles,
+                &mesh.positions,
+                &mesh.triangles,
                 &map,
                 t.elapsed().as_secs_f64(),
             ));
@@ -311,6 +359,8 @@ pub fn reconstruct(
         dome,
         normalization,
         vertices,
+        mesh,
+        remesh: remesh_report,
         weights_normalized: weights,
         log_m: trained.log_m,
         measures,
@@ -318,6 +368,7 @@ pub fn reconstruct(
             wrap_s,
             train_s,
             refine_s,
+            remesh_s,
             measures_s,
             total_s: began.elapsed().as_secs_f64(),
             steps: coarse_steps + trained.steps,

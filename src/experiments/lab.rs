@@ -167,8 +167,8 @@ impl Lab {
             Some(name) => {
                 let mesh = self.ground_truth(name)?;
                 Some(GroundTruthFit::measure(
-                    &rec.vertices,
-                    &rec.dome.triangles,
+                    &rec.mesh.positions,
+                    &rec.mesh.triangles,
                     mesh,
                     stride,
                 ))
@@ -215,8 +215,8 @@ impl Lab {
             )
         });
         let png = render::render_views_png(
-            &as_arrays(&run.rec.vertices),
-            &run.rec.dome.triangles,
+            &as_arrays(&run.rec.mesh.positions),
+            &run.rec.mesh.triangles,
             Some(&colors),
             views,
             300,
@@ -347,9 +347,9 @@ pub(super) fn as_arrays(v: &[DVec3]) -> Vec<[f64; 3]> {
 /// Every interior angle of the run's mesh, in degrees (computed here from the mesh, not taken
 /// from the report's binned histogram).
 fn mesh_angles_deg(run: &Run) -> Vec<f64> {
-    let v = &run.rec.vertices;
+    let v = &run.rec.mesh.positions;
     run.rec
-        .dome
+        .mesh
         .triangles
         .iter()
         .flat_map(|t| {

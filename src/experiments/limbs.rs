@@ -272,7 +272,11 @@ fn run_row(run: &Run, poisson_s: Option<f64>) -> Vec<String> {
     let gt = run.gt.as_ref();
     vec![
         run.label.clone(),
-        format!("{} ({})", run.params.frequency, run.rec.vertices.len()),
+        format!(
+            "{} ({})",
+            run.params.frequency,
+            run.rec.mesh.positions.len()
+        ),
         format!("{:.1}", run.wall_s),
         poisson_s.map_or("–".into(), |p| format!("{:.2}", run.wall_s / p)),
         side(gt.map(|g| g.two_sided())),

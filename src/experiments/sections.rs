@@ -317,8 +317,8 @@ pub(super) fn section_morph(
     let (lo, hi) = (q(0.02), q(0.98).max(q(0.02) + 1e-12));
     let colors = render::colormap(&ll, lo, hi);
     let png = render::render_views_png(
-        &as_arrays(&r.rec.vertices),
-        &r.rec.dome.triangles,
+        &as_arrays(&r.rec.mesh.positions),
+        &r.rec.mesh.triangles,
         Some(&colors),
         &[SIDE, SPOT_FRONT],
         300,
@@ -393,7 +393,7 @@ pub(super) fn section_hole(lab: &mut Lab, doc: &mut String, defaults: &[usize]) 
     for &i in &[paper_run, default_run, defaults[0]] {
         let run = &lab.runs[i];
         let g = run.gt.as_ref().expect("measured against igea.ply");
-        let (inside, outside) = g.split(&run.rec.vertices, &gt, &region);
+        let (inside, outside) = g.split(&run.rec.mesh.positions, &gt, &region);
         let t = &run.rec.measures.topology;
         rows.push(vec![
             format!("{} (`{}`)", run.label, run.cloud),
@@ -509,8 +509,18 @@ pub(super) fn section_mixed(lab: &mut Lab, doc: &mut String, igea: &[DVec3]) -> 
     let mut rows = Vec::new();
     for &i in &runs {
         let run = &lab.runs[i];
-        let a = GroundTruthFit::measure(&run.rec.vertices, &run.rec.dome.triangles, &gt, stride);
-        let b = GroundTruthFit::measure(&run.rec.vertices, &run.rec.dome.triangles, &gt2, stride);
+        let a = GroundTruthFit::measure(
+            &run.rec.mesh.positions,
+            &run.rec.mesh.triangles,
+            &gt,
+            stride,
+        );
+        let b = GroundTruthFit::measure(
+            &run.rec.mesh.positions,
+            &run.rec.mesh.triangles,
+            &gt2,
+            stride,
+        );
         let m = &run.rec.measures;
         rows.push(vec![
             run.label.clone(),

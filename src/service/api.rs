@@ -383,6 +383,7 @@ fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
         refine_iterations: r.refine_iterations,
         conformal_map: r.conformal_map,
         coarse_to_fine: r.coarse_to_fine,
+        remesh: None,
     };
     let p = overrides.resolve().map_err(|e| match e {
         ReconstructError::Invalid { field, message } => {

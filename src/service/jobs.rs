@@ -666,6 +666,7 @@ impl Jobs {
                     crate::engine::reconstruct::Stage::Wrapping => "wrapping",
                     crate::engine::reconstruct::Stage::Training => "training",
                     crate::engine::reconstruct::Stage::Refining => "refining",
+                    crate::engine::reconstruct::Stage::Remeshing => "remeshing",
                     crate::engine::reconstruct::Stage::Measuring => "measuring",
                 })),
                 Event::Snapshot { epoch, weights } => {
@@ -717,7 +718,7 @@ impl Jobs {
                 );
                 let surface_fit = surface.as_ref().map(|m| {
                     crate::engine::measure::surface_fit(
-                        &rec.vertices,
+                        &rec.mesh.positions,
                         &rec.dome.triangles,
                         (&m.points, &m.triangles),
                         &points,

@@ -18,6 +18,12 @@ use glam::DVec3;
 /// No half-edge, face or vertex.
 pub const NONE: u32 = u32::MAX;
 
+/// The least `orient3d(u_a, u_b, u_c, 0)` (about twice the spherical area, for small
+/// triangles) a new spherical triangle may have: exactly positive is not enough, since a
+/// triangle that thin has a plain triple product of either sign (seen on Spot at 3000
+/// vertices), and so would any reader that does not use exact predicates.
+pub const ORIENT_FLOOR: f64 = 1e-14;
+
 /// The corner table and the per-vertex data.
 #[derive(Debug, Clone)]
 pub struct RemeshMesh {
@@ -138,7 +144,7 @@ impl RemeshMesh {
             corner,
             opp,
             out,
-            floor: 0.0,
+            floor: ORIENT_FLOOR,
         };
         // Each vertex's half-edges must form one fan (no pinched vertex).
         let mut seen = vec![0u32; n];

@@ -20,8 +20,10 @@
 //! Every operation that changes connectivity is refused where a new spherical triangle would
 //! not be positive, by an exact `orient3d` ([`mesh::RemeshMesh`]), so the piecewise-linear map
 //! from the sphere stays a bijection whatever the 3D positions do. An iteration that leaves
-//! more self-intersecting triangle pairs or folded edges than it found is undone, and the stage
-//! stops there; the report says how often that happened.
+//! more self-intersecting triangle pairs than it found is undone and tried again with half the
+//! data step; after a few in a row the stage stops there. The report says how often that
+//! happened. Folded edges (neighbouring normals more than 120° apart) are relieved where they
+//! appear; what remains the measures count.
 //!
 //! The last step sets the vertex count to the budget exactly (splitting the longest or
 //! collapsing the shortest edges), then relaxes and fits once more without changing it.
@@ -66,16 +68,33 @@ pub struct RemeshParams {
     pub uncovered_scale: f64,
     /// The stage fits a seeded sample of at most this many points per vertex of the budget.
     pub points_per_vertex: u32,
+    /// The vertex budget: 0 for the dome's own count (`10 f² + 2`). Not serialized when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub target_vertices: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl RemeshParams {
     pub const DEFAULT: RemeshParams = RemeshParams {
-        iterations: 8,
+        iterations: 16,
         relax: 0.5,
         uncovered_spacings: 2.0,
         uncovered_scale: 0.5,
         points_per_vertex: 10,
+        target_vertices: 0,
     };
+
+    /// The vertex count the stage ends at on a dome of `dome_vertices` vertices.
+    pub fn budget(&self, dome_vertices: usize) -> usize {
+        if self.target_vertices > 0 {
+            self.target_vertices
+        } else {
+            dome_vertices
+        }
+    }
 }
 
 /// Operations the stage refused, by reason.
@@ -99,7 +118,7 @@ pub struct RemeshReport {
     pub collapses: u64,
     pub flips: u64,
     pub refused: Refused,
-    /// Iterations undone because they left more self-intersections or folded edges.
+    /// Iterations undone because they left more self-intersecting pairs.
     pub undone: u32,
     pub vertices: usize,
     pub faces: usize,
@@ -172,7 +191,11 @@ pub fn remesh<P: Points + ?Sized>(
             .sqrt()
             .clamp(0.8, 1.25);
         let bad = flaws(&m);
-        if bad.0 > good_flaws.0 || bad.1 > good_flaws.1 {
+        // Self-intersections are never traded; a folded edge is relieved where it appears and
+        // counted by the measures (undoing a whole iteration for one fold at a limb's tip
+        // stopped the stage after 4 of 8 iterations on the armadillo, its worst distance to
+        // the ground truth 5.9% of the diagonal instead of 3.9%).
+        if bad.0 > good_flaws.0 {
             (m, uncovered, scale) = good.clone();
             report.undone += 1;
             retries += 1;
@@ -201,7 +224,7 @@ pub fn remesh<P: Points + ?Sized>(
             relieve_folds(&mut m);
         }
         let bad = flaws(&m);
-        if bad.0 > good_flaws.0 || bad.1 > good_flaws.1 {
+        if bad.0 > good_flaws.0 {
             // Keep the count: only the last relaxation and fit are given up.
             m = counted;
             report.undone += 1;
@@ -497,9 +520,10 @@ fn keep_faces_facing(m: &mut RemeshMesh, old: &[DVec3]) {
 }
 
 /// The data term: each sampled point pulls the closest point of the mesh onto itself (the
-/// refine stage's weighted mean residual, times `step`), each vertex's move at most [`REACH`]
-/// of its ring's mean edge. Returns, per vertex slot, whether a point farther than `far` is nearest to one
-/// of its triangles (uncovered data near it).
+/// refine stage's weighted mean residual); a vertex no point chose goes half way to its
+/// nearest point. Each move is at most [`REACH`] of the vertex's mean ring edge, times
+/// `step`, and a triangle turned over puts its vertices back. Returns, per vertex slot,
+/// whether a point farther than `far` is nearest to one of its triangles (uncovered data).
 fn fit_to_data(
     m: &mut RemeshMesh,
     sample: &[DVec3],
