@@ -874,6 +874,60 @@ paths:
         '503':
           $ref: '#/components/responses/StorageUnavailable'
 
+  /v1/jobs/{id}/dome.glb:
+    x-router-route: /v1/jobs/{id}/{name}
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [artifacts]
+      operationId: getDomeGlb
+      summary: The trained dome of a remeshed job as glTF binary
+      description: |
+        Only for a job that ran the remeshing stage (`remesh: true`; 404 otherwise): the
+        trained dome under its mesh, vertex i neuron i with its sphere point `n_i` (`_SPHERE`)
+        and `_LOG_M`, the same connectivity for every job at one frequency, so that domes of
+        different jobs correspond vertex for vertex.
+
+        ```sh
+        curl -sS -o dome.glb http://127.0.0.1:8080/v1/jobs/<id>/dome.glb
+        ```
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The whole file.
+          headers:
+            ETag:
+              $ref: '#/components/headers/ArtifactETag'
+            Accept-Ranges:
+              $ref: '#/components/headers/AcceptRanges'
+            X-Request-Id:
+              $ref: '#/components/headers/RequestId'
+          content:
+            model/gltf-binary:
+              schema:
+                type: string
+                contentMediaType: model/gltf-binary
+        '206':
+          $ref: '#/components/responses/PartialGlb'
+        '304':
+          $ref: '#/components/responses/ArtifactNotModified'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '429':
+          $ref: '#/components/responses/RateLimited'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/Conflict'
+        '416':
+          $ref: '#/components/responses/RangeNotSatisfiable'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StorageUnavailable'
+
   /v1/jobs/{id}/mesh.ply:
     x-router-route: /v1/jobs/{id}/{name}
     parameters:
@@ -2236,6 +2290,16 @@ components:
             of the epochs at half the frequency, at most 8), where the job is large enough for
             it. Absent or `null`: the preset's (the default has it, `paper` does not).
           type: [boolean, 'null']
+        remesh:
+          description: |
+            The remeshing stage (work in progress, default off): `true` remeshes the refined
+            dome with free connectivity at exactly the job's vertex budget (`10 f² + 2`, or
+            `target_vertices`), each vertex keeping a point on the sphere so that `_SPHERE` stays
+            a bijection. `mesh.glb`, `mesh.ply`, `mesh.obj`, the measures and the warnings are
+            then of the remeshed mesh, `report.json` gains a `remesh` block, and the trained dome
+            (vertex i is neuron i, the same connectivity for every job at one frequency) is kept
+            as `dome.glb`; the paper's `Q`, `K`, `E` and `_LOG_M` stay the dome's.
+          type: [boolean, 'null']
         callback_url:
           description: |
             Where to POST the job when it ends (a webhook, see `createJob`'s `jobFinished`
@@ -2353,6 +2417,22 @@ components:
           properties:
             frequency: {type: integer, minimum: 1}
             epochs: {type: integer, minimum: 1}
+        remesh:
+          description: |
+            The remeshing stage (the request's `remesh: true`): the refined dome remeshed with
+            free connectivity for `iterations` iterations (each vertex's sphere point carried, the
+            sphere map kept a bijection), ending at exactly `target_vertices` vertices (absent:
+            the dome's `10 f² + 2`). Absent when the job keeps the dome as its mesh.
+          type: object
+          required: [iterations, relax, uncovered_spacings, uncovered_scale, points_per_vertex]
+          additionalProperties: false
+          properties:
+            iterations: {type: integer, minimum: 0}
+            relax: {type: number, minimum: 0, maximum: 1}
+            uncovered_spacings: {type: number, minimum: 0}
+            uncovered_scale: {type: number, minimum: 0}
+            points_per_vertex: {type: integer, minimum: 0}
+            target_vertices: {type: integer, minimum: 1}
 
     Progress:
       description: |
@@ -2534,7 +2614,7 @@ components:
 
     ArtifactName:
       type: string
-      pattern: '^(mesh\.(glb|ply|obj)|report\.(json|svg)|snapshots/[1-9][0-9]*\.glb)$'
+      pattern: '^((mesh|dome)\.glb|mesh\.(ply|obj)|report\.(json|svg)|snapshots/[1-9][0-9]*\.glb)$'
 
     Artifact:
       type: object
@@ -2544,7 +2624,7 @@ components:
         url:
           type: string
           format: uri-reference
-          pattern: '^/v1/jobs/[^/]+/(mesh\.(glb|ply|obj)|report\.(json|svg)|snapshots/[1-9][0-9]*\.glb)$'
+          pattern: '^/v1/jobs/[^/]+/((mesh|dome)\.glb|mesh\.(ply|obj)|report\.(json|svg)|snapshots/[1-9][0-9]*\.glb)$'
         bytes: {type: integer, minimum: 1}
         sha256: {type: string, pattern: '^[0-9a-f]{64}$'}
         content_type:
@@ -2850,6 +2930,42 @@ components:
           description: "The parameters that ran. Where the default's wrapping stage declined, its sphere schedule (no `wrap`)."
           allOf:
             - $ref: '#/components/schemas/Params'
+        remesh:
+          description: |
+            What the remeshing stage did, present only where it ran (`remesh: true`): its
+            iterations and those undone (they made triangles intersect), the splits, collapses
+            and flips, the operations refused by reason (`sphere`: a spherical triangle would
+            not have stayed positive, the map's bijection; `link`, `normal`, `length`), the
+            final vertex and face counts against `target_vertices`, the edge lengths' spread
+            (coefficient of variation, 5th and 95th percentiles over the mean), `|Σ spherical
+            areas − 4π|` and its time. The other blocks are then of the remeshed mesh, except
+            `paper`, which is the dome's.
+          type: object
+          required: [iterations, splits, collapses, flips, refused, undone, vertices, faces, target_vertices, edge_length_cv, edge_length_p5_rel, edge_length_p95_rel, sphere_area_error, time_s]
+          additionalProperties: false
+          properties:
+            iterations: {type: integer, minimum: 0}
+            splits: {type: integer, minimum: 0}
+            collapses: {type: integer, minimum: 0}
+            flips: {type: integer, minimum: 0}
+            refused:
+              type: object
+              required: [sphere, link, normal, length]
+              additionalProperties: false
+              properties:
+                sphere: {type: integer, minimum: 0}
+                link: {type: integer, minimum: 0}
+                normal: {type: integer, minimum: 0}
+                length: {type: integer, minimum: 0}
+            undone: {type: integer, minimum: 0}
+            vertices: {type: integer, minimum: 4}
+            faces: {type: integer, minimum: 4}
+            target_vertices: {type: integer, minimum: 4}
+            edge_length_cv: {type: number, minimum: 0}
+            edge_length_p5_rel: {type: number, minimum: 0}
+            edge_length_p95_rel: {type: number, minimum: 0}
+            sphere_area_error: {type: number, minimum: 0}
+            time_s: {type: number, minimum: 0}
         wrap:
           description: |
             What the wrapping stage found (`null` when the job did not wrap; absent in reports
@@ -2932,7 +3048,7 @@ components:
             folded_edges: {type: integer, minimum: 0}
         cloud_topology:
           description: |
-            The cloud's own topology, estimated without the mesh (`src/engine/cloud_topology.rs`):
+            The cloud's own topology, estimated without the mesh (`src/engine/cloud/topology.rs`):
             voxels of side `voxel_size` = 2 sample spacings (at most 200 along the longest side)
             hold the points (a voxel whose 3×3×3 neighbourhood has fewer than 4 points is dropped
             as an outlier), are dilated by one voxel into a shell, closed by 2 more voxels (small

@@ -315,6 +315,11 @@ async fn a_worker_paused_past_its_lease_has_its_late_result_discarded() {
         |j| j["attempts"] == 2 && j["state"] != "queued",
     )
     .await;
+    // The API can show the second attempt running a moment before its worker's log says so.
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while cl.runner(&id, 2).is_none() && std::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     assert_eq!(cl.runner(&id, 2), Some(1 - a), "{j}");
     signal(&cl.workers[a], "-CONT");
     let paused = &cl.workers[a];

@@ -735,7 +735,8 @@ async fn the_running_server_matches_openapi_yaml() {
 
     // ---- a small job, followed to its end
     let job_schema = k.request_schema("/v1/jobs", "post", "application/json");
-    let small = json!({"cloud_id": cloud, "frequency": 3, "epochs": 1, "refine_iterations": 1, "snapshot_every": 1, "seed": 1, "callback_url": hook_url});
+    // With the remeshing stage, so that its `dome.glb` is there to fetch.
+    let small = json!({"cloud_id": cloud, "frequency": 3, "epochs": 1, "refine_iterations": 1, "snapshot_every": 1, "seed": 1, "callback_url": hook_url, "remesh": true});
     k.validate(&job_schema, &small, "the test's own request");
     let got = k
         .expect(
@@ -847,6 +848,7 @@ async fn the_running_server_matches_openapi_yaml() {
     // ---- artifacts of the finished job
     let artifacts = [
         "/v1/jobs/{id}/mesh.glb",
+        "/v1/jobs/{id}/dome.glb",
         "/v1/jobs/{id}/mesh.ply",
         "/v1/jobs/{id}/mesh.obj",
         "/v1/jobs/{id}/report.json",
@@ -993,7 +995,7 @@ async fn the_running_server_matches_openapi_yaml() {
         .await;
     let running = id_of(&got);
     wait_state(&k, &c, &s, &running, &["running"]).await;
-    for path in &artifacts[..5] {
+    for path in &artifacts[..6] {
         let got = k
             .expect(
                 path,

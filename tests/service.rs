@@ -742,6 +742,79 @@ async fn a_mesh_upload_is_sampled_by_area_and_the_result_is_measured_against_its
     assert_valid_glb(&c, &s, &id, dir.path(), "spot.glb").await;
 }
 
+/// `remesh: true` gives the job a mesh of its own connectivity at exactly `target_vertices`,
+/// a `remesh` block in `report.json`, and its trained dome as `dome.glb` (the dome's vertex
+/// count, valid glTF); a job without it has no `dome.glb`, and a value of the wrong type is a
+/// 422 naming the field.
+#[tokio::test(flavor = "multi_thread")]
+async fn remesh_gives_the_mesh_its_own_connectivity_and_keeps_the_dome() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(dir.path(), &[]);
+    let c = client();
+    let (_, cloud) = upload(&c, &s, IGEA).await;
+    let remeshed = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "target_vertices": 700, "remesh": true}),
+    )
+    .await;
+    let plain = queue_job(
+        &c,
+        &s,
+        json!({"cloud_id": cloud["id"], "frequency": 6, "epochs": 2, "preset": "paper"}),
+    )
+    .await;
+    let j = wait_state(&c, &s, &remeshed, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert_eq!(
+        j["params"]["remesh"]["target_vertices"], 700,
+        "{}",
+        j["params"]
+    );
+    assert!(
+        j["artifacts"].get("dome.glb").is_some(),
+        "{}",
+        j["artifacts"]
+    );
+    let count = |bytes: &[u8]| {
+        let doc = gltf::Gltf::from_slice(bytes).unwrap();
+        let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+        prim.get(&gltf::Semantic::Positions).unwrap().count()
+    };
+    let mesh = get_bytes(&c, &s, &format!("/v1/jobs/{remeshed}/mesh.glb")).await;
+    assert_eq!(count(&mesh), 700);
+    let dome = get_bytes(&c, &s, &format!("/v1/jobs/{remeshed}/dome.glb")).await;
+    // 700 vertices need the f = 9 dome (812 vertices).
+    assert_eq!(count(&dome), 812);
+    let path = dir.path().join("dome.glb");
+    std::fs::write(&path, &dome).unwrap();
+    cssm::gltf_validator::assert_valid(&path);
+    assert_valid_glb(&c, &s, &remeshed, dir.path(), "remeshed.glb").await;
+    let report: Value = serde_json::from_slice(
+        &get_bytes(&c, &s, &format!("/v1/jobs/{remeshed}/report.json")).await,
+    )
+    .unwrap();
+    assert_eq!(report["remesh"]["vertices"], 700, "{}", report["remesh"]);
+    assert_eq!(report["topology"]["vertices"], 700);
+
+    let j = wait_state(&c, &s, &plain, &["succeeded", "failed"]).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert!(j["params"].get("remesh").is_none(), "{}", j["params"]);
+    let r = c
+        .get(format!("{}/v1/jobs/{plain}/dome.glb", s.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    let r = create_job(&c, &s, json!({"cloud_id": cloud["id"], "remesh": "yes"})).await;
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let body: Value = r.json().await.unwrap();
+    assert!(
+        body["detail"].as_str().unwrap().contains("remesh"),
+        "{body}"
+    );
+}
+
 /// `coarse_to_fine` turns the default's coarse stage off, or adds it to the paper's schedule;
 /// a job's `params` say which ran, and a value of the wrong type is a 422 naming the field.
 #[tokio::test(flavor = "multi_thread")]

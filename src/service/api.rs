@@ -314,6 +314,8 @@ pub struct JobRequest {
     pub conformal_map: Option<bool>,
     /// The coarse-to-fine stage (default: the preset's).
     pub coarse_to_fine: Option<bool>,
+    /// The remeshing stage (default off while it is work in progress).
+    pub remesh: Option<bool>,
     /// Where the job is POSTed when it ends ([`super::webhooks`]).
     pub callback_url: Option<String>,
 }
@@ -383,7 +385,7 @@ fn resolve(cfg: &ServeArgs, r: &JobRequest) -> ApiResult<Params> {
         refine_iterations: r.refine_iterations,
         conformal_map: r.conformal_map,
         coarse_to_fine: r.coarse_to_fine,
-        remesh: None,
+        remesh: r.remesh,
     };
     let p = overrides.resolve().map_err(|e| match e {
         ReconstructError::Invalid { field, message } => {
@@ -1093,9 +1095,11 @@ pub async fn snapshot(
     serve_artifact(&state, &owner, &id, &format!("snapshots/{file}"), &headers).await
 }
 
-/// The artifacts every succeeded job has (besides its snapshots).
-const ARTIFACT_NAMES: [&str; 5] = [
+/// The artifacts a succeeded job has (besides its snapshots; `dome.glb` only where it ran
+/// the remeshing stage): asked for before the job ends, they are a 409, not a 404.
+const ARTIFACT_NAMES: [&str; 6] = [
     "mesh.glb",
+    "dome.glb",
     "mesh.ply",
     "mesh.obj",
     "report.json",

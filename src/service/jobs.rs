@@ -739,7 +739,10 @@ impl Jobs {
                     }
                     Err(e) => {
                         // Nothing of a failed job's results stays (none of them has a row).
-                        for name in ARTIFACT_FILES.iter().chain(["weights.bin"].iter()) {
+                        for name in ARTIFACT_FILES
+                            .iter()
+                            .chain(["weights.bin", "dome.glb"].iter())
+                        {
                             self.blobs.remove_blocking(&job_key(&job.id, name));
                         }
                         let kind = match e.downcast_ref::<std::io::Error>() {
@@ -894,6 +897,14 @@ impl Jobs {
         write::write_ply(&mesh, &mut ply)?;
         let mut obj = Vec::new();
         write::write_obj(&mesh, &mut obj)?;
+        // A remeshed job keeps its trained dome beside the mesh (vertex i is neuron i).
+        let dome = match rec.remesh {
+            Some(_) => Some(write::glb_bytes(&report::export_dome(
+                rec,
+                report::mesh_extras(rec),
+            ))?),
+            None => None,
+        };
         let bbox: serde_json::Value = serde_json::from_str(&cloud.bbox).unwrap_or_default();
         let corner =
             |k: &str| -> [f64; 3] { serde_json::from_value(bbox[k].clone()).unwrap_or([0.0; 3]) };
@@ -931,7 +942,12 @@ impl Jobs {
             ("mesh.obj", "model/obj", &obj[..]),
             ("report.json", "application/json", &report_json[..]),
             ("report.svg", "image/svg+xml", svg.as_bytes()),
-        ] {
+        ]
+        .into_iter()
+        .chain(
+            dome.as_deref()
+                .map(|b| ("dome.glb", "model/gltf-binary", b)),
+        ) {
             let (s, row) = self.stage(&job.id, name, content_type, bytes)?;
             staged.push(s);
             rows.push(row);

@@ -306,7 +306,7 @@ fn estimate_finite(finite: &[DVec3], spacing: f64) -> CloudTopology {
     let (lo, hi) = crate::engine::geom::bbox::bbox(finite);
     let longest = (hi - lo).max_element();
     let method =
-        "Euler characteristic of a voxel closing of the cloud (see src/engine/cloud_topology.rs)";
+        "Euler characteristic of a voxel closing of the cloud (see src/engine/cloud/topology.rs)";
     let none = |spacing: f64| CloudTopology {
         genus: None,
         components: 0,
