@@ -7,8 +7,6 @@
 //! data term can pull them onto the points. The stage scales the whole field between iterations
 //! so that the vertex count follows the budget.
 
-use glam::DVec3;
-
 use super::mesh::RemeshMesh;
 
 /// Area of the mesh's live triangles.
@@ -55,15 +53,4 @@ pub fn target_lengths(
             }
         })
         .collect()
-}
-
-/// The mean edge length around a vertex.
-pub fn ring_length(m: &RemeshMesh, v: u32) -> f64 {
-    let p: DVec3 = m.pos[v as usize];
-    let (mut sum, mut k) = (0.0, 0usize);
-    for g in m.outgoing(v) {
-        sum += (m.pos[m.to(g) as usize] - p).length();
-        k += 1;
-    }
-    sum / k.max(1) as f64
 }
