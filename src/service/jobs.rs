@@ -890,7 +890,7 @@ impl Jobs {
         surface_fit: Option<crate::engine::measure::SurfaceFit>,
     ) -> anyhow::Result<Option<Vec<ArtifactRow>>> {
         let extras = report::mesh_extras(rec);
-        let mesh = report::export_mesh(rec, extras);
+        let mesh = report::export_mesh(rec, extras.clone());
         let mut glb = Vec::new();
         write::write_glb(&mesh, &mut glb)?;
         let mut ply = Vec::new();
@@ -899,10 +899,7 @@ impl Jobs {
         write::write_obj(&mesh, &mut obj)?;
         // A remeshed job keeps its trained dome beside the mesh (vertex i is neuron i).
         let dome = match rec.remesh {
-            Some(_) => Some(write::glb_bytes(&report::export_dome(
-                rec,
-                report::mesh_extras(rec),
-            ))?),
+            Some(_) => Some(write::glb_bytes(&report::export_dome(rec, extras))?),
             None => None,
         };
         let bbox: serde_json::Value = serde_json::from_str(&cloud.bbox).unwrap_or_default();

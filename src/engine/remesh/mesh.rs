@@ -228,12 +228,22 @@ impl RemeshMesh {
             .filter(|&h| self.live[(h / 3) as usize] && self.from(h) < self.to(h))
     }
 
+    /// The neighbours of `v`, in the order of [`RemeshMesh::outgoing`].
+    pub fn neighbours(&self, v: u32) -> impl Iterator<Item = u32> + '_ {
+        self.outgoing(v).map(|g| self.to(g))
+    }
+
+    /// Whether the spherical triangle `(a, b, c)` is positive by more than [`RemeshMesh::floor`].
+    fn positive_at(&self, a: DVec3, b: DVec3, c: DVec3) -> bool {
+        orient(a, b, c) > self.floor
+    }
+
     fn positive(&self, a: u32, b: u32, c: u32) -> bool {
-        orient(
+        self.positive_at(
             self.sph[a as usize],
             self.sph[b as usize],
             self.sph[c as usize],
-        ) > self.floor
+        )
     }
 
     /// Splits the edge of `h` at `(p, u)`: the new vertex at position `p` and sphere point
@@ -245,17 +255,16 @@ impl RemeshMesh {
         let p1 = prev(o);
         let (a, b, c, d) = (self.from(h), self.to(h), self.from(p0), self.from(p1));
         let m = self.pos.len() as u32;
-        let orient_u = |x: DVec3, y: DVec3, z: DVec3| orient(x, y, z) > self.floor;
         let (ua, ub, uc, ud) = (
             self.sph[a as usize],
             self.sph[b as usize],
             self.sph[c as usize],
             self.sph[d as usize],
         );
-        if !(orient_u(ua, u, uc)
-            && orient_u(u, ub, uc)
-            && orient_u(u, ua, ud)
-            && orient_u(ub, u, ud))
+        if !(self.positive_at(ua, u, uc)
+            && self.positive_at(u, ub, uc)
+            && self.positive_at(u, ua, ud)
+            && self.positive_at(ub, u, ud))
         {
             return None;
         }
@@ -341,17 +350,6 @@ impl RemeshMesh {
             }
         }
         common == 2
-    }
-
-    /// The triangles around `a` other than the two on `h`'s edge, as they would be with `a`
-    /// replaced by `b` (each `[b, x, y]` in its winding), for the checks of a collapse.
-    pub fn collapsed_fan(&self, h: u32) -> Vec<[u32; 3]> {
-        let (a, b) = (self.from(h), self.to(h));
-        let (f0, f1) = (h / 3, self.opp(h) / 3);
-        self.outgoing(a)
-            .filter(|g| g / 3 != f0 && g / 3 != f1)
-            .map(|g| [b, self.to(g), self.from(prev(g))])
-            .collect()
     }
 
     /// Collapses `h` (`a → b`): `a` is removed and `b` moves to `(p, u)`. Refused when the

@@ -255,8 +255,11 @@ fn folded_edges(m: &RemeshMesh) -> Vec<u32> {
 
 /// Self-intersecting pairs and folded edges of the mesh as it stands.
 fn flaws(m: &RemeshMesh) -> (usize, usize) {
-    let (pos, _, tris) = m.compact();
-    (self_intersecting_pairs(&pos, &tris), folded_edges(m).len())
+    // The arrays' own numbering: removed vertices are in no triangle, so nothing to compact.
+    (
+        self_intersecting_pairs(&m.pos, &m.triangles()),
+        folded_edges(m).len(),
+    )
 }
 
 /// Moves the four vertices around each folded edge half way to their rings' centroids (in
@@ -280,14 +283,32 @@ fn relieve_folds(m: &mut RemeshMesh) {
         verts.dedup();
         let old = m.pos.clone();
         for v in verts {
-            let (mut sum, mut k) = (DVec3::ZERO, 0);
-            for g in m.outgoing(v) {
-                sum += old[m.to(g) as usize];
-                k += 1;
-            }
-            m.pos[v as usize] = 0.5 * (old[v as usize] + sum / k as f64);
+            m.pos[v as usize] = 0.5 * (old[v as usize] + ring_mean(m, &old, v));
         }
     }
+}
+
+/// Whether half-edge `e`, listed as `a → b` before other operations ran, still is.
+fn still(m: &RemeshMesh, e: u32, a: u32, b: u32) -> bool {
+    m.is_live_face(e / 3) && m.from(e) == a && m.to(e) == b
+}
+
+/// Splits `e` at its midpoint, the new sphere point the normalized great-arc midpoint.
+fn split_at_midpoint(m: &mut RemeshMesh, e: u32) -> bool {
+    let (a, b) = (m.from(e) as usize, m.to(e) as usize);
+    let p = 0.5 * (m.pos[a] + m.pos[b]);
+    let u = (m.sph[a] + m.sph[b]).normalize();
+    m.split(e, p, u).is_some()
+}
+
+/// The mean of `pos` over `v`'s neighbours.
+fn ring_mean(m: &RemeshMesh, pos: &[DVec3], v: u32) -> DVec3 {
+    let (mut sum, mut k) = (DVec3::ZERO, 0);
+    for x in m.neighbours(v) {
+        sum += pos[x as usize];
+        k += 1;
+    }
+    sum / k as f64
 }
 
 fn len(m: &RemeshMesh, h: u32) -> f64 {
@@ -310,14 +331,13 @@ fn split_long(m: &mut RemeshMesh, h: &[f64], report: &mut RemeshReport) {
         .collect();
     long.sort_by(|x, y| y.0.total_cmp(&x.0));
     for (_, e, a, b) in long {
-        if !m.is_live_face(e / 3) || m.from(e) != a || m.to(e) != b {
+        if !still(m, e, a, b) {
             continue;
         }
-        let p = 0.5 * (m.pos[a as usize] + m.pos[b as usize]);
-        let u = (m.sph[a as usize] + m.sph[b as usize]).normalize();
-        match m.split(e, p, u) {
-            Some(_) => report.splits += 1,
-            None => report.refused.sphere += 1,
+        if split_at_midpoint(m, e) {
+            report.splits += 1;
+        } else {
+            report.refused.sphere += 1;
         }
     }
 }
@@ -339,7 +359,7 @@ fn collapse_short(m: &mut RemeshMesh, h: &[f64], report: &mut RemeshReport) {
         .collect();
     short.sort_by(|x, y| x.0.total_cmp(&y.0));
     for (_, e, a, b) in short {
-        if !m.is_live_face(e / 3) || m.from(e) != a || m.to(e) != b {
+        if !still(m, e, a, b) {
             continue;
         }
         // Remove the endpoint of lower valence first (its removal evens out valences), and
@@ -480,12 +500,7 @@ fn relax(m: &mut RemeshMesh, relax: f64) {
             if !m.is_live_vertex(v) {
                 return p;
             }
-            let (mut sum, mut k) = (DVec3::ZERO, 0);
-            for g in m.outgoing(v) {
-                sum += m.pos[m.to(g) as usize];
-                k += 1;
-            }
-            let d = sum / k as f64 - p;
+            let d = ring_mean(m, &m.pos, v) - p;
             let n = normals[v as usize];
             p + (d - d.dot(n) * n) * relax
         })
@@ -531,10 +546,7 @@ fn fit_to_data(
     far: f64,
     step: f64,
 ) -> Vec<bool> {
-    let faces: Vec<u32> = (0..m.face_slots() as u32)
-        .filter(|&f| m.is_live_face(f))
-        .collect();
-    let tris: Vec<[u32; 3]> = faces.iter().map(|&f| m.face(f)).collect();
+    let tris = m.triangles();
     let nearest = closest_on_mesh(sample, &m.pos, &tris);
     let n = m.vertex_slots();
     let mut num = vec![DVec3::ZERO; n];
@@ -569,8 +581,8 @@ fn fit_to_data(
             continue;
         }
         let (mut sum, mut k) = (0.0, 0);
-        for g in m.outgoing(v) {
-            sum += (old[m.to(g) as usize] - old[v as usize]).length();
+        for x in m.neighbours(v) {
+            sum += (old[x as usize] - old[v as usize]).length();
             k += 1;
         }
         let reach = sum / k as f64 * REACH;
@@ -611,12 +623,10 @@ fn set_count(m: &mut RemeshMesh, target: usize, report: &mut RemeshReport) {
                 if done == want {
                     break;
                 }
-                if !m.is_live_face(e / 3) || m.from(e) != a || m.to(e) != b {
+                if !still(m, e, a, b) {
                     continue;
                 }
-                let p = 0.5 * (m.pos[a as usize] + m.pos[b as usize]);
-                let u = (m.sph[a as usize] + m.sph[b as usize]).normalize();
-                if m.split(e, p, u).is_some() {
+                if split_at_midpoint(m, e) {
                     report.splits += 1;
                     done += 1;
                 }
@@ -631,7 +641,7 @@ fn set_count(m: &mut RemeshMesh, target: usize, report: &mut RemeshReport) {
                 if done == want {
                     break;
                 }
-                if !m.is_live_face(e / 3) || m.from(e) != a || m.to(e) != b {
+                if !still(m, e, a, b) {
                     continue;
                 }
                 if try_collapse(m, e, &h).is_ok() || try_collapse(m, m.opp(e), &h).is_ok() {

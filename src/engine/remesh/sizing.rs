@@ -40,8 +40,8 @@ pub fn target_lengths(
         match uncovered.get(v as usize) {
             Some(&f) => f,
             None => m
-                .outgoing(v)
-                .any(|g| uncovered.get(m.to(g) as usize).copied().unwrap_or(false)),
+                .neighbours(v)
+                .any(|x| uncovered.get(x as usize).copied().unwrap_or(false)),
         }
     };
     (0..m.vertex_slots() as u32)
